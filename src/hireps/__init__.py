@@ -1,0 +1,16 @@
+"""hireps: Hierarchical Relative Entropy Policy Search for versatile motor skills."""
+
+from .distributions import GaussianGating, HierarchicalPolicy, LinearGaussian
+from .hireps import ConstraintWarning, HiREPS, UpdateInfo
+from .reps import REPS
+
+__all__ = [
+    "REPS",
+    "ConstraintWarning",
+    "GaussianGating",
+    "HiREPS",
+    "HierarchicalPolicy",
+    "LinearGaussian",
+    "UpdateInfo",
+]
+__version__ = "0.1.0"

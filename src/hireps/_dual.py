@@ -1,0 +1,397 @@
+r"""The HiREPS dual function, its gradient, its solver and the constraint diagnostics.
+
+Pure functions on arrays: no state, no randomness. The optimisers in :mod:`hireps.hireps` call them once
+per update; the tests call them directly.
+
+Notation (paper, appendix A → code)
+-----------------------------------
+==========================  ===================  ==============================================
+paper                       code                 shape / meaning
+==========================  ===================  ==============================================
+:math:`R_i`                 ``rewards``          (n,) return of sample *i*
+:math:`\phi(s_i)`           ``features``         (n, f) context features, constant excluded
+:math:`\hat\phi_0`          ``feature_mean``     (f,) observed feature average, Eq. (1)
+:math:`\tilde p(o|s_i,a_i)` ``log_resp``         (n, o) log responsibilities (E-step, Eq. 4)
+:math:`v_i^k`               ``log_v``            (n,) log importance weights (Sec. II-D)
+:math:`\epsilon`            ``epsilon``          bound on the relative entropy, Eq. (3)
+:math:`\kappa`              ``kappa``            bound on the responsibility entropy, Eq. (5)
+:math:`\theta`              ``theta``            (f,) multipliers of the feature constraint
+:math:`\eta`                ``eta``              multiplier of the relative-entropy bound
+:math:`\xi`                 ``xi``               multiplier of the entropy bound
+:math:`p(s_i,a_i,o)`        ``log_p``            (n, o) log of the normalised sample weights
+==========================  ===================  ==============================================
+
+The dual (appendix A, with :math:`\bar v_i = v_i / \sum_j v_j`) is
+
+.. math::
+
+    g(\theta,\eta,\xi) = \epsilon\eta + \kappa\xi + \theta^T\hat\phi_0
+        + \eta \log \sum_i \bar v_i \sum_o \tilde p_{io}^{1+\xi/\eta}
+          \exp\!\Big(\frac{R_i - \theta^T\phi_i}{\eta}\Big),
+
+whose exponent :math:`a_{io} = (1+\xi/\eta)\log\tilde p_{io} + (R_i-\theta^T\phi_i)/\eta` is summed with one
+log-sum-exp over options and samples together (the nested sum of the paper, flattened: it is the same
+number and is safe from overflow for any η). With :math:`P_{io} \propto \bar v_i e^{a_{io}}` normalised over
+*i* and *o* (Eq. 6), the gradient is
+
+.. math::
+
+    \partial_\theta g = \hat\phi_0 - \sum_{io} P_{io}\phi_i, \quad
+    \partial_\eta g = \epsilon - \mathrm{KL}(P\,\|\,\bar v\tilde p), \quad
+    \partial_\xi g = \kappa + \sum_{io} P_{io}\log\tilde p_{io},
+
+so at the optimum the feature averages match, the KL bound (3) is tight whenever η is free, and the expected
+responsibility entropy equals κ whenever ξ > 0.
+
+Numerics, named once
+--------------------
+* **Reward and feature normalisation.** :func:`solve_dual` works on :math:`(R - \max R)/\sigma_R` and on
+  standardised features; η, ξ and θ are scaled back. The weights are invariant to this change of units,
+  and the solver sees rewards of order one whatever their scale (1e-12 or 1e12).
+* **Log responsibilities floor.** ``log_resp`` below ``LOG_RESP_FLOOR`` (the log of the smallest normal
+  double) is raised to it, so that :math:`0\cdot\log 0` terms are exactly zero instead of NaN.
+* **η floor and caps.** ``ETA_FLOOR`` ≤ η ≤ ``ETA_CAP`` and 0 ≤ ξ ≤ ``XI_CAP`` (normalised units): the dual
+  is minimised over a closed box. A solution at a cap means the dual is unbounded: the entropy bound κ
+  cannot be met within the KL bound, and :func:`solve_dual` relaxes κ to the smallest attainable value.
+* **Solver acceptance.** L-BFGS-B's result is accepted when its projected gradient (KKT residual) is below
+  ``GRADIENT_TOL``; otherwise η alone is found by a bounded scalar search (the fallback) and the
+  solution says ``success=False``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import minimize, minimize_scalar
+from scipy.special import logsumexp
+
+Array = NDArray[np.float64]
+
+LOG_RESP_FLOOR = float(np.log(np.finfo(np.float64).tiny))
+"""Log responsibilities are floored here (≈ −708): below it a term contributes exactly zero anyway."""
+
+ETA_FLOOR = 1e-8
+"""Smallest temperature η, in units of the reward standard deviation."""
+
+ETA_CAP = 1e8
+"""Largest temperature η in the same units: beyond it the weights are uniform to double precision."""
+
+GRADIENT_TOL = 1e-6
+"""Accepted KKT residual of the dual in normalised units (nats for ∂η, ∂ξ; feature std for ∂θ)."""
+
+XI_CAP = 1e8
+"""Largest ξ in the same units: an unreachable entropy bound (κ below any attainable entropy) stops here."""
+
+
+@dataclass(frozen=True)
+class DualSolution:
+    """Minimiser of the dual and the sample weights it implies.
+
+    Attributes
+    ----------
+    theta : array, shape (n_features,)
+    eta, xi : float
+        Lagrange multipliers in the caller's reward units.
+    log_p : array, shape (n_samples, n_options)
+        Normalised log weights :math:`\\log p(s_i, a_i, o)` of Eq. (6).
+    success : bool
+        Whether the gradient solver converged (False: the fallback was used).
+    message : str
+        The solver's message.
+    """
+
+    theta: Array
+    eta: float
+    xi: float
+    log_p: Array
+    success: bool
+    message: str
+
+
+def _exponents(
+    theta: Array,
+    eta: float,
+    xi: float,
+    rewards: Array,
+    features: Array,
+    log_resp: Array,
+    log_v: Array,
+) -> Array:
+    """Log of the unnormalised weights :math:`\\log\\bar v_i + a_{io}`, shape (n, o)."""
+    advantage = (rewards - features @ theta) / eta
+    return log_v[:, None] + (1.0 + xi / eta) * log_resp + advantage[:, None]
+
+
+def dual(
+    theta: Array,
+    eta: float,
+    xi: float,
+    rewards: Array,
+    features: Array,
+    feature_mean: Array,
+    log_resp: Array,
+    log_v: Array,
+    epsilon: float,
+    kappa: float,
+) -> tuple[float, Array]:
+    """Dual :math:`g(\\theta,\\eta,\\xi)` and its gradient ``[dθ..., dη, dξ]``.
+
+    ``log_v`` must be normalised (``logsumexp(log_v) == 0``) and ``log_resp`` floored at
+    ``LOG_RESP_FLOOR``; see the module docstring for the formulas.
+    """
+    a = _exponents(theta, eta, xi, rewards, features, log_resp, log_v)
+    log_z = float(logsumexp(a))
+    p = np.exp(a - log_z)
+    p_sample = p.sum(axis=1)
+    g = epsilon * eta + kappa * xi + float(theta @ feature_mean) + eta * log_z
+
+    d_theta = feature_mean - features.T @ p_sample
+    expected_log_resp = float(np.sum(p * log_resp))
+    # KL(P || v̄ p̃) = Σ P (a − log v̄ − log p̃) − log Z, from a_io = (1+ξ/η) log p̃ + (R − θᵀφ)/η.
+    kl = float(np.sum(p * (a - log_v[:, None] - log_resp))) - log_z
+    d_eta = epsilon - kl
+    d_xi = kappa + expected_log_resp
+    return g, np.concatenate([d_theta, [d_eta, d_xi]])
+
+
+def sample_log_weights(
+    theta: Array,
+    eta: float,
+    xi: float,
+    rewards: Array,
+    features: Array,
+    log_resp: Array,
+    log_v: Array,
+) -> Array:
+    """Eq. (6): normalised :math:`\\log p(s_i,a_i,o) \\propto \\log v_i + (1+\\xi/\\eta)\\log\\tilde p
+    + (R_i - \\theta^T\\phi_i)/\\eta`, shape (n_samples, n_options)."""
+    log_p = _exponents(theta, eta, xi, rewards, features, log_resp, log_v)
+    log_p -= logsumexp(log_p)
+    # A second pass removes the rounding left when the exponents are huge (tiny η, large θ).
+    return log_p - logsumexp(log_p)
+
+
+def solve_dual(
+    rewards: Array,
+    features: Array,
+    log_resp: Array,
+    log_v: Array,
+    epsilon: float,
+    kappa: float | None,
+    *,
+    max_iter: int = 500,
+) -> DualSolution:
+    """Minimise the dual jointly over θ, η and ξ (``kappa=None``: no entropy bound, ξ ≡ 0).
+
+    Parameters
+    ----------
+    rewards : array, shape (n_samples,)
+    features : array, shape (n_samples, n_features)
+        Context features φ(s) without the constant (the normalisation is the log-sum-exp itself); may
+        have zero columns.
+    log_resp : array, shape (n_samples, n_options)
+        Log responsibilities :math:`\\log\\tilde p(o|s_i,a_i)`; rows sum to one in probability.
+    log_v : array, shape (n_samples,)
+        Log importance weights, up to a constant.
+    epsilon : float
+        Relative-entropy bound, > 0.
+    kappa : float or None
+        Responsibility-entropy bound; ignored (ξ = 0) when None or when there is one option.
+
+    Returns
+    -------
+    DualSolution
+        θ, η and ξ in the units of ``rewards``, the weights of Eq. (6) and the solver status.
+    """
+    f = features.shape[1]
+    log_resp = np.maximum(log_resp, LOG_RESP_FLOOR)
+    log_v = log_v - logsumexp(log_v)
+    # One option has log p̃ ≡ 0: ξ would be a flat direction, so it is fixed at zero (plain REPS).
+    use_xi = kappa is not None and log_resp.shape[1] > 1
+
+    # Change of units (module docstring): weights are invariant, the solver sees order-one rewards.
+    scale = float(np.std(rewards))
+    if not np.isfinite(scale) or scale <= 0.0:
+        scale = 1.0
+    r = (rewards - np.max(rewards)) / scale
+    # Standardised features: the θᵀφ̂₀ term vanishes and θ is well conditioned; the weights are unchanged.
+    feature_mean = np.exp(log_v) @ features
+    phi = features - feature_mean
+    feature_sd = np.sqrt(np.exp(log_v) @ phi**2)
+    feature_sd = np.where(feature_sd > 0, feature_sd, 1.0)
+    phi = phi / feature_sd
+    kappa_n = kappa if use_xi and kappa is not None else 0.0  # nats: unchanged by the reward units
+
+    x, success, message = _minimise(r, phi, log_resp, log_v, epsilon, kappa_n, use_xi, max_iter)
+    if use_xi and success and _unbounded(x, f):
+        x, success, message = _relax_entropy_bound(r, phi, log_resp, log_v, epsilon, kappa_n, max_iter)
+
+    theta_n, eta_n = x[:f], float(x[f])
+    xi_n = float(x[f + 1]) if use_xi else 0.0
+    log_p = sample_log_weights(theta_n, eta_n, xi_n, r, phi, log_resp, log_v)
+    return DualSolution(
+        theta=theta_n * scale / feature_sd,
+        eta=eta_n * scale,
+        xi=xi_n * scale,
+        log_p=log_p,
+        success=success,
+        message=message,
+    )
+
+
+def _minimise(
+    r: Array,
+    phi: Array,
+    log_resp: Array,
+    log_v: Array,
+    epsilon: float,
+    kappa: float,
+    use_xi: bool,
+    max_iter: int,
+) -> tuple[Array, bool, str]:
+    """L-BFGS-B on the normalised dual; the η-only fallback when it does not reach a KKT point."""
+    f = phi.shape[1]
+    zeros_f = np.zeros(f)
+
+    def fun(x: Array) -> tuple[float, Array]:
+        theta, eta = x[:f], float(x[f])
+        xi = float(x[f + 1]) if use_xi else 0.0
+        g, grad = dual(theta, eta, xi, r, phi, zeros_f, log_resp, log_v, epsilon, kappa)
+        return g, grad if use_xi else grad[: f + 1]
+
+    x0 = np.concatenate([zeros_f, [1.0], [0.0] if use_xi else []])
+    bounds: list[tuple[float | None, float | None]] = [(None, None)] * f + [(ETA_FLOOR, ETA_CAP)]
+    if use_xi:
+        bounds.append((0.0, XI_CAP))
+    res = minimize(
+        fun,
+        x0,
+        jac=True,
+        method="L-BFGS-B",
+        bounds=bounds,
+        options={"maxiter": max_iter, "ftol": 1e-12, "gtol": 1e-9},
+    )
+    # A line search that stalls at machine precision (ABNORMAL) still ends at the minimiser: judge the
+    # result by its projected gradient, not by the solver's flag.
+    x = res.x
+    if np.all(np.isfinite(x)) and _projected_gradient(fun, x, bounds) <= GRADIENT_TOL:
+        return x, True, str(res.message)
+    return (
+        _fallback(r, phi, log_resp, log_v, epsilon, use_xi),
+        False,
+        (f"L-BFGS-B failed ({res.message}); used the η-only fallback"),
+    )
+
+
+def _unbounded(x: Array, f: int) -> bool:
+    """η or ξ ran to its cap: the dual decreases without bound, the entropy bound is unattainable."""
+    return bool(x[f] >= 0.5 * ETA_CAP or x[f + 1] >= 0.5 * XI_CAP)
+
+
+def _relax_entropy_bound(
+    r: Array,
+    phi: Array,
+    log_resp: Array,
+    log_v: Array,
+    epsilon: float,
+    kappa: float,
+    max_iter: int,
+) -> tuple[Array, bool, str]:
+    """κ below any entropy reachable within the KL bound makes the dual unbounded (η or ξ reaches its
+    cap). The KL bound comes first: bisect for the smallest attainable κ' between κ and the
+    entropy of the unbounded solution, and use it."""
+    x_free, _, _ = _minimise(r, phi, log_resp, log_v, epsilon, 0.0, False, max_iter)
+    f = phi.shape[1]
+    free_log_p = sample_log_weights(x_free[:f], float(x_free[f]), 0.0, r, phi, log_resp, log_v)
+    low, high = kappa, float(-np.sum(np.exp(free_log_p) * log_resp))
+    best = np.concatenate([x_free, [0.0]])
+    for _ in range(20):  # κ' to 1e-6 of the bracket
+        mid = 0.5 * (low + high)
+        x, ok, _ = _minimise(r, phi, log_resp, log_v, epsilon, mid, True, max_iter)
+        if ok and not _unbounded(x, f):
+            high, best = mid, x
+        else:
+            low = mid
+    return best, True, f"entropy bound {kappa:.4g} unattainable within epsilon; used {high:.4g}"
+
+
+def _projected_gradient(
+    fun: Callable[[Array], tuple[float, Array]],
+    x: Array,
+    bounds: list[tuple[float | None, float | None]],
+) -> float:
+    """Largest gradient component that is not blocked by an active bound (KKT residual)."""
+    _, grad = fun(x)
+    blocked = np.array(
+        [
+            (lo is not None and xi <= lo and gi > 0) or (hi is not None and xi >= hi and gi < 0)
+            for xi, gi, (lo, hi) in zip(x, grad, bounds, strict=True)
+        ],
+        dtype=bool,
+    )
+    return float(np.max(np.abs(np.where(blocked, 0.0, grad)), initial=0.0))
+
+
+def _fallback(r: Array, phi: Array, log_resp: Array, log_v: Array, epsilon: float, use_xi: bool) -> Array:
+    """η alone by bounded scalar minimisation of the (convex) dual in log η, θ = 0, ξ = 0."""
+    f = phi.shape[1]
+    zeros_f = np.zeros(f)
+
+    def g_of_log_eta(log_eta: float) -> float:
+        return dual(zeros_f, np.exp(log_eta), 0.0, r, phi, zeros_f, log_resp, log_v, epsilon, 0.0)[0]
+
+    res = minimize_scalar(g_of_log_eta, bounds=(np.log(ETA_FLOOR), np.log(ETA_CAP)), method="bounded")
+    return np.concatenate([zeros_f, [float(np.exp(res.x))], [0.0] if use_xi else []])
+
+
+@dataclass(frozen=True)
+class Diagnostics:
+    """Constraint diagnostics of one set of sample weights (all in nats except ``feature_error``).
+
+    Attributes
+    ----------
+    kl : float
+        :math:`\\sum P\\log(P/(\\bar v\\tilde p))`, the quantity bounded by ε in Eq. (3).
+    kl_marginal : float
+        :math:`\\sum_i P_i\\log(P_i/\\bar v_i)` with :math:`P_i=\\sum_o P_{io}`: the KL of the new sample
+        distribution against the sampling distribution; never larger than ``kl``.
+    entropy : float
+        :math:`-\\sum P\\log\\tilde p`, the expected responsibility entropy bounded by κ in Eq. (5).
+    feature_error : float
+        Largest violation of Eq. (1), :math:`\\max_j|\\sum_i P_i\\phi_{ij}-\\hat\\phi_{0j}|`, divided by the
+        feature's standard deviation.
+    ess : float
+        Effective sample size :math:`(\\sum P_i)^2/\\sum P_i^2` of the marginal weights.
+    """
+
+    kl: float
+    kl_marginal: float
+    entropy: float
+    feature_error: float
+    ess: float
+
+
+def diagnostics(log_p: Array, log_resp: Array, log_v: Array, features: Array) -> Diagnostics:
+    """Measure how well the weights ``log_p`` (n, o) satisfy the constraints of the dual."""
+    log_resp = np.maximum(log_resp, LOG_RESP_FLOOR)
+    log_v = log_v - logsumexp(log_v)
+    p = np.exp(log_p)
+    p_sample = p.sum(axis=1)
+    log_p_sample = logsumexp(log_p, axis=1)
+    with np.errstate(invalid="ignore"):
+        kl = float(np.sum(np.where(p > 0, p * (log_p - log_v[:, None] - log_resp), 0.0)))
+        kl_marginal = float(np.sum(np.where(p_sample > 0, p_sample * (log_p_sample - log_v), 0.0)))
+    entropy = float(-np.sum(p * log_resp))
+    if features.shape[1]:
+        v = np.exp(log_v)
+        target = v @ features
+        spread = np.sqrt(v @ (features - target) ** 2)
+        spread = np.where(spread > 0, spread, 1.0)
+        feature_error = float(np.max(np.abs(p_sample @ features - target) / spread))
+    else:
+        feature_error = 0.0
+    ess = float(1.0 / np.sum(p_sample**2))
+    return Diagnostics(kl, kl_marginal, entropy, feature_error, ess)

@@ -1,0 +1,422 @@
+"""Hierarchical Relative Entropy Policy Search (Daniel, Neumann & Peters, IROS 2012) as an ask/tell optimiser.
+
+One call of :meth:`HiREPS.tell` is one iteration of Table I of the paper; ``docs/algorithm.md`` maps each line
+of the table to the code below.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.special import logsumexp
+
+from ._dual import Diagnostics, diagnostics, solve_dual
+from .distributions import (
+    GaussianGating,
+    HierarchicalPolicy,
+    LinearGaussian,
+    fit_gating,
+    fit_linear_gaussian,
+)
+from .sampling import SampleBuffer, SamplingDistribution
+
+Array = NDArray[np.float64]
+IntArray = NDArray[np.intp]
+
+Features = Literal["linear", "quadratic"]
+
+
+class ConstraintWarning(UserWarning):
+    """An update's sample weights violate a bound of the dual beyond its tolerance."""
+
+
+@dataclass(frozen=True)
+class UpdateInfo:
+    """Diagnostics of one update (one iteration of Table I).
+
+    Attributes
+    ----------
+    iteration : int
+        Number of updates so far, this one included.
+    eta, xi : float
+        Lagrange multipliers of the relative-entropy and responsibility-entropy bounds.
+    kl : float
+        Sample KL of the new weights against the sampling distribution, the quantity bounded by ε (Eq. 3).
+    kl_marginal : float
+        KL of the marginal sample weights against the sampling distribution (≤ ``kl``).
+    entropy : float
+        Expected responsibility entropy under the new weights (Eq. 5).
+    kappa : float
+        The entropy bound used: ``kappa`` × the responsibility entropy before the update (nan if unbounded).
+    feature_error : float
+        Largest violation of the context-feature constraint (Eq. 1), in feature standard deviations.
+    ess : float
+        Effective sample size of the new weights.
+    n_options : int
+        Options left after deletion.
+    n_samples : int
+        Samples used (new + reused).
+    mean_reward : float
+        Mean reward of the newest batch (the sampling-average reward).
+    dual_success : bool
+        Whether the dual solver converged (False: fallback used, see the warning).
+    deleted : int
+        Options deleted in this update.
+    """
+
+    iteration: int
+    eta: float
+    xi: float
+    kl: float
+    kl_marginal: float
+    entropy: float
+    kappa: float
+    feature_error: float
+    ess: float
+    n_options: int
+    n_samples: int
+    mean_reward: float
+    dual_success: bool
+    deleted: int
+
+
+def context_features(contexts: Array, kind: Features) -> Array:
+    """φ(s) of Eq. (1) without the constant: ``linear`` s, ``quadratic`` s and every sᵢsⱼ (i ≤ j)."""
+    if kind == "linear" or contexts.shape[1] == 0:
+        return contexts
+    i, j = np.triu_indices(contexts.shape[1])
+    return np.hstack([contexts, contexts[:, i] * contexts[:, j]])
+
+
+def _as_rng(rng: int | np.random.Generator | np.random.SeedSequence | None) -> np.random.Generator:
+    if isinstance(rng, np.random.Generator):
+        return rng
+    return np.random.default_rng(rng)
+
+
+def _finite(name: str, x: ArrayLike, shape: tuple[int, ...]) -> Array:
+    arr = np.array(x, dtype=float)  # a copy: the caller's array is never touched
+    if arr.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} contains NaN or inf")
+    return arr
+
+
+def _covariance(init_cov: ArrayLike | None, d: int) -> Array:
+    if init_cov is None:
+        return np.eye(d)
+    cov = np.array(init_cov, dtype=float)
+    if cov.ndim == 0:
+        cov = cov * np.eye(d)
+    elif cov.ndim == 1:
+        cov = np.diag(cov)
+    cov = _finite("init_cov", cov, (d, d))
+    if not np.allclose(cov, cov.T, rtol=1e-10, atol=1e-12 * np.abs(cov).max()):
+        raise ValueError("init_cov must be symmetric")
+    if np.linalg.eigvalsh(cov).min() <= 0:
+        raise ValueError("init_cov must be positive definite")
+    return cov
+
+
+class HiREPS:
+    """Hierarchical REPS: a Gaussian gating over linear-Gaussian options, learned by ask/tell.
+
+    Parameters
+    ----------
+    action_dim : int
+        Dimension of an action (e.g. the DMP parameters).
+    context_dim : int
+        Dimension of the context s; 0 for a non-contextual task.
+    n_options : int
+        Initial number of options (Table I: "n Gaussians with random mean").
+    epsilon : float
+        Bound ε on the relative entropy (Eq. 3), > 0.
+    kappa : float or None
+        The entropy bound is κ = ``kappa`` × the current expected entropy of the responsibilities
+        (Section III-B); ``None`` removes the bound (ξ = 0).
+    init_mean : array, shape (action_dim,)
+        Centre of the initial option means (default zeros).
+    init_cov : array, shape (action_dim, action_dim), (action_dim,) or scalar
+        Initial covariance of every option and spread of their random means (default identity). With a
+        single option its mean is ``init_mean`` itself.
+    keep_samples : int or None
+        Most recent samples reused with importance weights (Section II-D); ``None`` or 0: only the newest
+        batch (no reuse).
+    min_options : int
+        Options are never deleted below this number (the paper keeps at least four; five for tetherball).
+    min_samples_per_option : int
+        Each ``ask`` batch gives every option at least this many samples (guaranteed without contexts, in
+        expectation with contexts) by mixing the gating with a uniform distribution; the mixture is the
+        sampling distribution q used by the update (Section II-D, last paragraph).
+    prior_threshold : float
+        An option whose prior p(o) falls below this after an update is deleted (lowest first).
+    features : {"linear", "quadratic"}
+        Context features φ(s) of the constraint (Eq. 1), besides the constant, which is the normalisation.
+    ridge : float
+        Ridge on the gains of the option regressions, relative to the contexts' second moment.
+    cov_shrinkage : float
+        Pseudo-samples of the previous covariance mixed into each weighted-ML covariance; 0 (default) is
+        the paper's plain weighted ML.
+    kl_tolerance : float
+        Relative tolerance before a violated bound is reported with a :class:`ConstraintWarning`.
+    rng : int, SeedSequence or Generator
+        Source of all randomness.
+    """
+
+    def __init__(
+        self,
+        action_dim: int,
+        context_dim: int = 0,
+        n_options: int = 10,
+        epsilon: float = 1.0,
+        kappa: float | None = 1.0,
+        init_mean: ArrayLike | None = None,
+        init_cov: ArrayLike | None = None,
+        keep_samples: int | None = None,
+        min_options: int = 4,
+        min_samples_per_option: int = 2,
+        prior_threshold: float = 1e-4,
+        features: Features = "linear",
+        ridge: float = 1e-6,
+        cov_shrinkage: float = 0.0,
+        kl_tolerance: float = 0.1,
+        rng: int | np.random.Generator | np.random.SeedSequence | None = 0,
+    ) -> None:
+        for name, value, low in [
+            ("action_dim", action_dim, 1),
+            ("context_dim", context_dim, 0),
+            ("n_options", n_options, 1),
+            ("min_options", min_options, 1),
+            ("min_samples_per_option", min_samples_per_option, 0),
+        ]:
+            if not isinstance(value, int | np.integer) or value < low:
+                raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+        if not (np.isfinite(epsilon) and epsilon > 0):
+            raise ValueError(f"epsilon must be a finite number > 0, got {epsilon!r}")
+        if kappa is not None and not (np.isfinite(kappa) and kappa >= 0):
+            raise ValueError(f"kappa must be None or a finite number >= 0, got {kappa!r}")
+        if keep_samples is not None and (not isinstance(keep_samples, int) or keep_samples < 0):
+            raise ValueError(f"keep_samples must be None or an integer >= 0, got {keep_samples!r}")
+        if features not in ("linear", "quadratic"):
+            raise ValueError(f"features must be 'linear' or 'quadratic', got {features!r}")
+        for name, val in [
+            ("prior_threshold", prior_threshold),
+            ("ridge", ridge),
+            ("cov_shrinkage", cov_shrinkage),
+            ("kl_tolerance", kl_tolerance),
+        ]:
+            if not (np.isfinite(val) and val >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {val!r}")
+
+        self.action_dim = int(action_dim)
+        self.context_dim = int(context_dim)
+        self.n_options = int(n_options)
+        self.epsilon = float(epsilon)
+        self.kappa = None if kappa is None else float(kappa)
+        self.init_mean = (
+            np.zeros(action_dim) if init_mean is None else _finite("init_mean", init_mean, (action_dim,))
+        )
+        self.init_cov = _covariance(init_cov, action_dim)
+        self.keep_samples = keep_samples or None
+        self.min_options = int(min_options)
+        self.min_samples_per_option = int(min_samples_per_option)
+        self.prior_threshold = float(prior_threshold)
+        self.features = features
+        self.ridge = float(ridge)
+        self.cov_shrinkage = float(cov_shrinkage)
+        self.kl_tolerance = float(kl_tolerance)
+
+        self.rng_ = _as_rng(rng)
+        self.policy_ = self._initial_policy()
+        self.buffer_ = SampleBuffer(self.keep_samples)
+        self.history_: list[UpdateInfo] = []
+        self.eta_: float | None = None
+        self.xi_: float | None = None
+        self.theta_: Array | None = None
+        self.last_options_: IntArray = np.zeros(0, dtype=np.intp)
+        self._asks = 0
+        self._pending: tuple[int, Array, Array, IntArray, SamplingDistribution] | None = None
+        # Variance floor of the option covariances: far below any spread the search can resolve.
+        self._cov_floor = 1e-12 * float(np.trace(self.init_cov)) / action_dim
+
+    def _initial_policy(self) -> HierarchicalPolicy:
+        o, d, c = self.n_options, self.action_dim, self.context_dim
+        if o == 1:
+            means = self.init_mean[None].copy()
+        else:
+            noise = self.rng_.standard_normal((o, d))
+            means = self.init_mean + noise @ np.linalg.cholesky(self.init_cov).T
+        options = LinearGaussian(np.zeros((o, d, c)), means, np.repeat(self.init_cov[None], o, 0))
+        # Identical context Gaussians: the gating starts at the uniform prior for every context.
+        gating = GaussianGating(np.full(o, 1.0 / o), np.zeros((o, c)), np.repeat(np.eye(c)[None], o, 0))
+        return HierarchicalPolicy(gating, options)
+
+    # ----------------------------------------------------------------------------------------------
+    # ask / tell
+    # ----------------------------------------------------------------------------------------------
+
+    def ask(self, n: int | None = None, contexts: ArrayLike | None = None) -> Array:
+        """Sample actions from the sampling policy q(a|s) (Table I, "Sample").
+
+        Parameters
+        ----------
+        n : int
+            Number of actions (non-contextual tasks).
+        contexts : array, shape (n, context_dim)
+            One action per context (contextual tasks).
+
+        Returns
+        -------
+        actions : array, shape (n, action_dim)
+            Which option drew each row is in ``last_options_``.
+        """
+        if self.context_dim:
+            if contexts is None:
+                raise ValueError(f"ask needs contexts of shape (n, {self.context_dim})")
+            s = np.array(contexts, dtype=float)
+            if s.ndim != 2 or s.shape[1] != self.context_dim or len(s) == 0:
+                raise ValueError(f"contexts must have shape (n, {self.context_dim}), got {s.shape}")
+            if not np.all(np.isfinite(s)):
+                raise ValueError("contexts contain NaN or inf")
+            if n is not None and n != len(s):
+                raise ValueError(f"n={n} does not match {len(s)} contexts")
+            n = len(s)
+        else:
+            if contexts is not None and np.size(contexts):
+                raise ValueError("this optimiser has context_dim=0: do not pass contexts")
+            if not isinstance(n, int | np.integer) or n < 1:
+                raise ValueError(f"ask needs a number of samples n >= 1, got {n!r}")
+            n = int(n)
+            s = np.zeros((n, 0))
+        o = self.policy_.n_options
+        floor = 0.0 if o == 1 else min(1.0, o * self.min_samples_per_option / n)
+        actions, options = self.policy_.sample(s, self.rng_, floor=floor)
+        self._asks += 1
+        self._pending = (self._asks, actions, s, options, SamplingDistribution(self.policy_, floor))
+        self.last_options_ = options.copy()
+        return actions.copy()
+
+    def tell(self, actions: ArrayLike, rewards: ArrayLike, contexts: ArrayLike | None = None) -> UpdateInfo:
+        """Report the rewards (maximised) of asked actions and update the policy (one iteration of Table I).
+
+        ``actions`` must be rows returned by the last :meth:`ask` (any subset, any order).
+        """
+        a, s, r, batch_id, q_k = self._check_told(actions, rewards, contexts)
+        self.buffer_.add(a, s, r, batch_id, q_k)
+        self._pending = None
+        info = self._update(float(np.mean(r)))
+        self.history_.append(info)
+        return info
+
+    def _check_told(
+        self, actions: ArrayLike, rewards: ArrayLike, contexts: ArrayLike | None
+    ) -> tuple[Array, Array, Array, int, SamplingDistribution]:
+        if self._pending is None:
+            raise ValueError("tell without a pending ask: call ask first (each ask is told once)")
+        batch_id, asked, asked_s, _, q_k = self._pending
+        a = np.array(actions, dtype=float)
+        if a.ndim != 2 or a.shape[1] != self.action_dim:
+            raise ValueError(f"actions must have shape (n, {self.action_dim}), got {a.shape}")
+        r = _finite("rewards", rewards, (len(a),))
+        if not np.all(np.isfinite(a)):
+            raise ValueError("actions contain NaN or inf")
+        index = {row.tobytes(): i for i, row in enumerate(asked)}
+        rows = [index.get(row.tobytes(), -1) for row in a]
+        if -1 in rows:
+            raise ValueError(
+                f"{rows.count(-1)} told action(s) were never asked (or were asked before the last update)"
+            )
+        if len(set(rows)) != len(rows):
+            raise ValueError("the same asked action was told twice")
+        s = asked_s[rows]
+        if self.context_dim:
+            told_s = _finite("contexts", contexts, s.shape) if contexts is not None else s
+            if not np.array_equal(told_s, s):
+                raise ValueError("told contexts differ from the contexts the actions were asked for")
+        return a, s, r, batch_id, q_k
+
+    # ----------------------------------------------------------------------------------------------
+    # The update: one iteration of Table I
+    # ----------------------------------------------------------------------------------------------
+
+    def _update(self, mean_reward: float) -> UpdateInfo:
+        buf, old = self.buffer_, self.policy_
+        a, s, r = buf.actions, buf.contexts, buf.rewards
+        phi = context_features(s, self.features)
+
+        # Importance weights v_i^k = q_k / Σ_h q_h (Section II-D).
+        log_v = buf.log_importance_weights()
+        # Proposal distribution p̃(o|s_i,a_i) = p_old(o|s_i,a_i) (E-step, Eq. 4).
+        log_resp = old.log_responsibilities(a, s)
+        # κ proportional to the current expected entropy of the responsibilities (Section III-B).
+        v = np.exp(log_v - logsumexp(log_v))
+        current_entropy = float(-np.sum(v[:, None] * np.exp(log_resp) * log_resp))
+        kappa = None if self.kappa is None or old.n_options == 1 else self.kappa * current_entropy
+
+        # Minimise the dual g(θ, η, ξ) (appendix A); p(s_i, a_i, o) of Eq. (6) comes with it.
+        sol = solve_dual(r, phi, log_resp, log_v, self.epsilon, kappa)
+        weights = np.exp(sol.log_p).T  # (n_options, n_samples), sums to one
+        diag = diagnostics(sol.log_p, log_resp, log_v, phi)
+
+        # Weighted maximum-likelihood estimates of π(o|s) and π(a|s,o) (Eq. 7).
+        options = fit_linear_gaussian(
+            a,
+            s,
+            weights,
+            old.options,
+            ridge=self.ridge,
+            cov_floor=np.full(old.n_options, self._cov_floor),
+            cov_shrinkage=self.cov_shrinkage,
+        )
+        context_var = float(np.mean(np.var(s, axis=0))) if self.context_dim else 0.0
+        gating = fit_gating(s, weights, old.gating, cov_floor=1e-9 * context_var + 1e-300)
+        new = HierarchicalPolicy(gating, options)
+
+        # Delete options whose prior p(o) is tiny, never below min_options (Section II-D).
+        keep = self._options_to_keep(gating.priors)
+        deleted = new.n_options - len(keep)
+        self.policy_ = new.select(keep) if deleted else new
+
+        self.eta_, self.xi_, self.theta_ = sol.eta, sol.xi, sol.theta
+        self._warn(sol.success, sol.message, diag, kappa)
+        return UpdateInfo(
+            iteration=len(self.history_) + 1,
+            eta=sol.eta,
+            xi=sol.xi,
+            kl=diag.kl,
+            kl_marginal=diag.kl_marginal,
+            entropy=diag.entropy,
+            kappa=float("nan") if kappa is None else kappa,
+            feature_error=diag.feature_error,
+            ess=diag.ess,
+            n_options=self.policy_.n_options,
+            n_samples=len(r),
+            mean_reward=mean_reward,
+            dual_success=sol.success,
+            deleted=deleted,
+        )
+
+    def _options_to_keep(self, priors: Array) -> IntArray:
+        order = np.argsort(priors, kind="stable")  # lowest prior first
+        n_deletable = max(0, len(priors) - self.min_options)
+        doomed = [o for o in order[:n_deletable] if priors[o] < self.prior_threshold]
+        return np.setdiff1d(np.arange(len(priors)), doomed).astype(np.intp)
+
+    def _warn(self, success: bool, message: str, diag: Diagnostics, kappa: float | None) -> None:
+        tol = self.kl_tolerance
+        problems = []
+        if not success:
+            problems.append(f"dual solver: {message}")
+        if diag.kl > self.epsilon * (1 + tol):
+            problems.append(f"KL {diag.kl:.4g} exceeds epsilon {self.epsilon:.4g}")
+        if kappa is not None and diag.entropy > kappa * (1 + tol) + 1e-6:
+            problems.append(f"responsibility entropy {diag.entropy:.4g} exceeds kappa {kappa:.4g}")
+        if diag.feature_error > 1e-3:
+            problems.append(f"context features mismatch by {diag.feature_error:.3g} std")
+        if problems:
+            warnings.warn("; ".join(problems), ConstraintWarning, stacklevel=3)
