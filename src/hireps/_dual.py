@@ -66,7 +66,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import minimize, minimize_scalar
-from scipy.special import logsumexp
+
+from ._numerics import exp_nonpositive, logsumexp
 
 Array = NDArray[np.float64]
 
@@ -125,6 +126,40 @@ def _exponents(
     return log_v[:, None] + (1.0 + xi / eta) * log_resp + advantage[:, None]
 
 
+def dual_and_weights(
+    theta: Array,
+    eta: float,
+    xi: float,
+    rewards: Array,
+    features: Array,
+    feature_mean: Array,
+    log_resp: Array,
+    log_v: Array,
+    epsilon: float,
+    kappa: float,
+) -> tuple[float, Array, Array]:
+    """Dual :math:`g(\\theta,\\eta,\\xi)`, its gradient ``[dθ..., dη, dξ]`` and the weights P.
+
+    ``log_v`` must be normalised (``logsumexp(log_v) == 0``) and ``log_resp`` floored at
+    ``LOG_RESP_FLOOR``; see the module docstring for the formulas. Also returns the normalised
+    weights P (n, o) of the point, from which :func:`dual_hessian` follows cheaply.
+    """
+    a = _exponents(theta, eta, xi, rewards, features, log_resp, log_v)
+    log_z = float(logsumexp(a))
+    p = exp_nonpositive(a - log_z)
+    p_sample = p.sum(axis=1)
+    g = epsilon * eta + kappa * xi + float(theta @ feature_mean) + eta * log_z
+
+    d_theta = feature_mean - features.T @ p_sample
+    expected_log_resp = float(np.sum(p * log_resp))
+    # KL(P || v̄ p̃) = Σ P (a − log v̄ − log p̃) − log Z, from a_io = (1+ξ/η) log p̃ + (R − θᵀφ)/η.
+    kl = float(np.sum(p * (a - log_v[:, None] - log_resp))) - log_z
+    d_eta = epsilon - kl
+    d_xi = kappa + expected_log_resp
+    grad = np.concatenate([d_theta, [d_eta, d_xi]])
+    return g, grad, p
+
+
 def dual(
     theta: Array,
     eta: float,
@@ -137,24 +172,53 @@ def dual(
     epsilon: float,
     kappa: float,
 ) -> tuple[float, Array]:
-    """Dual :math:`g(\\theta,\\eta,\\xi)` and its gradient ``[dθ..., dη, dξ]``.
+    """Dual :math:`g(\\theta,\\eta,\\xi)` and its gradient ``[dθ..., dη, dξ]`` (:func:`dual_and_weights`)."""
+    g, grad, _ = dual_and_weights(
+        theta, eta, xi, rewards, features, feature_mean, log_resp, log_v, epsilon, kappa
+    )
+    return g, grad
 
-    ``log_v`` must be normalised (``logsumexp(log_v) == 0``) and ``log_resp`` floored at
-    ``LOG_RESP_FLOOR``; see the module docstring for the formulas.
+
+def dual_hessian(
+    theta: Array,
+    eta: float,
+    xi: float,
+    rewards: Array,
+    features: Array,
+    log_resp: Array,
+    log_v: Array,
+    weights: Array | None = None,
+) -> Array:
+    """Hessian of the dual in ``[θ..., η, ξ]``, shape (f + 2, f + 2); ``weights`` are the point's P if known.
+
+    Every exponent is :math:`a_{io} = \\ell_{io} + b_{io}/\\eta` with :math:`\\ell = \\log\\tilde p` and
+    :math:`b_{io} = \\xi\\ell_{io} + R_i - \\theta^T\\phi_i`, whose gradient is :math:`\\nabla a = h/\\eta`
+    with :math:`h_{io} = [-\\phi_i, -b_{io}/\\eta, \\ell_{io}]`. Differentiating the gradient of the module
+    docstring once more gives :math:`\\nabla^2 g = \\mathrm{Cov}_P(h)/\\eta`: positive
+    semi-definite, which is the convexity of the dual.
     """
-    a = _exponents(theta, eta, xi, rewards, features, log_resp, log_v)
-    log_z = float(logsumexp(a))
-    p = np.exp(a - log_z)
+    if weights is None:
+        a = _exponents(theta, eta, xi, rewards, features, log_resp, log_v)
+        weights = exp_nonpositive(a - logsumexp(a))
+    p = weights
     p_sample = p.sum(axis=1)
-    g = epsilon * eta + kappa * xi + float(theta @ feature_mean) + eta * log_z
-
-    d_theta = feature_mean - features.T @ p_sample
-    expected_log_resp = float(np.sum(p * log_resp))
-    # KL(P || v̄ p̃) = Σ P (a − log v̄ − log p̃) − log Z, from a_io = (1+ξ/η) log p̃ + (R − θᵀφ)/η.
-    kl = float(np.sum(p * (a - log_v[:, None] - log_resp))) - log_z
-    d_eta = epsilon - kl
-    d_xi = kappa + expected_log_resp
-    return g, np.concatenate([d_theta, [d_eta, d_xi]])
+    f = features.shape[1]
+    b_over_eta = (xi * log_resp + (rewards - features @ theta)[:, None]) / eta
+    # Centre every component of h under P, then Cov_P(h) = Σ P h̄ h̄ᵀ block by block.
+    phi_c = features - p_sample @ features
+    b_c = b_over_eta - np.sum(p * b_over_eta)
+    l_c = log_resp - np.sum(p * log_resp)
+    pb, pl = np.sum(p * b_c, axis=1), np.sum(p * l_c, axis=1)
+    cov = np.empty((f + 2, f + 2))
+    cov[:f, :f] = (phi_c * p_sample[:, None]).T @ phi_c
+    cov[:f, f] = phi_c.T @ pb  # (−φ)(−b/η)
+    cov[:f, f + 1] = -(phi_c.T @ pl)  # (−φ)(ℓ)
+    cov[f, f] = np.sum(p * b_c * b_c)
+    cov[f, f + 1] = -np.sum(p * b_c * l_c)
+    cov[f + 1, f + 1] = np.sum(p * l_c * l_c)
+    cov[f:, :f] = cov[:f, f:].T
+    cov[f + 1, f] = cov[f, f + 1]
+    return cov / eta
 
 
 def sample_log_weights(
@@ -252,7 +316,8 @@ def _minimise(
     use_xi: bool,
     max_iter: int,
 ) -> tuple[Array, bool, str]:
-    """L-BFGS-B on the normalised dual; the η-only fallback when it does not reach a KKT point."""
+    """Minimise the normalised dual: Newton first, L-BFGS-B if Newton does not reach a KKT point, the η-only
+    fallback if neither does. Returns ``(x, success, message)`` with x = [θ..., η, (ξ)]."""
     f = phi.shape[1]
     zeros_f = np.zeros(f)
 
@@ -262,10 +327,14 @@ def _minimise(
         g, grad = dual(theta, eta, xi, r, phi, zeros_f, log_resp, log_v, epsilon, kappa)
         return g, grad if use_xi else grad[: f + 1]
 
-    x0 = np.concatenate([zeros_f, [1.0], [0.0] if use_xi else []])
     bounds: list[tuple[float | None, float | None]] = [(None, None)] * f + [(ETA_FLOOR, ETA_CAP)]
     if use_xi:
         bounds.append((0.0, XI_CAP))
+
+    x = _newton(r, phi, log_resp, log_v, epsilon, kappa, use_xi, max_iter)
+    if x is not None and _projected_gradient(fun, x, bounds) <= GRADIENT_TOL:
+        return x, True, "Newton converged"
+    x0 = np.concatenate([zeros_f, [1.0], [0.0] if use_xi else []])
     res = minimize(
         fun,
         x0,
@@ -278,12 +347,84 @@ def _minimise(
     # result by its projected gradient, not by the solver's flag.
     x = res.x
     if np.all(np.isfinite(x)) and _projected_gradient(fun, x, bounds) <= GRADIENT_TOL:
-        return x, True, str(res.message)
+        return x, True, f"L-BFGS-B: {res.message}"
     return (
         _fallback(r, phi, log_resp, log_v, epsilon, use_xi),
         False,
-        (f"L-BFGS-B failed ({res.message}); used the η-only fallback"),
+        f"L-BFGS-B failed ({res.message}); used the η-only fallback",
     )
+
+
+def _newton(
+    r: Array,
+    phi: Array,
+    log_resp: Array,
+    log_v: Array,
+    epsilon: float,
+    kappa: float,
+    use_xi: bool,
+    max_iter: int,
+) -> Array | None:
+    """Damped Newton on [θ, log η, ξ] with the analytic Hessian, ξ ≥ 0 by an active set, backtracking
+    (Armijo) line search. Quadratic convergence makes it a handful of evaluations; None if it stalls."""
+    f = phi.shape[1]
+    n_var = f + 1 + int(use_xi)
+    zeros_f = np.zeros(f)
+
+    def fun(x: Array) -> tuple[float, Array, Array]:
+        xi = float(x[f + 1]) if use_xi else 0.0
+        g, grad, p = dual_and_weights(
+            x[:f], float(x[f]), xi, r, phi, zeros_f, log_resp, log_v, epsilon, kappa
+        )
+        return g, grad[:n_var], p
+
+    x = np.concatenate([zeros_f, [1.0], [0.0] if use_xi else []])
+    g, grad, p = fun(x)
+    log_eta_bounds = (np.log(ETA_FLOOR), np.log(ETA_CAP))
+    for _ in range(max_iter):
+        eta = float(x[f])
+        xi = float(x[f + 1]) if use_xi else 0.0
+        free = np.ones(n_var, dtype=bool)
+        if use_xi and xi <= 0.0 and grad[f + 1] >= 0.0:
+            free[f + 1] = False
+        if np.max(np.abs(grad[free])) <= 1e-2 * GRADIENT_TOL:
+            return x
+        # Gradient and Hessian in ρ = log η: g_ρ = η g_η, H_ρρ = η² H_ηη + η g_η.
+        scale = np.ones(n_var)
+        scale[f] = eta
+        hess = dual_hessian(x[:f], eta, xi, r, phi, log_resp, log_v, p)[:n_var, :n_var]
+        hess *= np.outer(scale, scale)
+        hess[f, f] += eta * grad[f]
+        grad_y = grad * scale
+        h_free, g_free = hess[np.ix_(free, free)], grad_y[free]
+        ridge = 1e-12 * max(1.0, float(np.trace(h_free)))
+        try:
+            step = np.linalg.solve(h_free + ridge * np.eye(len(g_free)), -g_free)
+        except np.linalg.LinAlgError:
+            step = -g_free
+        if not np.all(np.isfinite(step)) or g_free @ step >= 0:
+            step = -g_free
+        step *= min(1.0, 2.0 / max(abs(float(step[f])), 1e-300))  # at most a factor e² in η per iteration
+        y = np.concatenate([x[:f], [np.log(eta)], x[f + 1 :]])
+        t = 1.0
+        while t > 1e-12:
+            y_new = y.copy()
+            y_new[free] += t * step
+            y_new[f] = np.clip(y_new[f], *log_eta_bounds)
+            x_new = y_new.copy()
+            x_new[f] = np.exp(y_new[f])
+            if use_xi:
+                x_new[f + 1] = np.clip(x_new[f + 1], 0.0, XI_CAP)
+            g_new, grad_new, p_new = fun(x_new)
+            if g_new <= g + 1e-4 * t * float(g_free @ step):
+                break
+            t *= 0.5
+        else:
+            return x  # no decrease left at double precision: the caller judges the KKT residual
+        if g - g_new <= 1e-15 * max(1.0, abs(g)) and t < 1.0:
+            return x_new
+        x, g, grad, p = x_new, g_new, grad_new, p_new
+    return None
 
 
 def _unbounded(x: Array, f: int) -> bool:
@@ -306,7 +447,7 @@ def _relax_entropy_bound(
     x_free, _, _ = _minimise(r, phi, log_resp, log_v, epsilon, 0.0, False, max_iter)
     f = phi.shape[1]
     free_log_p = sample_log_weights(x_free[:f], float(x_free[f]), 0.0, r, phi, log_resp, log_v)
-    low, high = kappa, float(-np.sum(np.exp(free_log_p) * log_resp))
+    low, high = kappa, float(-np.sum(exp_nonpositive(free_log_p) * log_resp))
     best = np.concatenate([x_free, [0.0]])
     for _ in range(20):  # κ' to 1e-6 of the bracket
         mid = 0.5 * (low + high)
@@ -378,7 +519,7 @@ def diagnostics(log_p: Array, log_resp: Array, log_v: Array, features: Array) ->
     """Measure how well the weights ``log_p`` (n, o) satisfy the constraints of the dual."""
     log_resp = np.maximum(log_resp, LOG_RESP_FLOOR)
     log_v = log_v - logsumexp(log_v)
-    p = np.exp(log_p)
+    p = exp_nonpositive(log_p)
     p_sample = p.sum(axis=1)
     log_p_sample = logsumexp(log_p, axis=1)
     with np.errstate(invalid="ignore"):

@@ -29,7 +29,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.special import logsumexp
+from scipy.linalg.lapack import dtrtri
+
+from ._numerics import logsumexp
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.intp]
@@ -68,15 +70,27 @@ class _GaussianFactors:
             raise ValueError(f"{what}: covariance is not positive definite") from exc
         diag = np.diagonal(chol, axis1=-2, axis2=-1)
         log_det = 2.0 * np.sum(np.log(diag), axis=-1)
-        inv_chol = np.asarray(np.linalg.inv(chol), dtype=np.float64)
+        inv_chol = np.empty_like(chol)
+        for k, lower in enumerate(chol):  # LAPACK's triangular inverse: 5× faster than a general inverse
+            inv_chol[k], info = dtrtri(lower, lower=1)
+            if info != 0:
+                raise ValueError(f"{what}: covariance is not positive definite")
         return cls(inv_chol=inv_chol, chol=chol, log_det=log_det)
 
 
-def _gaussian_log_density(diffs: Array, factors: _GaussianFactors) -> Array:
-    """log N(x | μ_k, Σ_k) for diffs = x − μ_k of shape (k, n, d); returns (k, n)."""
-    d = diffs.shape[-1]
-    z = factors.inv_chol @ np.swapaxes(diffs, -1, -2)  # (k, d, n)
-    return -0.5 * (np.sum(z * z, axis=-2) + factors.log_det[:, None] + d * LOG_2PI)
+def _gaussian_log_density(x: Array, means: Array, factors: _GaussianFactors) -> Array:
+    """log N(x_i | μ_ki, Σ_k), shape (k, n), for points ``x`` (n, d) and means (k, d) or (k, d, n).
+
+    Works in the (k, d, n) layout so that each whitening product L_k⁻¹(x − μ) is one contiguous matrix
+    product (numpy hands a stack of contiguous matrices to BLAS; a transposed view takes a slow loop).
+    """
+    d = x.shape[1]
+    xt = np.ascontiguousarray(x.T)  # (d, n)
+    if means.ndim == 2:  # one mean per option: L⁻¹x − L⁻¹μ
+        z = factors.inv_chol @ xt - factors.inv_chol @ means[:, :, None]
+    else:
+        z = factors.inv_chol @ (xt[None] - means)
+    return -0.5 * (np.einsum("kdn,kdn->kn", z, z) + factors.log_det[:, None] + d * LOG_2PI)
 
 
 @dataclass(frozen=True)
@@ -100,12 +114,20 @@ class LinearGaussian:
 
     def means(self, contexts: Array) -> Array:
         """Option means :math:`K_o s + k_o`, shape (n_contexts, n_options, action_dim)."""
-        return np.einsum("odc,nc->nod", self.gains, contexts) + self.offsets[None]
+        means_t = self._means_t(contexts)
+        if means_t.ndim == 2:
+            return np.broadcast_to(means_t, (len(contexts), *means_t.shape)).copy()
+        return np.moveaxis(means_t, 2, 0)
+
+    def _means_t(self, contexts: Array) -> Array:
+        """Means laid out (n_options, action_dim, n_contexts); (n_options, action_dim) without contexts."""
+        if contexts.shape[1] == 0:
+            return self.offsets
+        return self.gains @ contexts.T + self.offsets[:, :, None]
 
     def log_prob(self, actions: Array, contexts: Array) -> Array:
         """:math:`\\log\\pi(a_i|s_i,o)`, shape (n_samples, n_options)."""
-        diffs = actions[None] - np.swapaxes(self.means(contexts), 0, 1)  # (o, n, d)
-        return _gaussian_log_density(diffs, self._factors).T
+        return _gaussian_log_density(actions, self._means_t(contexts), self._factors).T
 
     def sample(self, options: IntArray, contexts: Array, rng: np.random.Generator) -> Array:
         """One action per row from the option given in ``options``; shape (n, action_dim)."""
@@ -146,8 +168,8 @@ class GaussianGating:
             log_prior = np.log(self.priors)
         if self._factors is None:
             return np.broadcast_to(log_prior, (len(contexts), len(self.priors))).copy()
-        diffs = contexts[None] - self.context_means[:, None]
-        log_joint = log_prior[None] + _gaussian_log_density(diffs, self._factors).T
+        log_density = _gaussian_log_density(contexts, self.context_means, self._factors)
+        log_joint = log_prior[None] + log_density.T
         return log_joint - logsumexp(log_joint, axis=1, keepdims=True)
 
     def select(self, keep: IntArray) -> GaussianGating:
@@ -222,9 +244,14 @@ class HierarchicalPolicy:
         s = self._contexts(contexts, len(actions))
         return logsumexp(self.log_joint(actions, s, floor), axis=1)
 
-    def log_responsibilities(self, actions: Array, contexts: Array) -> Array:
-        """E-step, Eq. (4): :math:`\\log p(o|s_i,a_i)`, shape (n_samples, n_options)."""
-        log_j = self.log_joint(actions, contexts)
+    def log_responsibilities(
+        self, actions: Array, contexts: Array, log_options: Array | None = None
+    ) -> Array:
+        """E-step, Eq. (4): :math:`\\log p(o|s_i,a_i)`, shape (n_samples, n_options); ``log_options`` are
+        the option densities :math:`\\log\\pi(a_i|s_i,o)` when already known."""
+        if log_options is None:
+            log_options = self.options.log_prob(actions, contexts)
+        log_j = self.log_gating(contexts) + log_options
         return log_j - logsumexp(log_j, axis=1, keepdims=True)
 
     def sample(
@@ -300,17 +327,21 @@ def fit_linear_gaussian(
     w = np.where(alive[:, None], weights / np.where(alive, totals, 1.0)[:, None], 0.0)
     x = np.hstack([np.ones((len(actions), 1)), contexts])  # (n, 1 + c)
 
-    gram = np.einsum("on,ni,nj->oij", w, x, x)
+    wx = w[:, None, :] * x.T[None]  # (o, 1 + c, n)
+    gram = wx @ x
     penalty = np.zeros(x.shape[1])
     if contexts.shape[1]:
         penalty[1:] = ridge * (np.trace(gram[:, 1:, 1:], axis1=1, axis2=2) + 1.0).mean()
     gram = gram + np.diag(penalty)
     gram[~alive] = np.eye(x.shape[1])  # any invertible matrix: these options keep their old fit
-    beta = np.linalg.solve(gram, np.einsum("on,ni,nd->oid", w, x, actions))  # (o, 1+c, d)
+    beta = np.linalg.solve(gram, wx @ actions)  # (o, 1 + c, d)
 
-    residuals = actions[None] - np.einsum("ni,oid->ond", x, beta)
-    scaled = np.sqrt(w)[:, :, None] * residuals
-    covs = np.swapaxes(scaled, 1, 2) @ scaled
+    # Σ_o = Σ_i w_oi r_oi r_oiᵀ with residuals r = a − βᵀx, in the (o, d, n) layout for one BLAS product each.
+    residuals_t = actions.T[None] - beta[:, 0, :, None]  # (o, d, n)
+    if contexts.shape[1]:
+        residuals_t -= np.swapaxes(beta[:, 1:, :], 1, 2) @ contexts.T
+    scaled_t = residuals_t * np.sqrt(w)[:, None, :]
+    covs = scaled_t @ np.swapaxes(scaled_t, 1, 2)
     if cov_shrinkage > 0:
         with np.errstate(divide="ignore"):
             n_eff = np.where(alive, 1.0 / np.sum(w**2, axis=1), 0.0)

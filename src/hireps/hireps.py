@@ -12,9 +12,9 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.special import logsumexp
 
 from ._dual import Diagnostics, diagnostics, solve_dual
+from ._numerics import exp_nonpositive, logsumexp
 from .distributions import (
     GaussianGating,
     HierarchicalPolicy,
@@ -352,15 +352,15 @@ class HiREPS:
         # Importance weights v_i^k = q_k / Σ_h q_h (Section II-D).
         log_v = buf.log_importance_weights()
         # Proposal distribution p̃(o|s_i,a_i) = p_old(o|s_i,a_i) (E-step, Eq. 4).
-        log_resp = old.log_responsibilities(a, s)
+        log_resp = old.log_responsibilities(a, s, buf.newest_log_options)  # the newest q is built on `old`
         # κ proportional to the current expected entropy of the responsibilities (Section III-B).
-        v = np.exp(log_v - logsumexp(log_v))
-        current_entropy = float(-np.sum(v[:, None] * np.exp(log_resp) * log_resp))
+        v = exp_nonpositive(log_v - logsumexp(log_v))
+        current_entropy = float(-np.sum(v[:, None] * exp_nonpositive(log_resp) * log_resp))
         kappa = None if self.kappa is None or old.n_options == 1 else self.kappa * current_entropy
 
         # Minimise the dual g(θ, η, ξ) (appendix A); p(s_i, a_i, o) of Eq. (6) comes with it.
         sol = solve_dual(r, phi, log_resp, log_v, self.epsilon, kappa)
-        weights = np.exp(sol.log_p).T  # (n_options, n_samples), sums to one
+        weights = exp_nonpositive(sol.log_p).T  # (n_options, n_samples), sums to one
         diag = diagnostics(sol.log_p, log_resp, log_v, phi)
 
         # Weighted maximum-likelihood estimates of π(o|s) and π(a|s,o) (Eq. 7).

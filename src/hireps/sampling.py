@@ -21,8 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.special import logsumexp
 
+from ._numerics import logsumexp
 from .distributions import HierarchicalPolicy
 
 Array = NDArray[np.float64]
@@ -36,9 +36,12 @@ class SamplingDistribution:
     policy: HierarchicalPolicy
     floor: float
 
-    def log_prob(self, actions: Array, contexts: Array) -> Array:
-        """:math:`\\log q(a_i|s_i)`, shape (n,)."""
-        return self.policy.log_prob(actions, contexts, floor=self.floor)
+    def log_prob(self, actions: Array, contexts: Array, log_options: Array | None = None) -> Array:
+        """:math:`\\log q(a_i|s_i)`, shape (n,); pass ``log_options`` (n, n_options), the option densities
+        :math:`\\log\\pi(a_i|s_i,o)`, when they are already known."""
+        if log_options is None:
+            log_options = self.policy.options.log_prob(actions, contexts)
+        return logsumexp(self.policy.log_gating(contexts, self.floor) + log_options, axis=1)
 
 
 class SampleBuffer:
@@ -59,6 +62,7 @@ class SampleBuffer:
         self.batch: IntArray = np.zeros(0, dtype=np.intp)  # which distribution drew each sample
         self.distributions: dict[int, SamplingDistribution] = {}
         self._log_q: Array = np.zeros((0, 0))  # (n_samples, n_distributions), columns in dict order
+        self.newest_log_options: Array = np.zeros((0, 0))  # log π(a_i|s_i,o) under the newest policy
 
     def __len__(self) -> int:
         return len(self.rewards)
@@ -81,34 +85,36 @@ class SampleBuffer:
         if len(self) == 0:
             self.actions = np.zeros((0, actions.shape[1]))
             self.contexts = np.zeros((0, contexts.shape[1]))
-        old = list(self.distributions.values())
-        new_rows = np.column_stack(
-            [q.log_prob(actions, contexts) for q in old] + [distribution.log_prob(actions, contexts)]
-        )
-        new_col = distribution.log_prob(self.actions, self.contexts)
-        self._log_q = np.vstack([np.column_stack([self._log_q, new_col]), new_rows])
+        # Rows for the new samples under the kept distributions ...
+        new_rows = np.zeros((len(rewards), len(self.distributions)))
+        for j, q in enumerate(self.distributions.values()):
+            new_rows[:, j] = q.log_prob(actions, contexts)
         self.actions = np.vstack([self.actions, actions])
         self.contexts = np.vstack([self.contexts, contexts])
         self.rewards = np.concatenate([self.rewards, rewards])
         self.batch = np.concatenate([self.batch, np.full(len(rewards), batch_id, dtype=np.intp)])
+        # ... and a column for the new distribution on every kept sample. Its option densities serve twice:
+        # here, and as the responsibilities of the update (``newest_log_options``).
+        self.newest_log_options = distribution.policy.options.log_prob(self.actions, self.contexts)
+        new_col = distribution.log_prob(self.actions, self.contexts, self.newest_log_options)
+        self._log_q = np.column_stack([np.vstack([self._log_q, new_rows]), new_col])
         self.distributions[batch_id] = distribution
         self._truncate(len(rewards))
 
     def _truncate(self, newest_size: int) -> None:
         keep = max(self.capacity if self.capacity is not None else 0, newest_size)
-        if len(self) > keep:
-            cut = len(self) - keep
-            self.actions, self.contexts = self.actions[cut:], self.contexts[cut:]
-            self.rewards, self.batch, self._log_q = (
-                self.rewards[cut:],
-                self.batch[cut:],
-                self._log_q[cut:],
-            )
-        alive = [h in set(self.batch.tolist()) for h in self.distributions]
-        self.distributions = {
-            h: q for h, q, a in zip(self.distributions, self.distributions.values(), alive, strict=True) if a
-        }
-        self._log_q = self._log_q[:, np.asarray(alive, dtype=bool)]
+        cut = max(0, len(self) - keep)
+        self.actions, self.contexts, self.rewards = (
+            self.actions[cut:],
+            self.contexts[cut:],
+            self.rewards[cut:],
+        )
+        self.batch, self._log_q = self.batch[cut:], self._log_q[cut:]
+        self.newest_log_options = self.newest_log_options[cut:]
+        kept = set(self.batch.tolist())
+        alive = np.array([h in kept for h in self.distributions], dtype=bool)
+        self.distributions = {h: q for h, q in self.distributions.items() if h in kept}
+        self._log_q = self._log_q[:, alive]
 
     def log_importance_weights(self) -> Array:
         """:math:`\\log v_i^k` of every kept sample, shape (n,); all zero when one distribution is kept."""
