@@ -11,15 +11,22 @@ batches our REPS sees.
 
 from __future__ import annotations
 
-import argparse
-import time
-import warnings
-from collections.abc import Callable
+import os
 
-import numpy as np
-from scipy.optimize import minimize
+# One BLAS thread: the matrices of an update are small, and a multi-threaded BLAS spends more time waking its
+# threads than computing (measured 10x slower on the 2-core machine with another process running).
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
-from hireps import REPS, HiREPS
+import argparse  # noqa: E402
+import time  # noqa: E402
+import warnings  # noqa: E402
+from collections.abc import Callable  # noqa: E402
+
+import numpy as np  # noqa: E402
+from scipy.optimize import minimize  # noqa: E402
+
+from hireps import REPS, HiREPS  # noqa: E402
 
 
 class ScipyREPS:

@@ -4,9 +4,10 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy.optimize import minimize
 from scipy.special import logsumexp
 
-from hireps._dual import ETA_FLOOR, diagnostics, dual, sample_log_weights, solve_dual
+from hireps._dual import ETA_FLOOR, diagnostics, dual, dual_hessian, sample_log_weights, solve_dual
 
 
 def random_problem(rng, n=40, n_options=3, n_features=2, reward_scale=1.0):
@@ -185,3 +186,46 @@ def test_solution_is_finite_and_respects_kl(
     assert np.exp(logsumexp(sol.log_p)) == pytest.approx(1.0, abs=1e-9)
     diag = diagnostics(sol.log_p, log_resp, log_v, features)
     assert diag.kl <= epsilon * 1.1 + 1e-9
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_dual_hessian_matches_finite_differences(seed):
+    rng = np.random.default_rng(seed)
+    rewards, features, log_resp, log_v = random_problem(rng)
+    x = np.array([*rng.normal(size=2), rng.uniform(0.3, 3.0), rng.uniform(0.0, 2.0)])
+
+    def grad(x):
+        return dual(x[:2], x[2], x[3], rewards, features, np.zeros(2), log_resp, log_v, 0.5, 0.3)[1]
+
+    h = 1e-6
+    numeric = np.array([(grad(x + h * e) - grad(x - h * e)) / (2 * h) for e in np.eye(4)])
+    hess = dual_hessian(x[:2], x[2], x[3], rewards, features, log_resp, log_v)
+    np.testing.assert_allclose(hess, numeric, rtol=1e-5, atol=1e-8)
+    assert np.all(np.linalg.eigvalsh(hess) >= -1e-12)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_solver_agrees_with_a_general_purpose_minimiser(seed):
+    """solve_dual (Newton) against scipy's L-BFGS-B on the raw, unnormalised dual."""
+    rng = np.random.default_rng(seed)
+    rewards, features, log_resp, log_v = random_problem(rng, n=60, n_options=3)
+    log_v = log_v - logsumexp(log_v)
+    kappa = 0.95 * entropy_of(log_resp, log_v)
+    feature_mean = np.exp(log_v) @ features
+
+    def fun(x):
+        return dual(x[:2], x[2], x[3], rewards, features, feature_mean, log_resp, log_v, 0.6, kappa)
+
+    ref = minimize(
+        fun,
+        np.array([0, 0, 1.0, 0]),
+        jac=True,
+        method="L-BFGS-B",
+        bounds=[(None, None)] * 2 + [(1e-8, None), (0, None)],
+        options={"ftol": 1e-14, "gtol": 1e-10},
+    )
+    sol = solve_dual(rewards, features, log_resp, log_v, 0.6, kappa)
+    assert sol.success
+    assert fun(np.concatenate([sol.theta, [sol.eta, sol.xi]]))[0] <= ref.fun + 1e-9
+    np.testing.assert_allclose([sol.eta, sol.xi], ref.x[2:], rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(sol.theta, ref.x[:2], rtol=1e-4, atol=1e-6)

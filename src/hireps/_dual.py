@@ -102,6 +102,8 @@ class DualSolution:
         Whether the gradient solver converged (False: the fallback was used).
     message : str
         The solver's message.
+    start : (float, float)
+        η and ξ in the solver's normalised units: a warm start for the next, similar problem.
     """
 
     theta: Array
@@ -110,6 +112,7 @@ class DualSolution:
     log_p: Array
     success: bool
     message: str
+    start: tuple[float, float] = (1.0, 0.0)
 
 
 def _exponents(
@@ -247,6 +250,7 @@ def solve_dual(
     kappa: float | None,
     *,
     max_iter: int = 500,
+    start: tuple[float, float] | None = None,
 ) -> DualSolution:
     """Minimise the dual jointly over θ, η and ξ (``kappa=None``: no entropy bound, ξ ≡ 0).
 
@@ -289,7 +293,9 @@ def solve_dual(
     phi = phi / feature_sd
     kappa_n = kappa if use_xi and kappa is not None else 0.0  # nats: unchanged by the reward units
 
-    x, success, message = _minimise(r, phi, log_resp, log_v, epsilon, kappa_n, use_xi, max_iter)
+    eta0, xi0 = start if start is not None else (1.0, 0.0)
+    x0 = np.concatenate([np.zeros(f), [np.clip(eta0, ETA_FLOOR, ETA_CAP)], [max(xi0, 0.0)] if use_xi else []])
+    x, success, message = _minimise(r, phi, log_resp, log_v, epsilon, kappa_n, use_xi, max_iter, x0)
     if use_xi and success and _unbounded(x, f):
         x, success, message = _relax_entropy_bound(r, phi, log_resp, log_v, epsilon, kappa_n, max_iter)
 
@@ -303,6 +309,7 @@ def solve_dual(
         log_p=log_p,
         success=success,
         message=message,
+        start=(eta_n, xi_n),
     )
 
 
@@ -315,6 +322,7 @@ def _minimise(
     kappa: float,
     use_xi: bool,
     max_iter: int,
+    x0: Array | None = None,
 ) -> tuple[Array, bool, str]:
     """Minimise the normalised dual: Newton first, L-BFGS-B if Newton does not reach a KKT point, the η-only
     fallback if neither does. Returns ``(x, success, message)`` with x = [θ..., η, (ξ)]."""
@@ -331,10 +339,11 @@ def _minimise(
     if use_xi:
         bounds.append((0.0, XI_CAP))
 
-    x = _newton(r, phi, log_resp, log_v, epsilon, kappa, use_xi, max_iter)
+    if x0 is None:
+        x0 = np.concatenate([zeros_f, [1.0], [0.0] if use_xi else []])
+    x = _newton(r, phi, log_resp, log_v, epsilon, kappa, use_xi, max_iter, x0)
     if x is not None and _projected_gradient(fun, x, bounds) <= GRADIENT_TOL:
         return x, True, "Newton converged"
-    x0 = np.concatenate([zeros_f, [1.0], [0.0] if use_xi else []])
     res = minimize(
         fun,
         x0,
@@ -364,6 +373,7 @@ def _newton(
     kappa: float,
     use_xi: bool,
     max_iter: int,
+    x0: Array,
 ) -> Array | None:
     """Damped Newton on [θ, log η, ξ] with the analytic Hessian, ξ ≥ 0 by an active set, backtracking
     (Armijo) line search. Quadratic convergence makes it a handful of evaluations; None if it stalls."""
@@ -378,45 +388,42 @@ def _newton(
         )
         return g, grad[:n_var], p
 
-    x = np.concatenate([zeros_f, [1.0], [0.0] if use_xi else []])
+    x = x0.copy()
     g, grad, p = fun(x)
-    log_eta_bounds = (np.log(ETA_FLOOR), np.log(ETA_CAP))
+    low, high = float(np.log(ETA_FLOOR)), float(np.log(ETA_CAP))
     for _ in range(max_iter):
         eta = float(x[f])
         xi = float(x[f + 1]) if use_xi else 0.0
-        free = np.ones(n_var, dtype=bool)
-        if use_xi and xi <= 0.0 and grad[f + 1] >= 0.0:
-            free[f + 1] = False
-        if np.max(np.abs(grad[free])) <= 1e-2 * GRADIENT_TOL:
+        n_free = n_var - int(use_xi and xi <= 0.0 and grad[f + 1] >= 0.0)  # ξ held at its bound 0
+        if np.max(np.abs(grad[:n_free])) <= 1e-2 * GRADIENT_TOL:
             return x
         # Gradient and Hessian in ρ = log η: g_ρ = η g_η, H_ρρ = η² H_ηη + η g_η.
-        scale = np.ones(n_var)
-        scale[f] = eta
-        hess = dual_hessian(x[:f], eta, xi, r, phi, log_resp, log_v, p)[:n_var, :n_var]
-        hess *= np.outer(scale, scale)
+        hess = dual_hessian(x[:f], eta, xi, r, phi, log_resp, log_v, p)[:n_free, :n_free]
+        hess[f, :] *= eta
+        hess[:, f] *= eta
         hess[f, f] += eta * grad[f]
-        grad_y = grad * scale
-        h_free, g_free = hess[np.ix_(free, free)], grad_y[free]
-        ridge = 1e-12 * max(1.0, float(np.trace(h_free)))
+        g_free = grad[:n_free].copy()
+        g_free[f] *= eta
+        hess.flat[:: n_free + 1] += 1e-12 * max(1.0, float(np.trace(hess)))
         try:
-            step = np.linalg.solve(h_free + ridge * np.eye(len(g_free)), -g_free)
+            step = np.linalg.solve(hess, -g_free)
         except np.linalg.LinAlgError:
             step = -g_free
-        if not np.all(np.isfinite(step)) or g_free @ step >= 0:
-            step = -g_free
-        step *= min(1.0, 2.0 / max(abs(float(step[f])), 1e-300))  # at most a factor e² in η per iteration
-        y = np.concatenate([x[:f], [np.log(eta)], x[f + 1 :]])
+        slope = float(g_free @ step)
+        if not (np.isfinite(slope) and slope < 0):
+            step, slope = -g_free, -float(g_free @ g_free)
+        limit = min(1.0, 2.0 / max(abs(float(step[f])), 1e-300))  # at most a factor e² in η per iteration
+        step, slope = step * limit, slope * limit
+        rho = float(np.log(eta))
         t = 1.0
         while t > 1e-12:
-            y_new = y.copy()
-            y_new[free] += t * step
-            y_new[f] = np.clip(y_new[f], *log_eta_bounds)
-            x_new = y_new.copy()
-            x_new[f] = np.exp(y_new[f])
-            if use_xi:
-                x_new[f + 1] = np.clip(x_new[f + 1], 0.0, XI_CAP)
+            x_new = x.copy()
+            x_new[:f] += t * step[:f]
+            x_new[f] = np.exp(min(max(rho + t * float(step[f]), low), high))
+            if n_free > f + 1:
+                x_new[f + 1] = min(max(xi + t * float(step[f + 1]), 0.0), XI_CAP)
             g_new, grad_new, p_new = fun(x_new)
-            if g_new <= g + 1e-4 * t * float(g_free @ step):
+            if g_new <= g + 1e-4 * t * slope:
                 break
             t *= 0.5
         else:

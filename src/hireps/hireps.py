@@ -240,6 +240,7 @@ class HiREPS:
         self.theta_: Array | None = None
         self.last_options_: IntArray = np.zeros(0, dtype=np.intp)
         self._asks = 0
+        self._dual_start: tuple[float, float] | None = None  # the last (η, ξ), normalised: a warm start
         self._pending: tuple[int, Array, Array, IntArray, SamplingDistribution] | None = None
         # Variance floor of the option covariances: far below any spread the search can resolve.
         self._cov_floor = 1e-12 * float(np.trace(self.init_cov)) / action_dim
@@ -325,8 +326,11 @@ class HiREPS:
         r = _finite("rewards", rewards, (len(a),))
         if not np.all(np.isfinite(a)):
             raise ValueError("actions contain NaN or inf")
-        index = {row.tobytes(): i for i, row in enumerate(asked)}
-        rows = [index.get(row.tobytes(), -1) for row in a]
+        if a.shape == asked.shape and np.array_equal(a, asked):
+            rows = list(range(len(a)))  # the common case: everything told back in the asked order
+        else:
+            index = {row.tobytes(): i for i, row in enumerate(asked)}
+            rows = [index.get(row.tobytes(), -1) for row in a]
         if -1 in rows:
             raise ValueError(
                 f"{rows.count(-1)} told action(s) were never asked (or were asked before the last update)"
@@ -359,7 +363,8 @@ class HiREPS:
         kappa = None if self.kappa is None or old.n_options == 1 else self.kappa * current_entropy
 
         # Minimise the dual g(θ, η, ξ) (appendix A); p(s_i, a_i, o) of Eq. (6) comes with it.
-        sol = solve_dual(r, phi, log_resp, log_v, self.epsilon, kappa)
+        sol = solve_dual(r, phi, log_resp, log_v, self.epsilon, kappa, start=self._dual_start)
+        self._dual_start = sol.start
         weights = exp_nonpositive(sol.log_p).T  # (n_options, n_samples), sums to one
         diag = diagnostics(sol.log_p, log_resp, log_v, phi)
 
