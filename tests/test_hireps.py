@@ -242,3 +242,24 @@ def test_callers_arrays_are_not_mutated():
     opt.tell(a, r)
     np.testing.assert_array_equal(a, a_copy)
     np.testing.assert_array_equal(r, r_copy)
+
+
+def test_gating_picks_the_right_option_for_the_context():
+    """The best action jumps from −2 to +2 at s = 0: no linear policy follows it, gated options can."""
+
+    def reward(a, s):
+        return -np.sum((a - np.where(s > 0, 2.0, -2.0)) ** 2, axis=1)
+
+    rng = np.random.default_rng(0)
+    draw = lambda g: g.uniform(-1, 1, size=(100, 1))  # noqa: E731
+    hi = HiREPS(1, context_dim=1, n_options=6, epsilon=0.5, init_cov=4.0, min_samples_per_option=3, rng=0)
+    reps = REPS(1, context_dim=1, epsilon=0.5, init_cov=4.0, rng=0)
+    run(hi, reward, 60, contexts=draw, rng=rng)
+    run(reps, reward, 60, contexts=draw, rng=np.random.default_rng(0))
+
+    s = np.concatenate([np.linspace(-1, -0.2, 9), np.linspace(0.2, 1, 9)])[:, None]
+    chosen = np.exp(hi.policy_.gating.log_probs(s)).argmax(axis=1)
+    greedy = hi.policy_.option_means(s)[np.arange(len(s)), chosen]
+    np.testing.assert_allclose(greedy[:, 0], np.where(s[:, 0] > 0, 2.0, -2.0), atol=0.05)
+    linear = reps.policy_.option_means(s)[:, 0]
+    assert reward(greedy, s).mean() > reward(linear, s).mean() + 0.5
