@@ -103,7 +103,7 @@ class DualSolution:
     message : str
         The solver's message.
     start : (float, float)
-        η and ξ in the solver's normalised units: a warm start for the next, similar problem.
+        η and ξ in units of the reward standard deviation: a warm start for the next, similar problem.
     """
 
     theta: Array
@@ -241,6 +241,14 @@ def sample_log_weights(
     return log_p - logsumexp(log_p)
 
 
+def expected_entropy(log_resp: Array, log_v: Array) -> float:
+    """:math:`\\sum_i \\bar v_i H(\\tilde p(\\cdot|s_i,a_i))`, the responsibility entropy under the sampling
+    distribution, in nats (0 · log 0 = 0)."""
+    v = exp_nonpositive(log_v - logsumexp(log_v))
+    log_resp = np.maximum(log_resp, LOG_RESP_FLOOR)
+    return float(-np.sum(v[:, None] * exp_nonpositive(log_resp) * log_resp))
+
+
 def solve_dual(
     rewards: Array,
     features: Array,
@@ -274,6 +282,15 @@ def solve_dual(
     DualSolution
         θ, η and ξ in the units of ``rewards``, the weights of Eq. (6) and the solver status.
     """
+    if not (np.isfinite(epsilon) and epsilon > 0):
+        raise ValueError(f"epsilon must be finite and > 0, got {epsilon}")
+    if kappa is not None and not (np.isfinite(kappa) and kappa >= 0):
+        raise ValueError(f"kappa must be None or finite and >= 0, got {kappa}")
+    for name, arr in (("rewards", rewards), ("features", features), ("log_v", log_v)):
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"{name} contains NaN or inf")
+    if np.any(np.isnan(log_resp)) or np.any(log_resp > 1e-9):
+        raise ValueError("log_resp must hold log probabilities (≤ 0, no NaN)")
     f = features.shape[1]
     log_resp = np.maximum(log_resp, LOG_RESP_FLOOR)
     log_v = log_v - logsumexp(log_v)
@@ -293,8 +310,15 @@ def solve_dual(
     phi = phi / feature_sd
     kappa_n = kappa if use_xi and kappa is not None else 0.0  # nats: unchanged by the reward units
 
-    eta0, xi0 = start if start is not None else (1.0, 0.0)
-    x0 = np.concatenate([np.zeros(f), [np.clip(eta0, ETA_FLOOR, ETA_CAP)], [max(xi0, 0.0)] if use_xi else []])
+    # Second change of units, by a temperature: the previous solution's η (warm start) or the η-only
+    # optimum. In these units the solution has η ≈ 1, so that θ, η and ξ are equally well conditioned; σ_R
+    # alone does not ensure it when a few outliers (e.g. forced exploration) set the spread.
+    if start is None:
+        start = (float(_fallback(r, phi, log_resp, log_v, epsilon, False)[f]), 0.0)
+    temperature = float(np.clip(start[0], ETA_FLOOR, ETA_CAP))
+    scale *= temperature
+    r = r / temperature
+    x0 = np.concatenate([np.zeros(f), [1.0], [max(start[1], 0.0) / temperature] if use_xi else []])
     x, success, message = _minimise(r, phi, log_resp, log_v, epsilon, kappa_n, use_xi, max_iter, x0)
     if use_xi and success and _unbounded(x, f):
         x, success, message = _relax_entropy_bound(r, phi, log_resp, log_v, epsilon, kappa_n, max_iter)
@@ -309,7 +333,7 @@ def solve_dual(
         log_p=log_p,
         success=success,
         message=message,
-        start=(eta_n, xi_n),
+        start=(eta_n * temperature, xi_n * temperature),
     )
 
 

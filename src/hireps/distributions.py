@@ -232,6 +232,8 @@ class HierarchicalPolicy:
         log_g = self.gating.log_probs(contexts)
         if floor <= 0.0:
             return log_g
+        if floor >= 1.0:
+            return np.full_like(log_g, -np.log(self.n_options))
         return np.logaddexp(np.log1p(-floor) + log_g, np.log(floor / self.n_options))
 
     def log_joint(self, actions: Array, contexts: Array, floor: float = 0.0) -> Array:

@@ -13,8 +13,8 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._dual import Diagnostics, diagnostics, solve_dual
-from ._numerics import exp_nonpositive, logsumexp
+from ._dual import Diagnostics, diagnostics, expected_entropy, solve_dual
+from ._numerics import exp_nonpositive
 from .distributions import (
     GaussianGating,
     HierarchicalPolicy,
@@ -358,8 +358,7 @@ class HiREPS:
         # Proposal distribution p̃(o|s_i,a_i) = p_old(o|s_i,a_i) (E-step, Eq. 4).
         log_resp = old.log_responsibilities(a, s, buf.newest_log_options)  # the newest q is built on `old`
         # κ proportional to the current expected entropy of the responsibilities (Section III-B).
-        v = exp_nonpositive(log_v - logsumexp(log_v))
-        current_entropy = float(-np.sum(v[:, None] * exp_nonpositive(log_resp) * log_resp))
+        current_entropy = expected_entropy(log_resp, log_v)
         kappa = None if self.kappa is None or old.n_options == 1 else self.kappa * current_entropy
 
         # Minimise the dual g(θ, η, ξ) (appendix A); p(s_i, a_i, o) of Eq. (6) comes with it.
