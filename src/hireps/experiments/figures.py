@@ -1,0 +1,52 @@
+"""The paper's via-point experiments (Fig 2, 3, 5) and the ``hireps viapoint`` main job, as data.
+
+Each function returns the method configurations and run settings of one experiment; `hireps.cli` runs them
+with `run_trials` and writes the results.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from .methods import MethodConfig, get_config
+from .runner import RunSettings
+
+__all__ = ["fig2_experiment", "fig3_experiment", "kappa_label"]
+
+
+def kappa_label(kappa: float | None) -> str:
+    """Method name of a κ setting: ``kappa=1.0``, ``kappa=none``."""
+    return "kappa=none" if kappa is None else f"kappa={kappa:g}"
+
+
+def fig3_experiment(kappas: Sequence[float | None], method: str, baseline: str) -> list[MethodConfig]:
+    """Fig 3: HiREPS with each entropy bound κ (None: no bound) and REPS.
+
+    Parameters
+    ----------
+    kappas : sequence of float or None
+    method, baseline : str
+        Names of the HiREPS and REPS configurations (`hireps.experiments.methods.CONFIGS`).
+    """
+    base = get_config(method)
+    configs = [base.with_params(name=kappa_label(k), kappa=k) for k in kappas]
+    return [*configs, get_config(baseline).with_params(name="reps")]
+
+
+def fig2_experiment(
+    sizes: Sequence[int], keep_samples: int, total_samples: int, method: str, init_std: float
+) -> list[tuple[MethodConfig, RunSettings]]:
+    """Fig 2: N new samples per iteration, each with and without importance-sampled reuse.
+
+    Returns
+    -------
+    list of (MethodConfig, RunSettings)
+        Named ``N30+IS`` (reuse of the last ``keep_samples``) and ``N30`` (no reuse), for each N.
+    """
+    base = get_config(method)
+    runs = []
+    for n in sizes:
+        for keep in (keep_samples, 0):
+            name = f"N{n}+IS" if keep else f"N{n}"
+            runs.append((base.with_params(name=name), RunSettings(n, total_samples, keep, init_std)))
+    return runs

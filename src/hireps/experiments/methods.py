@@ -1,0 +1,121 @@
+"""Named optimiser configurations for the experiments: what to build, from hyper-parameters only.
+
+A `MethodConfig` is a frozen, picklable description (it travels to worker processes); `MethodConfig.build`
+turns it into an ask/tell optimiser for a task's initial search distribution and a random generator.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Any, Literal, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..baselines import CMAES
+from ..hireps import HiREPS
+from ..reps import REPS
+
+__all__ = ["CONFIGS", "MethodConfig", "Optimiser", "get_config"]
+
+Kind = Literal["hireps", "reps", "cmaes"]
+
+
+class Optimiser(Protocol):
+    """What the experiments need of an optimiser: ask/tell and the means of its search distribution."""
+
+    def ask(self, n: int) -> NDArray[np.float64]: ...
+
+    def tell(self, actions: NDArray[np.float64], rewards: NDArray[np.float64]) -> Any: ...
+
+
+@dataclass(frozen=True)
+class MethodConfig:
+    """One optimiser configuration.
+
+    Attributes
+    ----------
+    name : str
+        Label in tables, CSV files and ``summary.json``.
+    kind : {"hireps", "reps", "cmaes"}
+        Which optimiser.
+    params : tuple of (str, value) pairs
+        Constructor keywords (hashable, so the config stays frozen), e.g. ``(("epsilon", 0.5),)``.
+    reuse : bool
+        Whether the run's ``keep_samples`` applies (CMA-ES never reuses samples).
+    description : str
+        One line for ``--help`` and reports.
+    """
+
+    name: str
+    kind: Kind
+    params: tuple[tuple[str, Any], ...] = ()
+    reuse: bool = True
+    description: str = field(default="", compare=False)
+
+    def with_params(self, name: str | None = None, **params: Any) -> MethodConfig:
+        """A copy with some constructor keywords replaced (and optionally a new name)."""
+        merged = {**dict(self.params), **params}
+        return replace(self, name=name or self.name, params=tuple(sorted(merged.items())))
+
+    def build(
+        self,
+        action_dim: int,
+        init_mean: NDArray[np.float64],
+        init_cov: NDArray[np.float64],
+        samples_per_iteration: int,
+        keep_samples: int,
+        rng: np.random.Generator,
+    ) -> HiREPS | CMAES:
+        """The optimiser, starting from N(init_mean, init_cov) and drawing from ``rng``."""
+        kw = dict(self.params)
+        keep = keep_samples if (self.reuse and keep_samples > 0) else None
+        if self.kind == "hireps":
+            return HiREPS(
+                action_dim, init_mean=init_mean, init_cov=init_cov, keep_samples=keep, rng=rng, **kw
+            )
+        if self.kind == "reps":
+            return REPS(action_dim, init_mean=init_mean, init_cov=init_cov, keep_samples=keep, rng=rng, **kw)
+        return CMAES(action_dim, samples_per_iteration, init_mean, np.diag(init_cov), rng=rng)
+
+
+_FAITHFUL_HIREPS = MethodConfig(
+    "hireps-faithful",
+    "hireps",
+    (("epsilon", 1.0), ("kappa", 1.0), ("n_options", 10)),
+    description="HiREPS as the paper describes it: plain weighted ML, ε = 1, κ = 1 × entropy, 10 options",
+)
+_FAITHFUL_REPS = MethodConfig(
+    "reps-faithful", "reps", (("epsilon", 1.0),), description="REPS with plain weighted ML, ε = 1"
+)
+# d + 1 = 11 pseudo-samples of the previous covariance per weighted-ML fit (NOTES §1), a tighter KL bound.
+CONFIGS: dict[str, MethodConfig] = {
+    c.name: c
+    for c in [
+        MethodConfig(
+            "hireps",
+            "hireps",
+            (("cov_shrinkage", 30.0), ("epsilon", 0.5), ("kappa", 1.0), ("n_options", 10)),
+            description="HiREPS, improved: ε = 0.5, covariances shrunk to the last with 30 pseudo-samples",
+        ),
+        MethodConfig(
+            "reps",
+            "reps",
+            (("cov_shrinkage", 11.0), ("epsilon", 0.5)),
+            description="REPS, improved: ε = 0.5, covariance shrunk to the previous with 11 pseudo-samples",
+        ),
+        MethodConfig(
+            "cmaes", "cmaes", reuse=False, description="CMA-ES (pycma), popsize = samples per iteration"
+        ),
+        _FAITHFUL_HIREPS,
+        _FAITHFUL_REPS,
+    ]
+}
+"""The named configurations; ``hireps``, ``reps`` and ``cmaes`` are those of ``hireps viapoint``."""
+
+
+def get_config(name: str) -> MethodConfig:
+    """The configuration called ``name`` (a key of `CONFIGS`)."""
+    if name not in CONFIGS:
+        raise ValueError(f"unknown method {name!r}; known: {', '.join(CONFIGS)}")
+    return CONFIGS[name]

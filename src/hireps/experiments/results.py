@@ -1,0 +1,166 @@
+"""Results on disk and on screen: per-iteration CSV, JSON summary, and the text table.
+
+``curves.csv`` has one row per method, trial and iteration with the columns of `CURVE_COLUMNS`.
+``summary.json`` maps each method name to ``{"mean_reward": float, "modes": {label: {"optimum": float,
+"best_option_reward": float | null, "found_fraction": float}}}``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..tasks.viapoint import MODES, ViaPoint
+from .runner import TrialResult
+
+__all__ = [
+    "CURVE_COLUMNS",
+    "FOUND_WITHIN",
+    "Curves",
+    "curves_from_results",
+    "format_table",
+    "read_curves",
+    "summarise",
+    "write_curves",
+    "write_json",
+]
+
+FOUND_WITHIN = 2.0
+"""A mode counts as found when an option mean in it has a reward within this of the mode's exact optimum."""
+
+CURVE_COLUMNS: tuple[str, ...] = (
+    "method",
+    "trial",
+    "iteration",
+    "samples",
+    "mean_reward",
+    "n_options",
+    *(f"best_{m}" for m in MODES),
+)
+
+Curves = dict[str, dict[str, NDArray[np.float64]]]
+"""Method → column → array of shape (n_trials, n_iterations), from `curves_from_results` or `read_curves`."""
+
+
+def curves_from_results(results: Sequence[TrialResult]) -> Curves:
+    """Stack the per-iteration records of each method into (n_trials, n_iterations) arrays."""
+    curves: Curves = {}
+    for method in dict.fromkeys(r.method for r in results):
+        rs = sorted((r for r in results if r.method == method), key=lambda r: r.trial)
+        columns = {
+            "samples": np.array([r.samples for r in rs], dtype=float),
+            "mean_reward": np.array([r.mean_reward for r in rs]),
+            "n_options": np.array([r.n_options for r in rs], dtype=float),
+        }
+        for j, m in enumerate(MODES):
+            columns[f"best_{m}"] = np.array([r.best_mode_reward[:, j] for r in rs])
+        curves[method] = columns
+    return curves
+
+
+def write_curves(path: Path, results: Sequence[TrialResult]) -> None:
+    """Write ``curves.csv``: one row per method, trial and iteration (NaN: no option in that mode)."""
+    with open(path, "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(CURVE_COLUMNS)
+        for r in results:
+            for i in range(len(r.samples)):
+                best = [repr(float(b)) for b in r.best_mode_reward[i]]
+                reward = repr(float(r.mean_reward[i]))
+                writer.writerow(
+                    [r.method, r.trial, i + 1, int(r.samples[i]), reward, int(r.n_options[i]), *best]
+                )
+
+
+def read_curves(path: Path) -> Curves:
+    """Read a ``curves.csv`` written by `write_curves` back into `Curves`."""
+    rows: dict[str, dict[int, list[dict[str, str]]]] = {}
+    with open(path, newline="") as f:
+        for row in csv.DictReader(f):
+            rows.setdefault(row["method"], {}).setdefault(int(row["trial"]), []).append(row)
+    curves: Curves = {}
+    for method, trials in rows.items():
+        ordered = [sorted(trials[k], key=lambda r: int(r["iteration"])) for k in sorted(trials)]
+        curves[method] = {
+            col: np.array([[float(r[col]) for r in trial] for trial in ordered]) for col in CURVE_COLUMNS[3:]
+        }
+    return curves
+
+
+def summarise(results: Sequence[TrialResult], task: ViaPoint) -> dict[str, Any]:
+    """The ``summary.json`` content: per method, final sampling-average reward and per-mode results.
+
+    ``best_option_reward`` averages, over the trials that end with an option mean in the mode, the best
+    such mean's reward (``None`` if no trial does); ``found_fraction`` is the fraction of all trials in
+    which that reward is within `FOUND_WITHIN` of the exact optimum.
+    """
+    optima = task.mode_optima()
+    summary: dict[str, Any] = {}
+    for method, cols in curves_from_results(results).items():
+        modes: dict[str, dict[str, float | None]] = {}
+        for m in MODES:
+            best = cols[f"best_{m}"][:, -1]
+            held = ~np.isnan(best)
+            optimum = optima[m].reward
+            found = held & (optimum - np.where(held, best, -np.inf) <= FOUND_WITHIN)
+            modes[m] = {
+                "optimum": optimum,
+                "best_option_reward": float(np.mean(best[held])) if held.any() else None,
+                "found_fraction": float(np.mean(found)),
+            }
+        summary[method] = {"mean_reward": float(np.mean(cols["mean_reward"][:, -1])), "modes": modes}
+    return summary
+
+
+def write_json(path: Path, content: dict[str, Any]) -> None:
+    """Write JSON (NaN and inf become null, so the file is standard JSON)."""
+
+    def clean(x: Any) -> Any:
+        if isinstance(x, dict):
+            return {k: clean(v) for k, v in x.items()}
+        if isinstance(x, list | tuple):
+            return [clean(v) for v in x]
+        if isinstance(x, float | np.floating):
+            return float(x) if math.isfinite(x) else None
+        if isinstance(x, np.integer):
+            return int(x)
+        return x
+
+    with open(path, "w") as f:
+        json.dump(clean(content), f, indent=2)
+        f.write("\n")
+
+
+def format_table(summary: dict[str, Any], n_trials: int, seconds: dict[str, float] | None = None) -> str:
+    """The text table of ``hireps viapoint``: reward, and per mode the best option's reward and gap.
+
+    Each mode cell reads ``best (gap) found/trials``; ``-`` where no trial holds the mode.
+    """
+    header = f"{'method':<16} {'sampling-avg':>13}"
+    for m in MODES:
+        header += f"   {'mode ' + m + ': best (gap) found':<30}"
+    if seconds is not None:
+        header += f" {'time':>7}"
+    lines = [header]
+    first = next(iter(summary.values()))
+    optima = "".join(f"   {'optimum ' + format(first['modes'][m]['optimum'], '.2f'):<30}" for m in MODES)
+    lines.append(f"{'':<16} {'reward':>13}{optima}")
+    for method, s in summary.items():
+        line = f"{method:<16} {s['mean_reward']:>13.1f}"
+        for m in MODES:
+            cell = s["modes"][m]
+            best = cell["best_option_reward"]
+            found = round(cell["found_fraction"] * n_trials)
+            text = "-" if best is None else f"{best:.2f} ({cell['optimum'] - best:.3g})"
+            line += f"   {text + f' {found}/{n_trials}':<30}"
+        if seconds is not None:
+            line += f" {seconds.get(method, float('nan')):>6.1f}s"
+        lines.append(line)
+    return "\n".join(lines)
