@@ -2,6 +2,7 @@
 
 from .distributions import GaussianGating, HierarchicalPolicy, LinearGaussian
 from .hireps import ConstraintWarning, HiREPS, UpdateInfo
+from .io import load, save
 from .reps import REPS
 
 __all__ = [
@@ -12,5 +13,7 @@ __all__ = [
     "HierarchicalPolicy",
     "LinearGaussian",
     "UpdateInfo",
+    "load",
+    "save",
 ]
 __version__ = "0.1.0"

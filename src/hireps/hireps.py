@@ -6,6 +6,7 @@ of the table to the code below.
 
 from __future__ import annotations
 
+import os
 import warnings
 from dataclasses import dataclass
 from typing import Literal
@@ -256,6 +257,12 @@ class HiREPS:
         # Identical context Gaussians: the gating starts at the uniform prior for every context.
         gating = GaussianGating(np.full(o, 1.0 / o), np.zeros((o, c)), np.repeat(np.eye(c)[None], o, 0))
         return HierarchicalPolicy(gating, options)
+
+    def save(self, path: str | os.PathLike[str]) -> None:
+        """Write the whole optimiser state to an ``.npz`` file (no pickle); :func:`hireps.load` reads it."""
+        from .io import save  # io imports this module
+
+        save(self, path)
 
     # ----------------------------------------------------------------------------------------------
     # ask / tell
