@@ -127,6 +127,10 @@ def _covariance(init_cov: ArrayLike | None, d: int) -> Array:
 class HiREPS:
     """Hierarchical REPS: a Gaussian gating over linear-Gaussian options, learned by ask/tell.
 
+    One ``ask(n)`` / ``tell`` pair is one iteration of Table I: ask for the whole iteration's batch at once
+    (the minimum samples per option and the update are per batch), run its episodes one at a time, then tell
+    their rewards together (or the subset that ran).
+
     Parameters
     ----------
     action_dim : int
