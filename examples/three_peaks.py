@@ -2,7 +2,8 @@
 
 Run ``python examples/three_peaks.py``. The reward is minus the squared distance to the closest of three
 points on a circle of radius 3 (all three optima have reward 0). Both optimisers start from the same broad
-search distribution; the script prints, per peak, the best option mean's distance to it and its prior.
+search distribution; the script prints, per peak, the option at it with the largest prior (or the closest
+option), its distance and its prior.
 """
 
 from __future__ import annotations
@@ -47,10 +48,13 @@ def main() -> None:
         )
         print(f"{seconds:.1f} s for {args.iterations} updates")
         means, priors = opt.policy_.means_, opt.policy_.priors_
-        print("  peak              closest option mean   distance   prior")
+        print("  peak              option mean           distance   prior")
         for peak in PEAKS:
-            o = int(np.argmin(np.linalg.norm(means - peak, axis=1)))
-            dist = np.linalg.norm(means[o] - peak)
+            dists = np.linalg.norm(means - peak, axis=1)
+            near = np.flatnonzero(dists < 0.05)
+            # the live option at the peak if there is one, else the closest option
+            o = int(near[np.argmax(priors[near])]) if len(near) else int(np.argmin(dists))
+            dist = dists[o]
             found = "found" if dist < 0.05 and priors[o] > 1e-3 else "missed"
             print(
                 f"  ({peak[0]:+.2f}, {peak[1]:+.2f})    ({means[o][0]:+.3f}, {means[o][1]:+.3f})"

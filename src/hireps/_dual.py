@@ -50,7 +50,7 @@ Numerics, named once
   and the solver sees rewards of order one whatever their scale (1e-12 or 1e12).
 * **Log responsibilities floor.** ``log_resp`` below ``LOG_RESP_FLOOR`` (the log of the smallest normal
   double) is raised to it, so that :math:`0\cdot\log 0` terms are exactly zero instead of NaN.
-* **η floor and caps.** ``ETA_FLOOR`` ≤ η ≤ ``ETA_CAP`` and 0 ≤ ξ ≤ ``XI_CAP`` (normalised units): the dual
+* **η floor and caps.** ``ETA_FLOOR`` ≤ η ≤ ``ETA_CAP`` and 0 ≤ ξ ≤ ``XI_CAP`` (reward-std units): the dual
   is minimised over a closed box. A solution at a cap means the dual is unbounded: the entropy bound κ
   cannot be met within the KL bound, and :func:`solve_dual` relaxes κ to the smallest attainable value.
 * **Solver acceptance.** L-BFGS-B's result is accepted when its projected gradient (KKT residual) is below
@@ -319,9 +319,13 @@ def solve_dual(
     scale *= temperature
     r = r / temperature
     x0 = np.concatenate([np.zeros(f), [1.0], [max(start[1], 0.0) / temperature] if use_xi else []])
-    x, success, message = _minimise(r, phi, log_resp, log_v, epsilon, kappa_n, use_xi, max_iter, x0)
-    if use_xi and success and _unbounded(x, f):
-        x, success, message = _relax_entropy_bound(r, phi, log_resp, log_v, epsilon, kappa_n, max_iter)
+    x, success, message = _minimise(
+        r, phi, log_resp, log_v, epsilon, kappa_n, use_xi, max_iter, x0, unit=temperature
+    )
+    if use_xi and success and _unbounded(x, f, temperature):
+        x, success, message = _relax_entropy_bound(
+            r, phi, log_resp, log_v, epsilon, kappa_n, max_iter, unit=temperature
+        )
 
     theta_n, eta_n = x[:f], float(x[f])
     xi_n = float(x[f + 1]) if use_xi else 0.0
@@ -347,9 +351,12 @@ def _minimise(
     use_xi: bool,
     max_iter: int,
     x0: Array | None = None,
+    unit: float = 1.0,
+    fallbacks: bool = True,
 ) -> tuple[Array, bool, str]:
     """Minimise the normalised dual: Newton first, L-BFGS-B if Newton does not reach a KKT point, the η-only
-    fallback if neither does. Returns ``(x, success, message)`` with x = [θ..., η, (ξ)]."""
+    fallback if neither does (``fallbacks=False``: Newton only). Returns ``(x, success, message)`` with
+    x = [θ..., η, (ξ)] in units of ``unit`` reward standard deviations."""
     f = phi.shape[1]
     zeros_f = np.zeros(f)
 
@@ -359,15 +366,21 @@ def _minimise(
         g, grad = dual(theta, eta, xi, r, phi, zeros_f, log_resp, log_v, epsilon, kappa)
         return g, grad if use_xi else grad[: f + 1]
 
-    bounds: list[tuple[float | None, float | None]] = [(None, None)] * f + [(ETA_FLOOR, ETA_CAP)]
+    bounds: list[tuple[float | None, float | None]] = [(None, None)] * f + [
+        (ETA_FLOOR / unit, ETA_CAP / unit)
+    ]
     if use_xi:
-        bounds.append((0.0, XI_CAP))
+        bounds.append((0.0, XI_CAP / unit))
 
     if x0 is None:
         x0 = np.concatenate([zeros_f, [1.0], [0.0] if use_xi else []])
-    x = _newton(r, phi, log_resp, log_v, epsilon, kappa, use_xi, max_iter, x0)
+    x = _newton(r, phi, log_resp, log_v, epsilon, kappa, use_xi, max_iter, x0, unit)
+    if x is not None and use_xi and _unbounded(x, f, unit):
+        return x, True, "unbounded: the entropy bound is unattainable"  # solve_dual relaxes κ
     if x is not None and _projected_gradient(fun, x, bounds) <= GRADIENT_TOL:
         return x, True, "Newton converged"
+    if not fallbacks:
+        return x0, False, "Newton did not converge"
     res = minimize(
         fun,
         x0,
@@ -382,7 +395,7 @@ def _minimise(
     if np.all(np.isfinite(x)) and _projected_gradient(fun, x, bounds) <= GRADIENT_TOL:
         return x, True, f"L-BFGS-B: {res.message}"
     return (
-        _fallback(r, phi, log_resp, log_v, epsilon, use_xi),
+        _fallback(r, phi, log_resp, log_v, epsilon, use_xi, unit),
         False,
         f"L-BFGS-B failed ({res.message}); used the η-only fallback",
     )
@@ -398,6 +411,7 @@ def _newton(
     use_xi: bool,
     max_iter: int,
     x0: Array,
+    unit: float = 1.0,
 ) -> Array | None:
     """Damped Newton on [θ, log η, ξ] with the analytic Hessian, ξ ≥ 0 by an active set, backtracking
     (Armijo) line search. Quadratic convergence makes it a handful of evaluations; None if it stalls."""
@@ -414,7 +428,7 @@ def _newton(
 
     x = x0.copy()
     g, grad, p = fun(x)
-    low, high = float(np.log(ETA_FLOOR)), float(np.log(ETA_CAP))
+    low, high = float(np.log(ETA_FLOOR / unit)), float(np.log(ETA_CAP / unit))
     for _ in range(max_iter):
         eta = float(x[f])
         xi = float(x[f + 1]) if use_xi else 0.0
@@ -445,7 +459,7 @@ def _newton(
             x_new[:f] += t * step[:f]
             x_new[f] = np.exp(min(max(rho + t * float(step[f]), low), high))
             if n_free > f + 1:
-                x_new[f + 1] = min(max(xi + t * float(step[f + 1]), 0.0), XI_CAP)
+                x_new[f + 1] = min(max(xi + t * float(step[f + 1]), 0.0), XI_CAP / unit)
             g_new, grad_new, p_new = fun(x_new)
             if g_new <= g + 1e-4 * t * slope:
                 break
@@ -454,13 +468,15 @@ def _newton(
             return x  # no decrease left at double precision: the caller judges the KKT residual
         if g - g_new <= 1e-15 * max(1.0, abs(g)) and t < 1.0:
             return x_new
+        if use_xi and _unbounded(x_new, f, unit):
+            return x_new  # heading for a cap: the dual is unbounded, no minimiser to converge to
         x, g, grad, p = x_new, g_new, grad_new, p_new
     return None
 
 
-def _unbounded(x: Array, f: int) -> bool:
+def _unbounded(x: Array, f: int, unit: float = 1.0) -> bool:
     """η or ξ ran to its cap: the dual decreases without bound, the entropy bound is unattainable."""
-    return bool(x[f] >= 0.5 * ETA_CAP or x[f + 1] >= 0.5 * XI_CAP)
+    return bool(x[f] >= 0.5 * ETA_CAP / unit or x[f + 1] >= 0.5 * XI_CAP / unit)
 
 
 def _relax_entropy_bound(
@@ -471,19 +487,21 @@ def _relax_entropy_bound(
     epsilon: float,
     kappa: float,
     max_iter: int,
+    unit: float = 1.0,
 ) -> tuple[Array, bool, str]:
     """κ below any entropy reachable within the KL bound makes the dual unbounded (η or ξ reaches its
     cap). The KL bound comes first: bisect for the smallest attainable κ' between κ and the
     entropy of the unbounded solution, and use it."""
-    x_free, _, _ = _minimise(r, phi, log_resp, log_v, epsilon, 0.0, False, max_iter)
+    x_free, _, _ = _minimise(r, phi, log_resp, log_v, epsilon, 0.0, False, max_iter, unit=unit)
     f = phi.shape[1]
     free_log_p = sample_log_weights(x_free[:f], float(x_free[f]), 0.0, r, phi, log_resp, log_v)
     low, high = kappa, float(-np.sum(exp_nonpositive(free_log_p) * log_resp))
     best = np.concatenate([x_free, [0.0]])
-    for _ in range(20):  # κ' to 1e-6 of the bracket
+    for _ in range(12):  # κ' to 1/4096 of the bracket
         mid = 0.5 * (low + high)
-        x, ok, _ = _minimise(r, phi, log_resp, log_v, epsilon, mid, True, max_iter)
-        if ok and not _unbounded(x, f):
+        # Newton alone: near the unattainable side the problem is unbounded, and failing fast is the answer.
+        x, ok, _ = _minimise(r, phi, log_resp, log_v, epsilon, mid, True, 50, unit=unit, fallbacks=False)
+        if ok and not _unbounded(x, f, unit):
             high, best = mid, x
         else:
             low = mid
@@ -507,7 +525,9 @@ def _projected_gradient(
     return float(np.max(np.abs(np.where(blocked, 0.0, grad)), initial=0.0))
 
 
-def _fallback(r: Array, phi: Array, log_resp: Array, log_v: Array, epsilon: float, use_xi: bool) -> Array:
+def _fallback(
+    r: Array, phi: Array, log_resp: Array, log_v: Array, epsilon: float, use_xi: bool, unit: float = 1.0
+) -> Array:
     """η alone by bounded scalar minimisation of the (convex) dual in log η, θ = 0, ξ = 0."""
     f = phi.shape[1]
     zeros_f = np.zeros(f)
@@ -515,7 +535,8 @@ def _fallback(r: Array, phi: Array, log_resp: Array, log_v: Array, epsilon: floa
     def g_of_log_eta(log_eta: float) -> float:
         return dual(zeros_f, np.exp(log_eta), 0.0, r, phi, zeros_f, log_resp, log_v, epsilon, 0.0)[0]
 
-    res = minimize_scalar(g_of_log_eta, bounds=(np.log(ETA_FLOOR), np.log(ETA_CAP)), method="bounded")
+    bounds = (np.log(ETA_FLOOR / unit), np.log(ETA_CAP / unit))
+    res = minimize_scalar(g_of_log_eta, bounds=bounds, method="bounded")
     return np.concatenate([zeros_f, [float(np.exp(res.x))], [0.0] if use_xi else []])
 
 
