@@ -78,3 +78,16 @@ def test_help_describes_each_command(command, capsys):
 def test_bad_arguments_fail_cleanly(tmp_path, capsys):
     assert main(["viapoint", "--methods", "nope", "--out", str(tmp_path)]) == 2
     assert "unknown method" in capsys.readouterr().err
+
+
+def test_an_unwritable_output_directory_fails_before_any_work(tmp_path):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    result = subprocess.run(
+        [sys.executable, "-m", "hireps.cli", "viapoint", "--out", str(blocker / "out"), "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert result.returncode == 2
+    assert "hireps: error" in result.stderr and "trials" not in result.stdout

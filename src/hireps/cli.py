@@ -320,17 +320,27 @@ def _plot(args: argparse.Namespace) -> None:
     print(f"wrote {args.dir / 'curves.png'}")
 
 
+def _check_writable(out: Path) -> None:
+    """Create the output directory and prove it writable, or raise OSError."""
+    out.mkdir(parents=True, exist_ok=True)
+    probe = out / ".hireps-write-test"
+    probe.write_text("")
+    probe.unlink()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``hireps`` console script; returns the exit status."""
     args = _parser().parse_args(argv)
     try:
+        if args.command != "plot":
+            _check_writable(args.out)  # before minutes of work, not after
         if args.command == "viapoint":
             _viapoint(args)
         elif args.command == "plot":
             _plot(args)
         else:
             {"fig3": _fig3, "fig2": _fig2, "fig5": _fig5}[args.figure](args)
-    except (ValueError, FileNotFoundError) as error:
+    except (ValueError, OSError) as error:
         print(f"hireps: error: {error}", file=sys.stderr)
         return 2
     return 0

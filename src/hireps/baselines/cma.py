@@ -13,7 +13,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cma
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -100,6 +99,8 @@ class CMAES:
             "tolflatfitness": np.inf,
             "tolx": 0.0,
         }
+        import cma  # here, not at module level: importing pycma takes ~1 s (it loads scipy.stats)
+
         self.es_ = cma.CMAEvolutionStrategy(self.init_mean.copy(), 1.0, options)
         self.history_: list[CMAInfo] = []
         self._pending: Array | None = None
