@@ -4,11 +4,18 @@ Every command writes into ``--out DIR``: ``curves.csv`` (one row per method, tri
 ``summary.json`` (per method: final sampling-average reward and, per mode, the exact optimum, the best
 option's reward and the fraction of trials that found the mode), ``config.json`` (the settings) and PNG
 figures.
+
+Runs are resumable: every trial checkpoints itself after each iteration in ``DIR/checkpoints/`` (and appends
+its learning-curve row to ``DIR/checkpoints/{method}-{trial}.csv``); ``config.json`` is written when the run
+starts, and ``--resume DIR`` rebuilds the run from it and continues every trial from its checkpoint. The
+final files are bit-identical to those of an uninterrupted run.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -78,6 +85,14 @@ def _common(p: argparse.ArgumentParser, out: str, trials: int) -> None:
         "--init-std", type=float, default=500.0, help="initial std of every DMP weight (default: 500)"
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--resume",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="continue the interrupted run in DIR (its settings come from DIR/config.json; "
+        "only --workers and --quiet may be given besides)",
+    )
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -206,7 +221,7 @@ def _write(
     summary = summarise(results, task)
     write_curves(out / "curves.csv", results)
     write_json(out / "summary.json", summary)
-    write_json(out / "config.json", config)
+    _write_config(out, config)
     optima = {m: o.reward for m, o in task.mode_optima().items()}
     plot_curves(curves_from_results(results), optima, out / "curves.png", title)
     return summary
@@ -225,9 +240,6 @@ def _viapoint(args: argparse.Namespace) -> None:
         names += [n for n in ("hireps-faithful", "reps-faithful") if n not in names]
     methods = [get_config(n) for n in names]
     settings = RunSettings(args.samples_per_iteration, args.total_samples, args.keep_samples, args.init_std)
-    start = time.perf_counter()
-    results = run_trials(methods, settings, args.trials, args.seed, args.workers, progress=not args.quiet)
-    wall = time.perf_counter() - start
     config = {
         "command": "viapoint",
         "seed": args.seed,
@@ -235,6 +247,18 @@ def _viapoint(args: argparse.Namespace) -> None:
         **vars(settings),
         "methods": names,
     }
+    start = time.perf_counter()
+    checkpoints = _start(args, config)
+    results = run_trials(
+        methods,
+        settings,
+        args.trials,
+        args.seed,
+        args.workers,
+        progress=not args.quiet,
+        checkpoint_dir=checkpoints,
+    )
+    wall = time.perf_counter() - start
     summary = _write(args.out, results, settings.task(), config, "via-point task")
     used = settings.iterations * settings.samples_per_iteration
     print(
@@ -250,7 +274,6 @@ def _fig3(args: argparse.Namespace) -> None:
     methods = fig3_experiment(args.kappas, args.method, args.baseline)
     total = args.iterations * args.samples_per_iteration
     settings = RunSettings(args.samples_per_iteration, total, 0, args.init_std)
-    results = run_trials(methods, settings, args.trials, args.seed, args.workers, progress=not args.quiet)
     config = {
         "command": "reproduce fig3",
         "seed": args.seed,
@@ -260,6 +283,16 @@ def _fig3(args: argparse.Namespace) -> None:
         "method": args.method,
         "baseline": args.baseline,
     }
+    checkpoints = _start(args, config)
+    results = run_trials(
+        methods,
+        settings,
+        args.trials,
+        args.seed,
+        args.workers,
+        progress=not args.quiet,
+        checkpoint_dir=checkpoints,
+    )
     summary = _write(args.out, results, settings.task(), config, "Fig 3: entropy bound κ, N = 200, no IS")
     print(format_table(summary, args.trials, _seconds(results)))
     print(f"results in {args.out}/")
@@ -268,7 +301,6 @@ def _fig3(args: argparse.Namespace) -> None:
 def _fig2(args: argparse.Namespace) -> None:
     runs = fig2_experiment(args.sizes, args.keep_samples, args.total_samples, args.method, args.init_std)
     methods, settings = [m for m, _ in runs], [s for _, s in runs]
-    results = run_trials(methods, settings, args.trials, args.seed, args.workers, progress=not args.quiet)
     config = {
         "command": "reproduce fig2",
         "seed": args.seed,
@@ -279,6 +311,16 @@ def _fig2(args: argparse.Namespace) -> None:
         "method": args.method,
         "init_std": args.init_std,
     }
+    checkpoints = _start(args, config)
+    results = run_trials(
+        methods,
+        settings,
+        args.trials,
+        args.seed,
+        args.workers,
+        progress=not args.quiet,
+        checkpoint_dir=checkpoints,
+    )
     summary = _write(args.out, results, settings[0].task(), config, "Fig 2: samples per iteration, ± IS")
     print(format_table(summary, args.trials, _seconds(results)))
     print(f"results in {args.out}/")
@@ -290,7 +332,6 @@ def _fig5(args: argparse.Namespace) -> None:
     settings = RunSettings(args.samples_per_iteration, args.total_samples, args.keep_samples, args.init_std)
     method: MethodConfig = get_config(args.method)
     seeds = np.random.SeedSequence(args.seed).spawn(args.trials)
-    results = [run_trial(TrialJob(method, settings, k, seeds[k])) for k in range(args.trials)]
     task = settings.task()
     config = {
         "command": "reproduce fig5",
@@ -299,6 +340,8 @@ def _fig5(args: argparse.Namespace) -> None:
         **vars(settings),
         "method": args.method,
     }
+    checkpoints = _start(args, config)
+    results = [run_trial(TrialJob(method, settings, k, seeds[k]), checkpoints) for k in range(args.trials)]
     summary = _write(args.out, results, task, config, "Fig 5 run")
     for r in results:
         path = args.out / f"trajectories_trial{r.trial}.png"
@@ -320,6 +363,91 @@ def _plot(args: argparse.Namespace) -> None:
     print(f"wrote {args.dir / 'curves.png'}")
 
 
+# Arguments that do not change any result: they may differ between a run and its resumption.
+_FREE_ARGS = ("command", "figure", "out", "resume", "workers", "quiet")
+
+
+def _json(value: Any) -> Any:
+    return json.loads(json.dumps(value, default=str))
+
+
+def _run_args(args: argparse.Namespace) -> dict[str, Any]:
+    """The arguments that define a run's results, JSON-normalised (stored in config.json)."""
+    return {k: _json(v) for k, v in sorted(vars(args).items()) if k not in _FREE_ARGS}
+
+
+def _write_config(out: Path, config: dict[str, Any]) -> None:
+    """Write ``out/config.json`` atomically: a run killed at any moment leaves a readable one to resume."""
+    tmp = out / "config.json.tmp"
+    write_json(tmp, config)
+    os.replace(tmp, out / "config.json")
+
+
+def _start(args: argparse.Namespace, config: dict[str, Any]) -> Path:
+    """Write ``OUT/config.json`` now (not at the end) and return the checkpoint directory.
+
+    A fresh run (no ``--resume``) first removes the checkpoints a previous run may have left in OUT.
+    """
+    config["args"] = _run_args(args)
+    _write_config(args.out, config)
+    checkpoints = args.out / "checkpoints"
+    if args.resume is None and checkpoints.is_dir():
+        for path in checkpoints.iterdir():
+            if path.suffix in (".npz", ".csv", ".tmp") and path.is_file():
+                path.unlink()
+    return checkpoints
+
+
+def _explicit_args(argv: Sequence[str]) -> dict[str, Any]:
+    """The options actually given on the command line (parsed again with every default suppressed)."""
+    parser = _parser()
+    stack = [parser]
+    while stack:
+        p = stack.pop()
+        for action in p._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                stack.extend(action.choices.values())
+            elif action.dest != "help":
+                action.default = argparse.SUPPRESS
+    return vars(parser.parse_args(argv))
+
+
+def _apply_resume(args: argparse.Namespace, argv: Sequence[str]) -> None:
+    """Replace ``args`` by the settings of the run in ``args.resume`` (its config.json); ValueError if
+    there is none, it was another command, or an explicit flag contradicts it."""
+    directory: Path = args.resume
+    path = directory / "config.json"
+    try:
+        config = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise ValueError(f"--resume {directory}: no {path} (not a hireps results directory)") from None
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"--resume {directory}: cannot read {path} ({exc})") from exc
+    command = "viapoint" if args.command == "viapoint" else f"reproduce {args.figure}"
+    if not isinstance(config, dict) or not isinstance(config.get("args"), dict):
+        raise ValueError(f"--resume {directory}: {path} holds no run arguments (written by an older hireps?)")
+    if config.get("command") != command:
+        raise ValueError(f"--resume {directory}: that run was {config.get('command')!r}, not {command!r}")
+    saved: dict[str, Any] = config["args"]
+    explicit = _explicit_args(argv)
+    if "out" in explicit and Path(explicit["out"]).resolve() != directory.resolve():
+        raise ValueError(f"--resume {directory} writes into {directory}; --out {explicit['out']} conflicts")
+    for key, value in explicit.items():
+        if key in _FREE_ARGS:
+            continue
+        if key not in saved or _json(value) != saved[key]:
+            flag = "--" + key.replace("_", "-")
+            raise ValueError(
+                f"--resume {directory}: {flag} {_json(value)!r} conflicts with the run's {saved.get(key)!r}"
+            )
+    current = _run_args(args)
+    if set(saved) != set(current):
+        raise ValueError(f"--resume {directory}: {path} does not match the options of {command}")
+    for key, value in saved.items():
+        setattr(args, key, value)
+    args.out = directory
+
+
 def _check_writable(out: Path) -> None:
     """Create the output directory and prove it writable, or raise OSError."""
     out.mkdir(parents=True, exist_ok=True)
@@ -330,8 +458,11 @@ def _check_writable(out: Path) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``hireps`` console script; returns the exit status."""
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = _parser().parse_args(argv)
     try:
+        if args.command != "plot" and args.resume is not None:
+            _apply_resume(args, argv)
         if args.command != "plot":
             _check_writable(args.out)  # before minutes of work, not after
         if args.command == "viapoint":

@@ -18,7 +18,7 @@ from __future__ import annotations
 import json
 import os
 import zipfile
-from dataclasses import asdict, fields
+from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
@@ -37,10 +37,11 @@ _BIT_GENERATORS = ("PCG64", "PCG64DXSM", "MT19937", "Philox", "SFC64")
 Array = NDArray[Any]
 
 
-def save(obj: HiREPS | HierarchicalPolicy, path: str | os.PathLike[str]) -> None:
-    """Write an optimiser (`HiREPS`, `REPS`) or a `HierarchicalPolicy` to ``path`` (an ``.npz`` file).
+def to_arrays(obj: HiREPS | HierarchicalPolicy) -> dict[str, Array]:
+    """The content of :func:`save`'s file without the file: named arrays, the JSON metadata under ``meta``.
 
-    The file is written to a temporary name and renamed, so ``path`` never holds a partial file.
+    Use it to put an optimiser into a larger ``.npz`` of your own (e.g. under a key prefix); `from_arrays`
+    turns the same dictionary back into the object.
     """
     arrays: dict[str, Array] = {}
     if isinstance(obj, HierarchicalPolicy):
@@ -52,6 +53,38 @@ def save(obj: HiREPS | HierarchicalPolicy, path: str | os.PathLike[str]) -> None
         raise TypeError(f"cannot save a {type(obj).__name__}: expected HiREPS, REPS or HierarchicalPolicy")
     meta.update(format=FORMAT, version=FORMAT_VERSION)
     arrays["meta"] = np.array(json.dumps(meta))
+    return arrays
+
+
+def from_arrays(arrays: dict[str, Array]) -> HiREPS | HierarchicalPolicy:
+    """Rebuild what `to_arrays` described; raises ``ValueError`` for anything it did not write.
+
+    ``arrays`` is not modified.
+    """
+    arrays = dict(arrays)
+    try:
+        meta = json.loads(str(arrays.pop("meta")[()]))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f"no valid hireps metadata ({exc})") from exc
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        raise ValueError("not a hireps file")
+    if meta.get("version") != FORMAT_VERSION:
+        raise ValueError(f"format version {meta.get('version')!r}, this hireps reads {FORMAT_VERSION}")
+    try:
+        if meta.get("kind") == "HierarchicalPolicy":
+            return _get_policy(arrays, "policy")
+        if meta.get("kind") in ("HiREPS", "REPS"):
+            return _restore_optimiser(meta, arrays)
+    except (KeyError, IndexError, TypeError, ValueError) as exc:
+        raise ValueError(f"inconsistent hireps file ({exc})") from exc
+    raise ValueError(f"unknown kind {meta.get('kind')!r}")
+
+
+def write_npz_atomic(path: str | os.PathLike[str], arrays: dict[str, Array]) -> None:
+    """Write ``arrays`` to ``path`` as an ``.npz`` (no pickle) atomically: temp file, fsync, rename.
+
+    ``path`` holds either its previous content or the complete new file, never a partial one.
+    """
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "wb") as fh:
@@ -61,31 +94,30 @@ def save(obj: HiREPS | HierarchicalPolicy, path: str | os.PathLike[str]) -> None
     os.replace(tmp, path)
 
 
-def load(path: str | os.PathLike[str]) -> HiREPS | HierarchicalPolicy:
-    """Read what :func:`save` wrote; raises ``ValueError`` for any file it did not write."""
+def read_npz(path: str | os.PathLike[str]) -> dict[str, Array]:
+    """Every array of an ``.npz`` file, read with ``allow_pickle=False``; ``ValueError`` if unreadable."""
     try:
         with np.load(path, allow_pickle=False) as data:
-            arrays = {key: data[key] for key in data.files}
+            return {key: data[key] for key in data.files}
     except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as exc:
         raise ValueError(f"{path}: not a readable hireps file ({exc})") from exc
+
+
+def save(obj: HiREPS | HierarchicalPolicy, path: str | os.PathLike[str]) -> None:
+    """Write an optimiser (`HiREPS`, `REPS`) or a `HierarchicalPolicy` to ``path`` (an ``.npz`` file).
+
+    The file is written to a temporary name and renamed, so ``path`` never holds a partial file.
+    """
+    write_npz_atomic(path, to_arrays(obj))
+
+
+def load(path: str | os.PathLike[str]) -> HiREPS | HierarchicalPolicy:
+    """Read what :func:`save` wrote; raises ``ValueError`` for any file it did not write."""
+    arrays = read_npz(path)
     try:
-        meta = json.loads(str(arrays.pop("meta")[()]))
-    except (KeyError, TypeError, ValueError) as exc:
-        raise ValueError(f"{path}: no valid metadata ({exc})") from exc
-    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-        raise ValueError(f"{path}: not a hireps file")
-    if meta.get("version") != FORMAT_VERSION:
-        raise ValueError(
-            f"{path}: format version {meta.get('version')!r}, this hireps reads {FORMAT_VERSION}"
-        )
-    try:
-        if meta.get("kind") == "HierarchicalPolicy":
-            return _get_policy(arrays, "policy")
-        if meta.get("kind") in ("HiREPS", "REPS"):
-            return _restore_optimiser(meta, arrays)
-    except (KeyError, IndexError, TypeError, ValueError) as exc:
-        raise ValueError(f"{path}: inconsistent hireps file ({exc})") from exc
-    raise ValueError(f"{path}: unknown kind {meta.get('kind')!r}")
+        return from_arrays(arrays)
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from exc
 
 
 # ------------------------------------------------------------------------------------------------
@@ -167,9 +199,16 @@ _REPS_PARAMS = (
 )
 
 
+_HISTORY_FIELDS = tuple(f.name for f in fields(UpdateInfo))
+
+
 def _optimiser_meta(opt: HiREPS, arrays: dict[str, Array]) -> dict[str, Any]:
     kind = "REPS" if isinstance(opt, REPS) else "HiREPS"
     names = _REPS_PARAMS if kind == "REPS" else _HIREPS_PARAMS
+    # The history as one float matrix (every UpdateInfo field is a number; ints and bools are exact in
+    # float64): JSON records of a long history made each checkpoint O(history) in slow Python.
+    history = np.array([[float(getattr(h, name)) for name in _HISTORY_FIELDS] for h in opt.history_])
+    arrays["history"] = history.reshape(len(opt.history_), len(_HISTORY_FIELDS))
     arrays["init_mean"], arrays["init_cov"] = opt.init_mean, opt.init_cov
     _put_policy(arrays, "policy", opt.policy_)
     arrays["last_options"] = np.asarray(opt.last_options_, dtype=np.int64)
@@ -197,7 +236,7 @@ def _optimiser_meta(opt: HiREPS, arrays: dict[str, Array]) -> dict[str, Any]:
         "action_dim": opt.action_dim,
         "params": {name: getattr(opt, name) for name in names},
         "rng": {"bit_generator": type(bit_generator).__name__, "state": bit_generator.state},
-        "history": [asdict(h) for h in opt.history_],
+        "history_fields": list(_HISTORY_FIELDS),
         "eta": opt.eta_,
         "xi": opt.xi_,
         "asks": opt._asks,
@@ -234,8 +273,15 @@ def _restore_optimiser(meta: dict[str, Any], arrays: dict[str, Array]) -> HiREPS
     opt._asks = int(meta["asks"])
     start = meta["dual_start"]
     opt._dual_start = None if start is None else (float(start[0]), float(start[1]))
-    names = {f.name for f in fields(UpdateInfo)}
-    opt.history_ = [UpdateInfo(**{k: v for k, v in h.items() if k in names}) for h in meta["history"]]
+    if list(meta["history_fields"]) != list(_HISTORY_FIELDS):
+        raise ValueError(f"history fields {meta['history_fields']} do not match {list(_HISTORY_FIELDS)}")
+    history = arrays["history"]
+    if history.dtype != np.float64 or history.ndim != 2 or history.shape[1] != len(_HISTORY_FIELDS):
+        raise ValueError(f"history must be a float64 array (n, {len(_HISTORY_FIELDS)}), got {history.shape}")
+    kinds = [{"int": int, "bool": bool}.get(str(f.type), float) for f in fields(UpdateInfo)]
+    opt.history_ = [
+        UpdateInfo(*(kind(value) for kind, value in zip(kinds, row, strict=True))) for row in history
+    ]
     opt.buffer_ = _restore_buffer(meta["buffer"], arrays, opt.action_dim, opt.context_dim)
     pending = meta["pending"]
     if pending is not None:

@@ -7,6 +7,11 @@ Two adaptations make it a drop-in baseline:
   ``randn`` option, which we point at the Generator, and the ``seed`` option is NaN, which ``cma``
   documents as "do nothing". With any other seed, ``cma`` would reseed numpy's *global* RNG
   (pycma issue #221).
+
+pycma's state is a graph of Python objects that only pickle could store, so a `CMAES` has no ``save``.
+The experiment runner checkpoints it by *replay* instead (`hireps.experiments.runner`): it keeps the rewards
+told at every iteration and rebuilds the state by asking a fresh `CMAES` from the same seed and telling it
+those rewards again — exact, because every random draw comes from the Generator.
 """
 
 from __future__ import annotations

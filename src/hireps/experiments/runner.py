@@ -3,10 +3,25 @@
 One trial is one optimiser run from its own seed until the sample budget is spent. Trials are independent:
 trial k of every method draws from ``SeedSequence(seed).spawn(n_trials)[k]``, so the results depend on the
 seed only, never on the number of workers or the order in which trials finish.
+
+Checkpoints (``checkpoint_dir``): after every iteration a trial appends its row of the learning curve to
+``{method}-{trial}.csv`` (flushed) and then atomically replaces ``{method}-{trial}.npz`` (temp file, fsync,
+rename) with the iteration count, its per-iteration records and the optimiser's state. A trial that finds
+its checkpoint continues from the next iteration, and ends with exactly the numbers of an uninterrupted run:
+
+* HiREPS and REPS are stored whole (`hireps.io.to_arrays`, under the key prefix ``opt/``), generator
+  state included;
+* CMA-ES cannot be: pycma's state is Python objects, which only pickle could store. It is restored by
+  *replay* instead: the checkpoint holds the rewards told at every iteration, and a fresh CMA-ES from the
+  trial's seed is asked and told those rewards again. pycma is deterministic given its random draws, which
+  come from our Generator, so the replay reaches the same state; the column sums of each iteration's
+  asked actions are stored too and checked, bit for bit, during the replay (a cheap guard against a changed
+  pycma). Replay costs one ask and tell per stored iteration (no task evaluation).
 """
 
 from __future__ import annotations
 
+import json
 import os
 import sys
 import time
@@ -14,16 +29,33 @@ import warnings
 from collections.abc import Callable, Sequence
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
-from typing import TextIO
+from functools import partial
+from pathlib import Path
+from typing import Any, TextIO
+
+try:
+    import fcntl
+except ImportError:  # not POSIX: no lock
+    fcntl = None  # type: ignore[assignment]
 
 import numpy as np
 from numpy.typing import NDArray
 
+from ..baselines import CMAES
 from ..hireps import ConstraintWarning, HiREPS
+from ..io import from_arrays, read_npz, to_arrays, write_npz_atomic
 from ..tasks.viapoint import MODES, ViaPoint
 from .methods import MethodConfig
 
-__all__ = ["ProgressBar", "RunSettings", "TrialJob", "TrialResult", "run_trial", "run_trials"]
+__all__ = [
+    "ProgressBar",
+    "RunSettings",
+    "TrialJob",
+    "TrialResult",
+    "checkpoint_paths",
+    "run_trial",
+    "run_trials",
+]
 
 Array = NDArray[np.float64]
 
@@ -128,28 +160,218 @@ def best_mode_rewards(task: ViaPoint, means: Array) -> Array:
     return np.array([rewards[modes == m].max() if np.any(modes == m) else np.nan for m in MODES])
 
 
-def run_trial(job: TrialJob) -> TrialResult:
-    """Run one trial to the end of its budget (a top-level function, so process pools can call it)."""
+CHECKPOINT_FORMAT = "hireps-checkpoint"
+CHECKPOINT_VERSION = 1
+_MODE_COLUMNS = tuple(f"best_{m}" for m in MODES)
+_CSV_HEADER = ("method", "trial", "iteration", "samples", "mean_reward", "n_options", *_MODE_COLUMNS)
+
+
+def checkpoint_paths(checkpoint_dir: str | os.PathLike[str], method: str, trial: int) -> tuple[Path, Path]:
+    """The checkpoint (``.npz``) and incremental learning curve (``.csv``) of one trial."""
+    base = Path(checkpoint_dir) / f"{method}-{trial}"
+    return base.with_name(base.name + ".npz"), base.with_name(base.name + ".csv")
+
+
+def _csv_row(method: str, trial: int, i: int, samples: int, reward: float, n_opt: int, best: Array) -> str:
+    # the formatting of `results.write_curves` (repr of floats: exact)
+    cells = [method, str(trial), str(i + 1), str(samples), repr(float(reward)), str(int(n_opt))]
+    return ",".join([*cells, *(repr(float(b)) for b in best)]) + "\n"
+
+
+def _job_identity(job: TrialJob) -> dict[str, Any]:
+    """What a checkpoint must match to belong to ``job`` (JSON-able)."""
+    seed = job.seed
+    return {
+        "method": job.method.name,
+        "kind": job.method.kind,
+        "params": repr(job.method.params),
+        "reuse": job.method.reuse,
+        "settings": vars(job.settings),
+        "trial": job.trial,
+        "seed": [repr(seed.entropy), list(seed.spawn_key)],
+    }
+
+
+class _Checkpoint:
+    """Reads and writes one trial's checkpoint and incremental CSV (see the module docstring)."""
+
+    def __init__(self, checkpoint_dir: str | os.PathLike[str], job: TrialJob):
+        Path(checkpoint_dir).mkdir(parents=True, exist_ok=True)
+        self.job = job
+        self.npz, self.csv = checkpoint_paths(checkpoint_dir, job.method.name, job.trial)
+        self.identity = _job_identity(job)
+        self._csv: TextIO | None = None
+        # One process per trial: a worker orphaned by a killed run may still be finishing this trial; the
+        # lock makes the resumed run wait for it instead of writing the same files concurrently.
+        self._lock = open(self.npz.with_name(self.npz.stem + ".lock"), "a")  # closed in close()
+        if fcntl is not None:
+            fcntl.flock(self._lock.fileno(), fcntl.LOCK_EX)
+
+    def load(self) -> tuple[dict[str, Any], dict[str, NDArray[Any]]] | None:
+        """(meta, arrays) of the existing checkpoint, or None if there is none."""
+        if not self.npz.exists():
+            return None
+        arrays = read_npz(self.npz)
+        try:
+            meta = json.loads(str(arrays.pop("ckpt/meta")[()]))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"{self.npz}: not a hireps checkpoint ({exc})") from exc
+        if not isinstance(meta, dict) or meta.get("format") != CHECKPOINT_FORMAT:
+            raise ValueError(f"{self.npz}: not a hireps checkpoint")
+        if meta.get("version") != CHECKPOINT_VERSION:
+            raise ValueError(f"{self.npz}: checkpoint version {meta.get('version')!r}")
+        if meta.get("job") != json.loads(json.dumps(self.identity)):
+            raise ValueError(f"{self.npz}: checkpoint of a different run (method, settings or seed differ)")
+        n = int(meta["iteration"])
+        shapes = {"mean_reward": (n,), "n_options": (n,), "best_mode_reward": (n, len(MODES))}
+        for key, shape in shapes.items():
+            if arrays[f"ckpt/{key}"].shape != shape:
+                raise ValueError(f"{self.npz}: ckpt/{key} has shape {arrays[f'ckpt/{key}'].shape}")
+        return meta, arrays
+
+    def open_csv(self, rows: int, records: tuple[Array, NDArray[np.intp], Array]) -> None:
+        """(Re)write the CSV with its header and the first ``rows`` rows, then keep it open for appending."""
+        mean_reward, n_options, best = records
+        n = self.job.settings.samples_per_iteration
+        lines = [",".join(_CSV_HEADER) + "\n"]
+        lines += [
+            _csv_row(
+                self.job.method.name, self.job.trial, i, (i + 1) * n, mean_reward[i], n_options[i], best[i]
+            )
+            for i in range(rows)
+        ]
+        self._csv = open(self.csv, "w", newline="")  # closed in close()
+        self._csv.write("".join(lines))
+        self._csv.flush()
+
+    def write(
+        self,
+        i: int,
+        records: tuple[Array, NDArray[np.intp], Array],
+        opt: object,
+        cma: tuple[Array, Array] | None,
+        n_warnings: int,
+        seconds: float,
+    ) -> None:
+        """Record iteration ``i`` (0-based) done: its CSV row, then the checkpoint of iterations 0..i."""
+        mean_reward, n_options, best = records
+        n = self.job.settings.samples_per_iteration
+        assert self._csv is not None
+        self._csv.write(
+            _csv_row(
+                self.job.method.name, self.job.trial, i, (i + 1) * n, mean_reward[i], n_options[i], best[i]
+            )
+        )
+        self._csv.flush()
+        meta = {
+            "format": CHECKPOINT_FORMAT,
+            "version": CHECKPOINT_VERSION,
+            "job": self.identity,
+            "iteration": i + 1,
+            "constraint_warnings": n_warnings,
+            "seconds": seconds,
+        }
+        arrays: dict[str, NDArray[Any]] = {
+            "ckpt/meta": np.array(json.dumps(meta)),
+            "ckpt/mean_reward": mean_reward[: i + 1],
+            "ckpt/n_options": n_options[: i + 1].astype(np.int64),
+            "ckpt/best_mode_reward": best[: i + 1],
+        }
+        if cma is not None:
+            arrays["ckpt/cma_rewards"], arrays["ckpt/cma_action_sums"] = cma[0][: i + 1], cma[1][: i + 1]
+        else:
+            assert isinstance(opt, HiREPS)
+            arrays.update({f"opt/{k}": v for k, v in to_arrays(opt).items()})
+        write_npz_atomic(self.npz, arrays)
+
+    def close(self) -> None:
+        """Close the CSV and release the trial's lock."""
+        if self._csv is not None:
+            self._csv.close()
+            self._csv = None
+        self._lock.close()  # releases the flock
+
+
+def _replay_cma(opt: CMAES, rewards: Array, action_sums: Array, where: Path) -> None:
+    """Bring a fresh CMA-ES to the state after ``len(rewards)`` iterations by asking and telling again."""
+    for i in range(len(rewards)):
+        actions = opt.ask(len(rewards[i]))
+        if not np.array_equal(actions.sum(axis=0), action_sums[i]):
+            raise ValueError(f"{where}: CMA-ES replay diverged at iteration {i + 1} (pycma changed?)")
+        opt.tell(actions, rewards[i])
+
+
+def run_trial(job: TrialJob, checkpoint_dir: str | os.PathLike[str] | None = None) -> TrialResult:
+    """Run one trial to the end of its budget (a top-level function, so process pools can call it).
+
+    With ``checkpoint_dir``, the trial checkpoints itself after every iteration and, if it finds its own
+    checkpoint there, continues from it (see the module docstring); the result is the same either way
+    (``seconds`` aside, which then adds up the time of every session).
+    """
     start = time.perf_counter()
     s, task = job.settings, job.settings.task()
     rng = np.random.default_rng(job.seed)
     opt = job.method.build(
         task.action_dim, task.init_mean, task.init_cov, s.samples_per_iteration, s.keep_samples, rng
     )
-    n_iter = s.iterations
+    n_iter, n = s.iterations, s.samples_per_iteration
     mean_reward, n_options = np.empty(n_iter), np.empty(n_iter, dtype=np.intp)
     best = np.empty((n_iter, len(MODES)))
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", ConstraintWarning)
-        for i in range(n_iter):
-            actions = opt.ask(s.samples_per_iteration)
-            rewards = task.evaluate(actions)
-            opt.tell(actions, rewards)
-            means, _ = _means_and_priors(opt)
-            mean_reward[i], n_options[i] = rewards.mean(), len(means)
-            best[i] = best_mode_rewards(task, means)
+    records = (mean_reward, n_options, best)
+    is_cma = isinstance(opt, CMAES)
+    cma = (np.empty((n_iter, n)), np.empty((n_iter, task.action_dim))) if is_cma else None
+    first, warnings_before, seconds_before = 0, 0, 0.0
+    ckpt = None if checkpoint_dir is None else _Checkpoint(checkpoint_dir, job)
+    try:
+        if ckpt is not None:
+            state = ckpt.load()
+            if state is not None:
+                meta, arrays = state
+                first = int(meta["iteration"])
+                if first > n_iter:
+                    raise ValueError(f"{ckpt.npz}: {first} iterations, more than the run's {n_iter}")
+                warnings_before, seconds_before = int(meta["constraint_warnings"]), float(meta["seconds"])
+                mean_reward[:first] = arrays["ckpt/mean_reward"]
+                n_options[:first] = arrays["ckpt/n_options"]
+                best[:first] = arrays["ckpt/best_mode_reward"]
+                if cma is not None:
+                    assert isinstance(opt, CMAES)
+                    cma[0][:first], cma[1][:first] = (
+                        arrays["ckpt/cma_rewards"],
+                        arrays["ckpt/cma_action_sums"],
+                    )
+                    _replay_cma(opt, cma[0][:first], cma[1][:first], ckpt.npz)
+                else:
+                    try:
+                        restored = from_arrays({k[4:]: v for k, v in arrays.items() if k.startswith("opt/")})
+                    except ValueError as exc:
+                        raise ValueError(f"{ckpt.npz}: {exc}") from exc
+                    if type(restored) is not type(opt):
+                        raise ValueError(
+                            f"{ckpt.npz}: holds a {type(restored).__name__}, not a {type(opt).__name__}"
+                        )
+                    opt = restored
+            ckpt.open_csv(first, records)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", ConstraintWarning)
+            for i in range(first, n_iter):
+                actions = opt.ask(n)
+                rewards = task.evaluate(actions)
+                opt.tell(actions, rewards)
+                means, _ = _means_and_priors(opt)
+                mean_reward[i], n_options[i] = rewards.mean(), len(means)
+                best[i] = best_mode_rewards(task, means)
+                if ckpt is not None:
+                    if cma is not None:
+                        cma[0][i], cma[1][i] = rewards, actions.sum(axis=0)
+                    n_warn = warnings_before + sum(issubclass(w.category, ConstraintWarning) for w in caught)
+                    elapsed = seconds_before + time.perf_counter() - start
+                    ckpt.write(i, records, opt, cma, n_warn, elapsed)
+    finally:
+        if ckpt is not None:
+            ckpt.close()
     means, priors = _means_and_priors(opt)
-    n_warnings = sum(issubclass(w.category, ConstraintWarning) for w in caught)
+    n_warnings = warnings_before + sum(issubclass(w.category, ConstraintWarning) for w in caught)
     samples = (np.arange(1, n_iter + 1) * s.samples_per_iteration).astype(np.intp)
     return TrialResult(
         job.method.name,
@@ -161,7 +383,7 @@ def run_trial(job: TrialJob) -> TrialResult:
         means.copy(),
         np.asarray(priors, dtype=float).copy(),
         n_warnings,
-        time.perf_counter() - start,
+        seconds_before + time.perf_counter() - start,
     )
 
 
@@ -196,6 +418,7 @@ def run_trials(
     workers: int | None = None,
     executor: Executor | None = None,
     progress: bool | Callable[[int], None] = True,
+    checkpoint_dir: str | os.PathLike[str] | None = None,
 ) -> list[TrialResult]:
     """Run ``n_trials`` independent trials of every method, in parallel.
 
@@ -215,6 +438,9 @@ def run_trials(
         Any executor, e.g. a Dask ``Client.get_executor()``.
     progress : bool or callable
         True draws a `ProgressBar` on stderr; a callable is called with the number of finished trials.
+    checkpoint_dir : path, optional
+        Every trial checkpoints itself there after each iteration and resumes from its checkpoint if it
+        finds one (`run_trial`); results are identical with or without.
 
     Returns
     -------
@@ -241,17 +467,16 @@ def run_trials(
             progress(done)
 
     results: list[TrialResult | None] = [None] * len(jobs)
+    trial = partial(run_trial, checkpoint_dir=checkpoint_dir)
     if executor is None and workers == 1:
         for i, job in enumerate(jobs):
-            results[i] = run_trial(job)
+            results[i] = trial(job)
             tick(i + 1)
         return [r for r in results if r is not None]
     own = executor is None
     pool = ProcessPoolExecutor(max_workers=workers or os.cpu_count()) if executor is None else executor
     try:
-        futures: dict[Future[TrialResult], int] = {
-            pool.submit(run_trial, job): i for i, job in enumerate(jobs)
-        }
+        futures: dict[Future[TrialResult], int] = {pool.submit(trial, job): i for i, job in enumerate(jobs)}
         for done, future in enumerate(as_completed(futures), 1):
             results[futures[future]] = future.result()
             tick(done)

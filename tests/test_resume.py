@@ -1,0 +1,124 @@
+"""Checkpoint and exact resume: checkpointing changes no result, and a run killed with SIGKILL at random
+moments and resumed ends with the files of an uninterrupted run."""
+
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from hireps.experiments import RunSettings, TrialJob, get_config, run_trial
+from hireps.experiments.runner import checkpoint_paths
+
+
+def _same(a, b):
+    assert a.method == b.method and a.trial == b.trial
+    np.testing.assert_array_equal(a.samples, b.samples)
+    np.testing.assert_array_equal(a.mean_reward, b.mean_reward)
+    np.testing.assert_array_equal(a.n_options, b.n_options)
+    np.testing.assert_array_equal(a.best_mode_reward, b.best_mode_reward)  # NaN == NaN here
+    np.testing.assert_array_equal(a.final_means, b.final_means)
+    np.testing.assert_array_equal(a.final_priors, b.final_priors)
+    assert a.constraint_warnings == b.constraint_warnings
+
+
+@pytest.mark.parametrize("name", ["hireps", "reps", "cmaes"])
+def test_checkpointing_changes_nothing_and_resumes_exactly(name, tmp_path):
+    settings = RunSettings(samples_per_iteration=20, total_samples=200, keep_samples=40)
+    job = TrialJob(get_config(name), settings, 1, np.random.SeedSequence(3).spawn(2)[1])
+    plain = run_trial(job)
+    _same(plain, run_trial(job, tmp_path / "a"))  # checkpointing on vs off
+
+    # An interrupted trial: keep the checkpoint of iteration 4 and a CSV with one row too many, as a
+    # kill between the CSV row and the checkpoint of iteration 5 would leave them.
+    half = TrialJob(job.method, RunSettings(20, 80, 40), job.trial, job.seed)
+    run_trial(half, tmp_path / "b")
+    npz, csv = checkpoint_paths(tmp_path / "b", name, 1)
+    with np.load(npz) as data:
+        arrays = {k: data[k] for k in data.files}
+    meta = json.loads(str(arrays["ckpt/meta"][()]))
+    meta["job"]["settings"] = dict(meta["job"]["settings"], total_samples=200)  # pretend: the 200 run
+    arrays["ckpt/meta"] = np.array(json.dumps(meta))
+    np.savez(npz, allow_pickle=False, **arrays)
+    with open(csv, "a") as f:
+        f.write("half-written row\n")
+    resumed = run_trial(job, tmp_path / "b")
+    _same(plain, resumed)
+    full_csv = checkpoint_paths(tmp_path / "a", name, 1)[1].read_text()
+    assert csv.read_text() == full_csv and len(full_csv.splitlines()) == 1 + 10
+
+    # A checkpoint of another run is refused.
+    other = TrialJob(job.method, settings, job.trial, np.random.SeedSequence(4).spawn(2)[1])
+    with pytest.raises(ValueError, match="different run"):
+        run_trial(other, tmp_path / "b")
+
+
+def _cli(*args):
+    return [sys.executable, "-m", "hireps.cli", "viapoint", *args]
+
+
+def test_kill_9_and_resume_gives_the_uninterrupted_files(tmp_path):
+    flags = ["--trials", "2", "--workers", "1", "--total-samples", "1500", "--quiet"]
+    ref, out = tmp_path / "ref", tmp_path / "out"
+    subprocess.run(_cli("--out", str(ref), *flags), check=True, capture_output=True, timeout=120)
+
+    def rows_now():  # iterations recorded so far, over every trial (CSV rows)
+        if not (out / "checkpoints").is_dir():
+            return 0
+        return sum(max(len(f.read_text().splitlines()) - 1, 0) for f in (out / "checkpoints").glob("*.csv"))
+
+    rand = random.Random(0)
+    interrupted_midway, done, log = 0, 0, []
+    for k in range(3):
+        resume = (out / "config.json").exists()
+        cmd = (
+            _cli("--resume", str(out), "--workers", "1", "--quiet")
+            if resume
+            else _cli("--out", str(out), *flags)
+        )
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        delay = rand.uniform(0.8, 2.5)
+        if k == 1:  # once, a moment *during* the iterations: after the first new row, on a loaded machine too
+            deadline = time.monotonic() + 60
+            while proc.poll() is None and rows_now() <= done and time.monotonic() < deadline:
+                time.sleep(0.01)
+            delay = rand.uniform(0.0, 0.3)
+        time.sleep(delay)
+        finished = proc.poll() is not None
+        if not finished:
+            os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=30)
+        now = rows_now()
+        # mid-way: killed after it had made progress, before it had finished
+        if not finished and now > done and not (out / "summary.json").exists():
+            interrupted_midway += 1
+        log.append((resume, finished, now))
+        done = now
+    assert interrupted_midway >= 1, log
+
+    cmd = _cli("--resume", str(out), "--workers", "1", "--quiet")
+    if not (out / "config.json").exists():
+        cmd = _cli("--out", str(out), *flags)
+    subprocess.run(cmd, check=True, capture_output=True, timeout=120)
+    assert (out / "curves.csv").read_text() == (ref / "curves.csv").read_text()
+    assert (out / "summary.json").read_text() == (ref / "summary.json").read_text()
+    for path in (ref / "checkpoints").glob("*.csv"):  # the incremental curves too
+        assert (out / "checkpoints" / path.name).read_text() == path.read_text()
+
+
+def test_resume_refuses_a_missing_or_conflicting_config(tmp_path):
+    from hireps.cli import main
+
+    assert main(["viapoint", "--resume", str(tmp_path / "none"), "--quiet"]) == 2
+    out = tmp_path / "run"
+    tiny = ["--trials", "1", "--total-samples", "60", "--methods", "reps", "--workers", "1", "--quiet"]
+    assert main(["viapoint", "--out", str(out), *tiny]) == 0
+    assert json.loads((out / "config.json").read_text())["args"]["trials"] == 1
+    assert main(["viapoint", "--resume", str(out), "--trials", "2"]) == 2
+    assert main(["reproduce", "fig2", "--resume", str(out)]) == 2
+    assert main(["viapoint", "--resume", str(out), "--trials", "1", "--quiet"]) == 0  # agreeing flag: fine
