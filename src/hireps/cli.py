@@ -234,6 +234,25 @@ def _seconds(results: Sequence[TrialResult]) -> dict[str, float]:
     return seconds
 
 
+def _run(
+    args: argparse.Namespace,
+    config: dict[str, Any],
+    methods: Sequence[MethodConfig],
+    settings: RunSettings | Sequence[RunSettings],
+) -> list[TrialResult]:
+    """Start (or resume) the run in ``args.out`` and run every trial, checkpointing each iteration."""
+    checkpoints = _start(args, config)
+    return run_trials(
+        methods,
+        settings,
+        args.trials,
+        args.seed,
+        args.workers,
+        progress=not args.quiet,
+        checkpoint_dir=checkpoints,
+    )
+
+
 def _viapoint(args: argparse.Namespace) -> None:
     names = [n for n in args.methods.split(",") if n]
     if args.faithful:
@@ -248,16 +267,7 @@ def _viapoint(args: argparse.Namespace) -> None:
         "methods": names,
     }
     start = time.perf_counter()
-    checkpoints = _start(args, config)
-    results = run_trials(
-        methods,
-        settings,
-        args.trials,
-        args.seed,
-        args.workers,
-        progress=not args.quiet,
-        checkpoint_dir=checkpoints,
-    )
+    results = _run(args, config, methods, settings)
     wall = time.perf_counter() - start
     summary = _write(args.out, results, settings.task(), config, "via-point task")
     used = settings.iterations * settings.samples_per_iteration
@@ -283,16 +293,7 @@ def _fig3(args: argparse.Namespace) -> None:
         "method": args.method,
         "baseline": args.baseline,
     }
-    checkpoints = _start(args, config)
-    results = run_trials(
-        methods,
-        settings,
-        args.trials,
-        args.seed,
-        args.workers,
-        progress=not args.quiet,
-        checkpoint_dir=checkpoints,
-    )
+    results = _run(args, config, methods, settings)
     summary = _write(args.out, results, settings.task(), config, "Fig 3: entropy bound κ, N = 200, no IS")
     print(format_table(summary, args.trials, _seconds(results)))
     print(f"results in {args.out}/")
@@ -311,16 +312,7 @@ def _fig2(args: argparse.Namespace) -> None:
         "method": args.method,
         "init_std": args.init_std,
     }
-    checkpoints = _start(args, config)
-    results = run_trials(
-        methods,
-        settings,
-        args.trials,
-        args.seed,
-        args.workers,
-        progress=not args.quiet,
-        checkpoint_dir=checkpoints,
-    )
+    results = _run(args, config, methods, settings)
     summary = _write(args.out, results, settings[0].task(), config, "Fig 2: samples per iteration, ± IS")
     print(format_table(summary, args.trials, _seconds(results)))
     print(f"results in {args.out}/")
