@@ -1,0 +1,203 @@
+"""The tetherball scene as MJCF, built from the Barrett WAM's published DH table (no meshes).
+
+Arm: the 7-DOF WAM with the standard Denavit–Hartenberg parameters of libbarrett's ``wam7w.conf``
+(`DH`), joint limits `JOINT_LIMITS` and link masses `LINK_MASSES` (NOTES §4). Standard DH means the frame
+of link i is ``A_i = Rz(q_i) Tz(d_i) Tx(a_i) Rx(α_i)`` after the frame of link i − 1, so in MJCF link i is a
+body with a hinge about its own z axis and link i + 1 sits at ``pos = (a_i, 0, d_i)`` with the rotation
+``Rx(α_i)``. Links are capsules of the published masses; a table-tennis paddle (a disc on a short handle)
+is fixed to the flange. Each joint is driven by a position servo and a velocity servo with libbarrett's PD
+gains (the reference position and velocity are the 14 controls) and the arm is gravity-compensated, as
+the real WAM's controller is. Joints have reflected motor inertia (``armature``) of a plausible size.
+
+Ball: a free sphere on an elastic string, a two-point spatial tendon from a pivot site on the ceiling to
+the ball with ``springlength="0 L"`` (it pulls only when stretched beyond its rest length L: a string
+does not push) plus stiffness and damping. The pivot lies between the robot and the pole, so the ball
+hangs in front of the pole, within the paddle's reach.
+
+Contacts: only ball–paddle, ball–pole and ball–floor, as explicit pairs; every other geom has
+``contype = conaffinity = 0``. The string itself is not a collision object, so it passes through the
+pole while the ball circles it; what matters for the task, the ball going around the pole, is modelled.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["DH", "JOINT_LIMITS", "KD", "KP", "LINK_MASSES", "Scene", "dh_forward", "scene_xml"]
+
+# (α, a, d) per joint, libbarrett wam7w.conf; joint 1 sits BASE_TO_SHOULDER above the base.
+DH: NDArray[np.float64] = np.array(
+    [
+        [-np.pi / 2, 0.0, 0.0],
+        [np.pi / 2, 0.0, 0.0],
+        [-np.pi / 2, 0.045, 0.55],
+        [np.pi / 2, -0.045, 0.0],
+        [-np.pi / 2, 0.0, 0.3],
+        [np.pi / 2, 0.0, 0.0],
+        [-np.pi / 2, 0.0, 0.0609],
+    ]
+)
+BASE_TO_SHOULDER = 0.346
+JOINT_LIMITS: NDArray[np.float64] = np.array(
+    [[-2.6, 2.6], [-1.985, 1.985], [-2.8, 2.8], [-0.9, np.pi], [-4.55, 1.25], [-1.5707, 1.5707], [-2.7, 2.7]]
+)
+LINK_MASSES: NDArray[np.float64] = np.array([10.77, 3.87, 1.80, 2.17, 0.357, 0.409, 0.0755])
+KP: NDArray[np.float64] = np.array([900.0, 2500.0, 600.0, 500.0, 50.0, 50.0, 8.0])
+KD: NDArray[np.float64] = np.array([10.0, 20.0, 5.0, 2.0, 0.5, 0.5, 0.05])
+# Reflected motor inertia [kg m²]: not published; the size of a geared WAM's, and it keeps the light wrist
+# stable under its servo gains at a 2 ms step.
+ARMATURE: NDArray[np.float64] = np.array([0.1, 0.1, 0.05, 0.05, 0.005, 0.005, 0.001])
+
+
+@dataclass(frozen=True)
+class Scene:
+    """Geometry and physics of the tetherball scene (SI units; x points from the robot to the pole).
+
+    Attributes
+    ----------
+    base_height : float
+        Height of the WAM's base (it stands on a pedestal), so the shoulder is 0.346 m higher.
+    pivot : (x, y, z)
+        Where the string is fixed to the ceiling.
+    string_length : float
+        Rest length L of the string (pivot to ball centre).
+    string_stiffness, string_damping : float
+        Of the string when stretched [N/m], [N s/m].
+    ball_radius, ball_mass : float
+    pole_xy : (x, y)
+        Axis of the vertical pole.
+    pole_radius, pole_height : float
+    paddle_radius, paddle_offset : float
+        Disc radius, and the distance from the flange to the disc centre along the flange's z axis.
+    contact_timeconst : float
+        Time constant of the ball's contacts (MuJoCo ``solref``) [s]; it must stay above twice the step.
+    timestep : float
+        Simulation step [s] (see ``benchmarks/tetherball_timestep.py`` for the convergence study).
+    """
+
+    base_height: float = 0.6
+    pivot: tuple[float, float, float] = (0.8, 0.0, 2.2)
+    string_length: float = 1.3
+    string_stiffness: float = 3000.0
+    string_damping: float = 2.0
+    ball_radius: float = 0.05
+    ball_mass: float = 0.1
+    pole_xy: tuple[float, float] = (1.1, 0.0)
+    pole_radius: float = 0.03
+    pole_height: float = 2.4
+    paddle_radius: float = 0.08
+    paddle_offset: float = 0.15
+    contact_timeconst: float = 0.01
+    timestep: float = 0.002
+
+    @property
+    def ball_rest(self) -> NDArray[np.float64]:
+        """Where the ball hangs at rest: L plus the string's static stretch m g / k below the pivot."""
+        px, py, pz = self.pivot
+        sag = self.string_length + self.ball_mass * 9.81 / self.string_stiffness
+        return np.array([px, py, pz - sag])
+
+
+def _quat_rx(alpha: float) -> str:
+    return f"{np.cos(alpha / 2):.17g} {np.sin(alpha / 2):.17g} 0 0"
+
+
+def _link_xml(i: int, indent: str, inner: str) -> str:
+    """Body of link i + 1 (0-based i): hinge, capsule to the next frame, then ``inner``."""
+    alpha, a, d = DH[i]
+    lo, hi = JOINT_LIMITS[i]
+    mass = LINK_MASSES[i]
+    if abs(a) + abs(d) > 0:
+        geom = f'type="capsule" fromto="0 0 0 {a:g} 0 {d:g}" size="0.04"'
+    else:
+        geom = 'type="sphere" size="0.06"'
+    return (
+        f'{indent}<body name="link{i + 1}" gravcomp="1">\n'
+        f'{indent}  <joint name="j{i + 1}" axis="0 0 1" range="{lo:.17g} {hi:.17g}" '
+        f'armature="{ARMATURE[i]:g}" damping="0.05"/>\n'
+        f'{indent}  <geom {geom} mass="{mass:g}" rgba="0.75 0.75 0.78 1"/>\n'
+        f'{indent}  <body name="frame{i + 1}" pos="{a:g} 0 {d:g}" quat="{_quat_rx(alpha)}">\n'
+        f"{inner}"
+        f"{indent}  </body>\n"
+        f"{indent}</body>\n"
+    )
+
+
+def scene_xml(scene: Scene | None = None) -> str:
+    """The MJCF of the whole scene."""
+    s = Scene() if scene is None else scene
+    px, py, pz = s.pivot
+    bx, by, bz = s.ball_rest
+    qx, qy = s.pole_xy
+    depth = " " * (6 + 4 * 7)
+    # The flange (frame 7) carries the paddle: a handle along its z axis and a disc whose faces point
+    # along the flange's x axis (a two-sided paddle).
+    inner = (
+        f'{depth}<site name="flange" size="0.01"/>\n'
+        f'{depth}<geom type="capsule" fromto="0 0 0 0 0 {s.paddle_offset - s.paddle_radius:g}" size="0.015" '
+        f'mass="0.05" rgba="0.55 0.35 0.2 1"/>\n'
+        f'{depth}<geom name="paddle" type="cylinder" pos="0 0 {s.paddle_offset:g}" '
+        f'euler="0 {np.pi / 2:.17g} 0" '
+        f'size="{s.paddle_radius:g} 0.008" mass="0.1" rgba="0.8 0.1 0.1 1"/>\n'
+        f'{depth}<site name="paddle_centre" pos="0 0 {s.paddle_offset:g}" size="0.01"/>\n'
+    )
+    for i in reversed(range(7)):
+        inner = _link_xml(i, " " * (6 + 4 * i), inner)
+    actuators = "".join(
+        f'    <position name="p{i + 1}" joint="j{i + 1}" kp="{KP[i]:g}" ctrlrange="{lo:.17g} {hi:.17g}"/>\n'
+        for i, (lo, hi) in enumerate(JOINT_LIMITS)
+    ) + "".join(f'    <velocity name="v{i + 1}" joint="j{i + 1}" kv="{KD[i]:g}"/>\n' for i in range(7))
+    return f"""<mujoco model="hireps-tetherball">
+  <compiler angle="radian" autolimits="true"/>
+  <option timestep="{s.timestep:g}" integrator="implicitfast" gravity="0 0 -9.81"/>
+  <default>
+    <geom contype="0" conaffinity="0" condim="3" friction="0.4 0.005 0.0001"/>
+  </default>
+  <visual><global offwidth="640" offheight="480"/></visual>
+  <worldbody>
+    <light pos="0.5 -1 3" dir="0 0.3 -1"/>
+    <geom name="floor" type="plane" size="3 3 0.1" rgba="0.85 0.85 0.8 1"/>
+    <geom name="pole" type="cylinder" pos="{qx:g} {qy:g} {s.pole_height / 2:g}" size="{s.pole_radius:g} \
+{s.pole_height / 2:g}" rgba="0.2 0.3 0.7 1"/>
+    <geom name="pedestal" type="cylinder" pos="0 0 {s.base_height / 2:g}" size="0.12 {s.base_height / 2:g}" \
+rgba="0.3 0.3 0.3 1"/>
+    <site name="pivot" pos="{px:g} {py:g} {pz:g}" size="0.02"/>
+    <body name="base" pos="0 0 {s.base_height + BASE_TO_SHOULDER:g}">
+{inner}    </body>
+    <body name="ball" pos="{bx:.17g} {by:.17g} {bz:.17g}">
+      <freejoint name="ball"/>
+      <geom name="ball" type="sphere" size="{s.ball_radius:g}" mass="{s.ball_mass:g}" rgba="0.95 0.75 0.1 1"/>
+      <site name="ball" size="0.005"/>
+    </body>
+  </worldbody>
+  <tendon>
+    <spatial name="string" springlength="0 {s.string_length:g}" stiffness="{s.string_stiffness:g}" \
+damping="{s.string_damping:g}" width="0.004" rgba="0.9 0.9 0.9 1">
+      <site site="pivot"/>
+      <site site="ball"/>
+    </spatial>
+  </tendon>
+  <contact>
+    <pair geom1="ball" geom2="paddle" solref="{s.contact_timeconst:g} 0.3"/>
+    <pair geom1="ball" geom2="pole" solref="{s.contact_timeconst:g} 0.5"/>
+    <pair geom1="ball" geom2="floor" solref="{s.contact_timeconst:g} 1"/>
+  </contact>
+  <actuator>
+{actuators}  </actuator>
+</mujoco>
+"""
+
+
+def dh_forward(q: NDArray[np.float64], base_height: float = 0.6) -> NDArray[np.float64]:
+    """Homogeneous transform (4, 4) of the flange in the world for joint angles q (7,), by the DH product."""
+    t = np.eye(4)
+    t[2, 3] = base_height + BASE_TO_SHOULDER
+    for (alpha, a, d), qi in zip(DH, q, strict=True):
+        cq, sq, ca, sa = np.cos(qi), np.sin(qi), np.cos(alpha), np.sin(alpha)
+        t = t @ np.array(
+            [[cq, -sq * ca, sq * sa, a * cq], [sq, cq * ca, -cq * sa, a * sq], [0, sa, ca, d], [0, 0, 0, 1]]
+        )
+    return t

@@ -1,0 +1,329 @@
+"""Robot tetherball (Section III-C of the paper) in MuJoCo: 29-D hitting-DMP meta-parameters → reward.
+
+One episode: the WAM starts at rest in the demonstration's start posture with the ball hanging at rest;
+its servos track the reference of `hireps.dmp.ChainedHittingMovement` (swing-in hitting DMP, waiting,
+hitting DMP, braking), whose shape weights are imitated from the demonstration (`demonstration`). The
+action is the 29 meta-parameters [q1, q̇1, q2, q̇2, waiting time].
+
+Winding test (per episode, on the simulated ball path): θ(t) = unwrap(atan2(y − y_pole, x − x_pole)),
+the ball's angle about the pole axis. The ball *winds* at the first step where |θ(t) − θ(0)| ≥ π — it
+has got round to the side of the pole opposite to where it hung. Its direction is the sign of θ − θ(0):
++1 = ``left`` (anticlockwise seen from above), −1 = ``right``.
+
+Reward:
+
+* wound: the ball's speed [m/s] at the winding step (the paper: "proportional to the speed of the ball
+  when winding around the pole");
+* not wound: the shaped ``max_t |θ(t) − θ(0)| − π`` ∈ [−π, 0), how close it came (a gradient for
+  learning; every winding episode scores more than every failed one);
+* minus `ACTION_PENALTY` × the total amount by which the action had to be clipped to its bounds (below);
+* a diverged simulation scores `FAILURE_REWARD` (below every other outcome) and is flagged.
+
+Action bounds: final joint positions are clipped to the joint limits less `LIMIT_MARGIN`, final joint
+velocities to ±`VELOCITY_LIMIT`, the waiting time to [0, `MAX_WAITING_TIME`]; what was cut off (radians,
+rad/s and seconds, summed) is penalised. Between its end points the reference can still leave the joint
+range: the position servos' control range clamps it, and the joints' limits hold the arm.
+
+Divergence: an episode is flagged when its state goes non-finite, when `mujoco.rollout` padded it (time
+stops increasing: MuJoCo reset the simulation after a bad acceleration), when the ball flies faster than
+`MAX_BALL_SPEED` or further than twice the string's length from the pivot. Its reward is `FAILURE_REWARD`,
+so no NaN ever reaches an optimiser.
+
+Batches are simulated by ``mujoco.rollout`` on native threads (all cores by default); the results are
+bit-identical to a serial loop of ``mj_step`` and do not depend on the number of threads.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+from mujoco import rollout as mj_rollout
+from numpy.typing import ArrayLike, NDArray
+
+from ...dmp import ChainedHittingMovement, HittingDMP
+from .demonstration import (
+    HIT_DURATION,
+    SWING_DURATION,
+    Demonstration,
+    load_demonstration,
+    synthesise,
+)
+from .model import JOINT_LIMITS, Scene, scene_xml
+
+__all__ = [
+    "ACTION_PENALTY",
+    "FAILURE_REWARD",
+    "Episodes",
+    "Tetherball",
+    "winding",
+]
+
+Array = NDArray[np.float64]
+
+LIMIT_MARGIN = 0.02
+VELOCITY_LIMIT = 6.0
+MAX_WAITING_TIME = 2.0
+ACTION_PENALTY = 1.0
+FAILURE_REWARD = -2 * np.pi
+MAX_BALL_SPEED = 30.0
+N_BASIS = 10
+BRAKE_TIME = 0.1
+_STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
+
+
+@dataclass(frozen=True)
+class Episodes:
+    """Outcome of a batch of episodes (one entry per action).
+
+    Attributes
+    ----------
+    reward : array, shape (n,)
+    wound : bool array, shape (n,)
+    direction : int array, shape (n,)
+        +1 left (anticlockwise from above), −1 right, 0 not wound.
+    speed : array, shape (n,)
+        Ball speed [m/s] at the winding step; 0 if not wound.
+    max_angle : array, shape (n,)
+        max_t |θ(t) − θ(0)| [rad], how far the ball got round the pole.
+    diverged : bool array, shape (n,)
+    penalty : array, shape (n,)
+        Total clipped amount of the action (already subtracted from ``reward`` × `ACTION_PENALTY`).
+    ball_path : array, shape (n, episode_steps + 1, 3) or None
+        Ball centre per simulation step (including the initial state), if asked for.
+    """
+
+    reward: Array
+    wound: NDArray[np.bool_]
+    direction: NDArray[np.int_]
+    speed: Array
+    max_angle: Array
+    diverged: NDArray[np.bool_]
+    penalty: Array
+    ball_path: Array | None = None
+
+
+def winding(
+    paths: ArrayLike, velocities: ArrayLike, pole_xy: ArrayLike
+) -> tuple[NDArray[np.bool_], NDArray[np.int_], Array, Array]:
+    """The winding test on ball paths.
+
+    Parameters
+    ----------
+    paths : array, shape (n, steps, 2 or 3)
+        Ball centre per step (x, y[, z]).
+    velocities : array, shape (n, steps, 3)
+        Ball velocity per step.
+    pole_xy : (x, y)
+
+    Returns
+    -------
+    wound (bool), direction (+1/−1/0), speed at the winding step, max |θ − θ0| — each shape (n,).
+    """
+    p = np.asarray(paths, dtype=float)
+    v = np.asarray(velocities, dtype=float)
+    pole = np.asarray(pole_xy, dtype=float)
+    theta = np.unwrap(np.arctan2(p[..., 1] - pole[1], p[..., 0] - pole[0]), axis=1)
+    turned = theta - theta[:, :1]
+    beyond = np.abs(turned) >= np.pi
+    wound = beyond.any(axis=1)
+    step = np.argmax(beyond, axis=1)
+    rows = np.arange(p.shape[0])
+    direction = np.where(wound, np.sign(turned[rows, step]), 0).astype(int)
+    speed = np.where(wound, np.linalg.norm(v[rows, step], axis=-1), 0.0)
+    return wound, direction, speed, np.abs(turned).max(axis=1)
+
+
+class Tetherball:
+    """The simulated tetherball task.
+
+    Parameters
+    ----------
+    scene : Scene, optional
+        Geometry and physics (default: `Scene()`).
+    episode_duration : float
+        Seconds per episode (default 4.5: the second hit can come up to ~2.3 s in, and half a turn
+        around the pole takes about a second more).
+    threads : int, optional
+        Native threads of ``mujoco.rollout`` (default: every core). Results do not depend on it.
+    init_std : (float, float, float)
+        Initial standard deviations of the joint positions [rad], joint velocities [rad/s] and the
+        waiting time [s] around the demonstration (`init_cov`).
+    demonstration : Demonstration, optional
+        Default: the stored one for the default scene, a freshly synthesised one for any other scene.
+
+    Attributes
+    ----------
+    action_dim : int
+        29.
+    model : mujoco.MjModel
+    episode_steps : int
+        Simulation steps per episode.
+    init_mean, init_cov : array
+        The initial search distribution: the demonstration's meta-parameters, diagonal covariance.
+    movement : ChainedHittingMovement
+    warnings_ : list of str
+        MuJoCo's warnings during the last batch.
+    """
+
+    action_dim = 29
+    n_joints = 7
+
+    def __init__(
+        self,
+        scene: Scene | None = None,
+        episode_duration: float = 4.5,
+        threads: int | None = None,
+        init_std: tuple[float, float, float] = (0.1, 0.5, 0.3),
+        demonstration: Demonstration | None = None,
+    ) -> None:
+        self.scene = Scene() if scene is None else scene
+        if demonstration is None:
+            demonstration = load_demonstration() if self.scene == Scene() else synthesise(self.scene)
+        self.demonstration = demonstration
+        self.model = mujoco.MjModel.from_xml_string(scene_xml(self.scene))
+        self.dt = float(self.model.opt.timestep)
+        steps = episode_duration / self.dt
+        if not (np.isfinite(steps) and steps >= 1 and abs(steps - round(steps)) < 1e-9):
+            raise ValueError(f"episode_duration must be a positive multiple of the time step {self.dt}")
+        self.episode_duration = float(episode_duration)
+        self.episode_steps = round(steps)
+        n_threads = os.cpu_count() or 1 if threads is None else int(threads)
+        if n_threads < 1:
+            raise ValueError(f"threads must be >= 1, got {threads}")
+        self.threads = n_threads
+        self._datas = [mujoco.MjData(self.model) for _ in range(n_threads)]
+        self._initial_state = self._rest_state(demonstration.start)
+
+        d = demonstration
+        swing_w = HittingDMP(7, N_BASIS, SWING_DURATION, self.dt).imitate(d.swing_times, d.swing)
+        hit_w = HittingDMP(7, N_BASIS, HIT_DURATION, self.dt).imitate(d.hit_times, d.hit)
+        self.movement = ChainedHittingMovement(
+            d.start, swing_w, hit_w, SWING_DURATION, HIT_DURATION, BRAKE_TIME
+        )
+        stds = np.asarray(init_std, dtype=float)
+        if stds.shape != (3,) or not np.all(np.isfinite(stds) & (stds > 0)):
+            raise ValueError(f"init_std must be three positive numbers, got {init_std}")
+        per_dim = np.concatenate([np.full(7, stds[0]), np.full(7, stds[1])] * 2 + [stds[2:]])
+        self.init_mean = d.params.copy()
+        self.init_cov = np.diag(per_dim**2)
+        lo, hi = JOINT_LIMITS[:, 0] + LIMIT_MARGIN, JOINT_LIMITS[:, 1] - LIMIT_MARGIN
+        vel = np.full(7, VELOCITY_LIMIT)
+        self.action_low = np.concatenate([lo, -vel, lo, -vel, [0.0]])
+        self.action_high = np.concatenate([hi, vel, hi, vel, [MAX_WAITING_TIME]])
+        self._ball_qpos = self.model.jnt_qposadr[self.model.joint("ball").id]
+        self._ball_qvel = self.model.jnt_dofadr[self.model.joint("ball").id]
+        self.warnings_: list[str] = []
+
+    def _rest_state(self, q: Array) -> Array:
+        data = mujoco.MjData(self.model)
+        data.qpos[:7] = q
+        mujoco.mj_forward(self.model, data)
+        state = np.empty(mujoco.mj_stateSize(self.model, _STATE))
+        mujoco.mj_getState(self.model, data, state, _STATE)
+        return state
+
+    @property
+    def initial_state(self) -> Array:
+        """Full physics state at the start of every episode (``mjSTATE_FULLPHYSICS``)."""
+        return self._initial_state.copy()
+
+    def clip(self, actions: ArrayLike) -> tuple[Array, Array]:
+        """Actions clipped to their bounds, and the total amount cut off per action."""
+        a = np.asarray(actions, dtype=float)
+        if a.ndim != 2 or a.shape[1] != self.action_dim:
+            raise ValueError(f"actions must have shape (n, {self.action_dim}), got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError("actions must be finite")
+        clipped = np.clip(a, self.action_low, self.action_high)
+        return clipped, np.abs(a - clipped).sum(axis=1)
+
+    def controls(self, actions: ArrayLike) -> Array:
+        """The servo controls (n, episode_steps, 14): reference position and velocity per step."""
+        clipped, _ = self.clip(actions)
+        ref = self.movement.reference(clipped, self.dt, self.episode_duration)
+        n = clipped.shape[0]
+        ctrl = np.empty((n, self.episode_steps, 14))
+        ctrl[..., :7] = ref.positions[..., :-1].transpose(0, 2, 1)
+        ctrl[..., 7:] = ref.velocities[..., :-1].transpose(0, 2, 1)
+        return ctrl
+
+    def rollout(self, controls: Array) -> Array:
+        """Raw simulation of control arrays: full physics states (n, episode_steps, nstate)."""
+        n = controls.shape[0]
+        initial = np.broadcast_to(self._initial_state, (n, self._initial_state.size))
+        messages: list[str] = []
+        # MuJoCo's warnings (e.g. "Nan, Inf or huge value in QACC") would go to MUJOCO_LOG.TXT in the
+        # working directory; collect them instead. The divergence flags do not rely on them (a warned
+        # episode is reset by MuJoCo, which `simulate` detects as padding).
+        mujoco.set_mju_user_warning(messages.append)
+        try:
+            state, _ = mj_rollout.rollout(
+                self.model,
+                self._datas,
+                np.ascontiguousarray(initial),
+                np.ascontiguousarray(controls),
+                persistent_pool=self.threads > 1,
+            )
+        finally:
+            mujoco.set_mju_user_warning(None)
+        self.warnings_ = messages
+        return np.asarray(state)
+
+    def simulate(self, actions: ArrayLike, keep_paths: bool = False) -> Episodes:
+        """Run one episode per action; ``keep_paths`` also returns the ball paths."""
+        clipped, penalty = self.clip(actions)
+        n = clipped.shape[0]
+        if n == 0:
+            empty = np.empty(0)
+            return Episodes(
+                empty, empty.astype(bool), empty.astype(int), empty, empty, empty.astype(bool), empty
+            )
+        state = self.rollout(self.controls(clipped))
+        qpos0, qvel0 = 1 + self._ball_qpos, 1 + self.model.nq + self._ball_qvel
+        path = np.concatenate(
+            [
+                np.broadcast_to(self._initial_state[qpos0 : qpos0 + 3], (n, 1, 3)),
+                state[:, :, qpos0 : qpos0 + 3],
+            ],
+            axis=1,
+        )
+        vel = np.concatenate(
+            [
+                np.broadcast_to(self._initial_state[qvel0 : qvel0 + 3], (n, 1, 3)),
+                state[:, :, qvel0 : qvel0 + 3],
+            ],
+            axis=1,
+        )
+        finite = np.isfinite(state).all(axis=(1, 2))
+        padded = ~(np.diff(state[:, :, 0], axis=1) > 0).all(axis=1)
+        with np.errstate(invalid="ignore"):
+            too_fast = ~(np.linalg.norm(vel, axis=-1) <= MAX_BALL_SPEED).all(axis=1)
+            too_far = ~(
+                np.linalg.norm(path - np.asarray(self.scene.pivot), axis=-1) <= 2 * self.scene.string_length
+            ).all(axis=1)
+        diverged = ~finite | padded | too_fast | too_far
+        safe_path = np.where(diverged[:, None, None], 0.0, path)
+        safe_vel = np.where(diverged[:, None, None], 0.0, vel)
+        wound, direction, speed, max_angle = winding(safe_path, safe_vel, self.scene.pole_xy)
+        reward = np.where(wound, speed, max_angle - np.pi) - ACTION_PENALTY * penalty
+        reward = np.where(diverged, FAILURE_REWARD, reward)
+        wound = wound & ~diverged
+        direction = np.where(diverged, 0, direction)
+        speed = np.where(wound, speed, 0.0)
+        return Episodes(
+            reward,
+            wound,
+            direction,
+            speed,
+            np.where(diverged, 0.0, max_angle),
+            diverged,
+            penalty,
+            path if keep_paths else None,
+        )
+
+    def evaluate(self, actions: ArrayLike) -> Array:
+        """Rewards (n,) of one episode per action (deterministic)."""
+        return self.simulate(actions).reward
