@@ -14,7 +14,8 @@ the ball with ``springlength="0 L"`` (it pulls only when stretched beyond its re
 does not push) plus stiffness and damping. The pivot lies between the robot and the pole, so the ball
 hangs in front of the pole, within the paddle's reach.
 
-Contacts: only ball–paddle, ball–pole and ball–floor, as explicit pairs; every other geom has
+Contacts: only ball–paddle, ball–pole, ball–floor and ball–ceiling (the string hangs from a ceiling at
+the pivot's height, so the ball cannot loop over the pivot), as explicit pairs; every other geom has
 ``contype = conaffinity = 0``. The string itself is not a collision object, so it passes through the
 pole while the ball circles it; what matters for the task, the ball going around the pole, is modelled.
 """
@@ -164,6 +165,8 @@ def scene_xml(scene: Scene | None = None) -> str:
 {s.pole_height / 2:g}" rgba="0.2 0.3 0.7 1"/>
     <geom name="pedestal" type="cylinder" pos="0 0 {s.base_height / 2:g}" size="0.12 {s.base_height / 2:g}" \
 rgba="0.3 0.3 0.3 1"/>
+    <geom name="ceiling" type="plane" pos="{px:g} {py:g} {pz:g}" quat="0 1 0 0" size="3 3 0.1" \
+rgba="0.9 0.9 0.9 0.3"/>
     <site name="pivot" pos="{px:g} {py:g} {pz:g}" size="0.02"/>
     <body name="base" pos="0 0 {s.base_height + BASE_TO_SHOULDER:g}">
 {inner}    </body>
@@ -184,6 +187,7 @@ damping="{s.string_damping:g}" width="0.004" rgba="0.9 0.9 0.9 1">
     <pair geom1="ball" geom2="paddle" solref="{s.contact_timeconst:g} 0.3"/>
     <pair geom1="ball" geom2="pole" solref="{s.contact_timeconst:g} 0.5"/>
     <pair geom1="ball" geom2="floor" solref="{s.contact_timeconst:g} 1"/>
+    <pair geom1="ball" geom2="ceiling" solref="{s.contact_timeconst:g} 1"/>
   </contact>
   <actuator>
 {actuators}  </actuator>

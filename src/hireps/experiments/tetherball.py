@@ -1,0 +1,456 @@
+"""Tetherball experiments: ``hireps tetherball``, ``hireps reproduce fig8`` and ``hireps reproduce fig9``.
+
+A trial is one optimiser run of a fixed number of iterations on `hireps.tasks.tetherball.Tetherball`.
+Trial k draws from ``SeedSequence(seed).spawn(n_trials)[k]``: its first child seeds the optimiser, its
+second the reward noise (fig9), so the results depend on the seed only — not on the thread count of the
+simulation (bit-identical, see the task) nor on where or in which order the trials run.
+
+Every ``eval_every`` iterations (and after the last) each option's *mean* is simulated once (the task is
+deterministic), which tells the directions the options wind: the ``options_left`` / ``options_right``
+columns. Those evaluations are bookkeeping, not samples the optimiser sees; they are not counted in
+``samples``.
+
+Reward noise (fig9, `FIG9_NOISE`): Gaussian noise added to the rewards the optimiser is told, never to the
+recorded outcomes. Its size stands in for the Kinect of the paper's real robot: a 30 Hz camera locating a
+ball to ~1 cm gives a finite-difference speed error of ~√2 · 0.01 m · 30 Hz ≈ 0.4 m/s; smoothed over a few
+frames, σ ≈ 0.2 m/s. The reward is a speed in m/s, so σ = 0.2.
+
+Files (``--out DIR``): ``curves.csv`` (one row per method, trial and iteration; each trial's rows are
+appended and flushed as it runs, in ``DIR/trials/{method}-{trial}.csv``, so an interrupted run keeps what
+it did), ``summary.json``, ``config.json``, the final optimiser of each trial (``DIR/trials/*.npz``,
+`hireps.io` format), ``curves.png``, ``topview.png`` (Fig 7-like: ball paths of the best left and right
+option), ``swings.png`` (Fig 6-like: the paddle paths of those two options in three projections).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+import time
+import warnings
+from collections.abc import Callable, Sequence
+from concurrent.futures import Executor
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, TextIO
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..hireps import ConstraintWarning, HiREPS
+from ..io import save
+from ..tasks.tetherball import Tetherball
+from .methods import MethodConfig
+from .results import write_json
+
+__all__ = [
+    "FIG9_NOISE",
+    "TETHERBALL_CONFIGS",
+    "TetherballResult",
+    "TetherballSettings",
+    "run_tetherball_trial",
+    "run_tetherball_trials",
+]
+
+Array = NDArray[np.float64]
+
+FIG9_NOISE = 0.2
+
+TETHERBALL_CONFIGS: dict[str, MethodConfig] = {
+    c.name: c
+    for c in [
+        MethodConfig(
+            "hireps",
+            "hireps",
+            (("epsilon", 1.0), ("kappa", 1.0), ("min_options", 5), ("n_options", 30)),
+            description="HiREPS as in the paper's Fig 8: 30 options, deleted down to >= 5, ε = 1, κ = 1",
+        ),
+        MethodConfig("reps", "reps", (("epsilon", 1.0),), description="REPS, ε = 1"),
+    ]
+}
+
+
+@dataclass(frozen=True)
+class TetherballSettings:
+    """Budget of one tetherball experiment.
+
+    Attributes
+    ----------
+    iterations, samples_per_iteration, keep_samples : int
+        Updates per trial, new episodes per update, and the most recent episodes reused with importance
+        weights.
+    reward_noise : float
+        Std of the Gaussian noise on the rewards the optimiser is told (0: none).
+    eval_every : int
+        Iterations between evaluations of every option mean (their winding directions).
+    episode_duration : float
+    """
+
+    iterations: int = 100
+    samples_per_iteration: int = 50
+    keep_samples: int = 400
+    reward_noise: float = 0.0
+    eval_every: int = 10
+    episode_duration: float = 4.5
+
+    def __post_init__(self) -> None:
+        if self.iterations < 1 or self.samples_per_iteration < 2 or self.eval_every < 1:
+            raise ValueError("need iterations >= 1, samples_per_iteration >= 2 and eval_every >= 1")
+        if self.keep_samples < 0 or not (np.isfinite(self.reward_noise) and self.reward_noise >= 0):
+            raise ValueError("keep_samples and reward_noise must be >= 0")
+
+
+@dataclass(frozen=True)
+class TetherballResult:
+    """Per-iteration records and final options of one trial.
+
+    Per-iteration arrays (shape (iterations,)): ``samples`` (episodes so far), ``mean_reward`` (mean
+    reward of the iteration's episodes, noise-free), ``wound`` / ``left`` / ``right`` (how many of them
+    wound, and which way), ``n_options``, ``options_left`` / ``options_right`` (options whose mean winds
+    that way, at the evaluated iterations; −1 elsewhere). Final options: ``option_direction`` (+1, −1,
+    0), ``option_speed``, ``option_prior``, ``option_means``.
+    """
+
+    method: str
+    trial: int
+    samples: NDArray[np.intp]
+    mean_reward: Array
+    wound: NDArray[np.intp]
+    left: NDArray[np.intp]
+    right: NDArray[np.intp]
+    n_options: NDArray[np.intp]
+    options_left: NDArray[np.intp]
+    options_right: NDArray[np.intp]
+    option_direction: NDArray[np.intp]
+    option_speed: Array
+    option_prior: Array
+    option_means: Array
+    diverged: int
+    constraint_warnings: int
+    seconds: float = field(compare=False)
+
+
+def _option_means(opt: Any) -> tuple[Array, Array]:
+    if isinstance(opt, HiREPS):  # REPS is HiREPS with one option
+        return np.array(opt.policy_.means_), np.array(opt.policy_.priors_, dtype=float)
+    raise TypeError(f"no options in a {type(opt).__name__}")
+
+
+_CSV_FIELDS = [
+    "method",
+    "trial",
+    "iteration",
+    "samples",
+    "mean_reward",
+    "wound",
+    "left",
+    "right",
+    "n_options",
+    "options_left",
+    "options_right",
+]
+
+
+def run_tetherball_trial(
+    method: MethodConfig,
+    settings: TetherballSettings,
+    trial: int,
+    seed: np.random.SeedSequence,
+    out_dir: Path | None = None,
+    threads: int | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> TetherballResult:
+    """Run one trial (a top-level function, so process pools can call it)."""
+    start = time.perf_counter()
+    s = settings
+    task = Tetherball(episode_duration=s.episode_duration, threads=threads)
+    # Children derived without `seed.spawn`, which would change ``seed`` (a second call would differ).
+    opt_seed, noise_seed = (
+        np.random.SeedSequence(seed.entropy, spawn_key=(*seed.spawn_key, k), pool_size=seed.pool_size)
+        for k in range(2)
+    )
+    rng, noise_rng = np.random.default_rng(opt_seed), np.random.default_rng(noise_seed)
+    opt = method.build(
+        task.action_dim, task.init_mean, task.init_cov, s.samples_per_iteration, s.keep_samples, rng
+    )
+    n_iter = s.iterations
+    ints = {k: np.full(n_iter, -1, dtype=np.intp) for k in _CSV_FIELDS[5:]}
+    mean_reward = np.empty(n_iter)
+    diverged = 0
+    csv_file: TextIO | None = None
+    writer = None
+    if out_dir is not None:
+        (out_dir / "trials").mkdir(parents=True, exist_ok=True)
+        csv_file = open(out_dir / "trials" / f"{method.name}-{trial}.csv", "w", newline="")
+        writer = csv.writer(csv_file)
+        writer.writerow(_CSV_FIELDS)
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", ConstraintWarning)
+            for i in range(n_iter):
+                actions = opt.ask(s.samples_per_iteration)
+                ep = task.simulate(actions)
+                told = ep.reward
+                if s.reward_noise > 0:
+                    told = told + s.reward_noise * noise_rng.standard_normal(told.size)
+                opt.tell(actions, told)
+                diverged += int(ep.diverged.sum())
+                mean_reward[i] = ep.reward.mean()
+                ints["wound"][i], ints["left"][i] = ep.wound.sum(), (ep.direction > 0).sum()
+                ints["right"][i] = (ep.direction < 0).sum()
+                means, _ = _option_means(opt)
+                ints["n_options"][i] = len(means)
+                if (i + 1) % s.eval_every == 0 or i == n_iter - 1:
+                    directions = task.simulate(means).direction
+                    ints["options_left"][i] = (directions > 0).sum()
+                    ints["options_right"][i] = (directions < 0).sum()
+                if writer is not None and csv_file is not None:
+                    row = [method.name, trial, i + 1, (i + 1) * s.samples_per_iteration, mean_reward[i]]
+                    writer.writerow(row + [int(ints[k][i]) for k in _CSV_FIELDS[5:]])
+                    csv_file.flush()
+                if progress is not None:
+                    progress(
+                        f"{method.name} trial {trial}: iteration {i + 1}/{n_iter}, reward "
+                        f"{mean_reward[i]:.2f}, wound {ints['wound'][i]}/{s.samples_per_iteration} "
+                        f"(left {ints['left'][i]}, right {ints['right'][i]}), options {ints['n_options'][i]}"
+                    )
+    finally:
+        if csv_file is not None:
+            csv_file.close()
+    means, priors = _option_means(opt)
+    final = task.simulate(means)
+    if out_dir is not None and isinstance(opt, HiREPS):
+        save(opt, out_dir / "trials" / f"{method.name}-{trial}.npz")
+    n_warn = sum(issubclass(w.category, ConstraintWarning) for w in caught)
+    return TetherballResult(
+        method.name,
+        trial,
+        (np.arange(1, n_iter + 1) * s.samples_per_iteration).astype(np.intp),
+        mean_reward,
+        ints["wound"],
+        ints["left"],
+        ints["right"],
+        ints["n_options"],
+        ints["options_left"],
+        ints["options_right"],
+        final.direction.astype(np.intp),
+        final.speed,
+        priors,
+        means,
+        diverged,
+        n_warn,
+        time.perf_counter() - start,
+    )
+
+
+def _trial_call(
+    args: tuple[MethodConfig, TetherballSettings, int, np.random.SeedSequence, str | None],
+) -> Any:
+    method, settings, trial, seed, out = args
+    return run_tetherball_trial(method, settings, trial, seed, None if out is None else Path(out), threads=1)
+
+
+def run_tetherball_trials(
+    methods: Sequence[MethodConfig],
+    settings: TetherballSettings,
+    n_trials: int,
+    seed: int,
+    out_dir: Path | None = None,
+    executor: Executor | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> list[TetherballResult]:
+    """Every method for ``n_trials`` trials; method m's trial k uses ``SeedSequence(seed).spawn(n)[k]``.
+
+    Without an executor the trials run one after another in this process, each simulating its batches
+    on every core; with one (any `concurrent.futures.Executor`, order-preserving ``map``) each trial runs
+    in a worker on one simulation thread. The results are the same either way.
+    """
+    seeds = np.random.SeedSequence(seed).spawn(n_trials)
+    jobs = [(m, settings, k, seeds[k]) for m in methods for k in range(n_trials)]
+    if executor is None:
+        return [run_tetherball_trial(m, settings, k, sq, out_dir, progress=progress) for m, _, k, sq in jobs]
+    out = None if out_dir is None else str(out_dir)
+    return list(executor.map(_trial_call, [(*job, out) for job in jobs]))
+
+
+# ---------------------------------------------------------------------------------------------- reports
+
+
+def summarise_tetherball(results: Sequence[TetherballResult], settings: TetherballSettings) -> dict[str, Any]:
+    """Per method: success of the final options, their speeds per direction, the curves' end points."""
+    summary: dict[str, Any] = {}
+    for name in dict.fromkeys(r.method for r in results):
+        rs = [r for r in results if r.method == name]
+        both = [bool((r.option_direction > 0).any() and (r.option_direction < 0).any()) for r in rs]
+        any_wind = [bool((r.option_direction != 0).any()) for r in rs]
+
+        def best(r: TetherballResult, sign: int) -> float | None:
+            sel = r.option_direction == sign
+            return float(r.option_speed[sel].max()) if sel.any() else None
+
+        summary[name] = {
+            "trials": len(rs),
+            "final_mean_reward": float(np.mean([r.mean_reward[-1] for r in rs])),
+            "final_wound_fraction": float(
+                np.mean([r.wound[-1] for r in rs]) / settings.samples_per_iteration
+            ),
+            "trials_winding": int(sum(any_wind)),
+            "trials_both_directions": int(sum(both)),
+            "per_trial": [
+                {
+                    "trial": r.trial,
+                    "options": len(r.option_direction),
+                    "options_left": int((r.option_direction > 0).sum()),
+                    "options_right": int((r.option_direction < 0).sum()),
+                    "best_speed_left": best(r, 1),
+                    "best_speed_right": best(r, -1),
+                    "diverged_episodes": r.diverged,
+                    "seconds": round(r.seconds, 1),
+                }
+                for r in rs
+            ],
+        }
+    return summary
+
+
+def format_tetherball_table(summary: dict[str, Any]) -> str:
+    lines = [
+        f"{'method':<8}{'trials':>7}{'winding':>9}{'both dirs':>11}{'wound/iter':>12}"
+        f"{'best left':>11}{'best right':>12}{'options L/R (per trial)':>26}"
+    ]
+    for name, s in summary.items():
+        lefts = [t["best_speed_left"] for t in s["per_trial"] if t["best_speed_left"] is not None]
+        rights = [t["best_speed_right"] for t in s["per_trial"] if t["best_speed_right"] is not None]
+        per = " ".join(f"{t['options_left']}/{t['options_right']}" for t in s["per_trial"])
+        lines.append(
+            f"{name:<8}{s['trials']:>7}{s['trials_winding']:>9}{s['trials_both_directions']:>11}"
+            f"{s['final_wound_fraction']:>12.2f}"
+            f"{(f'{max(lefts):.2f} m/s' if lefts else '-'):>11}"
+            f"{(f'{max(rights):.2f} m/s' if rights else '-'):>12}"
+            f"{per:>26}"
+        )
+    return "\n".join(lines)
+
+
+def write_tetherball_curves(path: Path, results: Sequence[TetherballResult]) -> None:
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(_CSV_FIELDS)
+        for r in results:
+            for i in range(len(r.samples)):
+                w.writerow(
+                    [r.method, r.trial, i + 1, int(r.samples[i]), repr(float(r.mean_reward[i]))]
+                    + [int(getattr(r, k)[i]) for k in _CSV_FIELDS[5:]]
+                )
+
+
+def best_options(results: Sequence[TetherballResult], method: str) -> dict[int, Array]:
+    """The fastest-winding final option mean of ``method`` per direction, over all its trials."""
+    out: dict[int, Array] = {}
+    for sign in (1, -1):
+        candidates = [
+            (r.option_speed[j], r.option_means[j])
+            for r in results
+            if r.method == method
+            for j in np.flatnonzero(r.option_direction == sign)
+        ]
+        if candidates:
+            out[sign] = max(candidates, key=lambda c: c[0])[1]
+    return out
+
+
+# ---------------------------------------------------------------------------------------------- CLI
+
+
+def add_arguments(
+    p: argparse.ArgumentParser, out: str, trials: int, iterations: int, **defaults: Any
+) -> None:
+    """Flags shared by the three tetherball commands."""
+    p.add_argument("--out", type=Path, default=Path(out), help=f"output directory (default: {out})")
+    p.add_argument("--seed", type=int, default=0, help="root seed (default: 0)")
+    p.add_argument("--trials", type=int, default=trials, help=f"trials per method (default: {trials})")
+    p.add_argument(
+        "--iterations", type=int, default=iterations, help=f"updates per trial (default: {iterations})"
+    )
+    n = defaults.get("samples", 50)
+    p.add_argument("--samples-per-iteration", type=int, default=n, help=f"(default: {n})")
+    k = defaults.get("keep", 400)
+    p.add_argument("--keep-samples", type=int, default=k, help=f"episodes reused with IS (default: {k})")
+    o = defaults.get("options", 30)
+    p.add_argument("--options", type=int, default=o, help=f"initial HiREPS options (default: {o})")
+    p.add_argument("--min-options", type=int, default=5, help="(default: 5)")
+    p.add_argument("--epsilon", type=float, default=1.0, help="KL bound ε (default: 1.0)")
+    noise = defaults.get("noise", 0.0)
+    p.add_argument(
+        "--reward-noise", type=float, default=noise, help=f"std of the reward noise (default: {noise})"
+    )
+    methods = defaults.get("methods", "hireps,reps")
+    p.add_argument("--methods", default=methods, help=f"comma-separated: hireps, reps (default: {methods})")
+    p.add_argument(
+        "--workers", type=int, default=None, help="run trials in N processes (default: one by one)"
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+
+
+def run_command(args: argparse.Namespace, command: str) -> int:
+    """Run ``hireps tetherball`` / ``reproduce fig8`` / ``reproduce fig9`` from parsed flags."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    from .tetherball_plots import plot_swings, plot_tetherball_curves, plot_topview
+
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    settings = TetherballSettings(
+        iterations=args.iterations,
+        samples_per_iteration=args.samples_per_iteration,
+        keep_samples=args.keep_samples,
+        reward_noise=args.reward_noise,
+    )
+    methods = []
+    for name in args.methods.split(","):
+        if name not in TETHERBALL_CONFIGS:
+            raise SystemExit(f"hireps: unknown method {name!r}; known: {', '.join(TETHERBALL_CONFIGS)}")
+        config = TETHERBALL_CONFIGS[name].with_params(epsilon=args.epsilon)
+        if config.kind == "hireps":
+            config = config.with_params(
+                n_options=args.options, min_options=min(args.min_options, args.options)
+            )
+        methods.append(config)
+    if args.trials < 1:
+        raise SystemExit("hireps: --trials must be >= 1")
+    run_config = {
+        "command": command,
+        "seed": args.seed,
+        "trials": args.trials,
+        "settings": asdict(settings),
+        "methods": [{"name": m.name, "kind": m.kind, "params": dict(m.params)} for m in methods],
+    }
+    (out / "config.json").write_text(json.dumps(run_config, indent=2) + "\n")
+
+    def progress(line: str) -> None:
+        if not args.quiet:
+            print(line, file=sys.stderr, flush=True)
+
+    start = time.perf_counter()
+    if args.workers and args.workers > 1:
+        with ProcessPoolExecutor(args.workers) as pool:
+            results = run_tetherball_trials(methods, settings, args.trials, args.seed, out, pool)
+    else:
+        results = run_tetherball_trials(methods, settings, args.trials, args.seed, out, progress=progress)
+    seconds = time.perf_counter() - start
+    write_tetherball_curves(out / "curves.csv", results)
+    summary = summarise_tetherball(results, settings)
+    summary["seconds"] = round(seconds, 1)
+    write_json(out / "summary.json", summary)
+    plot_tetherball_curves(results, settings, out / "curves.png", title=command)
+    task = Tetherball(episode_duration=settings.episode_duration)
+    chosen = best_options(results, methods[0].name) if methods[0].kind == "hireps" else {}
+    if not chosen:
+        chosen = best_options(results, methods[-1].name)
+    plot_topview(task, chosen, out / "topview.png")
+    plot_swings(task, chosen, out / "swings.png")
+    print(format_tetherball_table({k: v for k, v in summary.items() if isinstance(v, dict)}))
+    print(f"{seconds:.0f} s; files in {out}")
+    return 0

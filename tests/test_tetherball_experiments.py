@@ -1,0 +1,98 @@
+"""Tetherball experiments: seeded reproducibility, executor = serial, CLI smoke tests with tiny budgets."""
+
+from __future__ import annotations
+
+import csv
+import json
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import fields
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hireps.cli import main
+from hireps.experiments.tetherball import (
+    TETHERBALL_CONFIGS,
+    TetherballResult,
+    TetherballSettings,
+    run_tetherball_trial,
+    run_tetherball_trials,
+)
+
+TINY = TetherballSettings(iterations=2, samples_per_iteration=6, keep_samples=12, eval_every=1)
+SMALL_HIREPS = TETHERBALL_CONFIGS["hireps"].with_params(n_options=3, min_options=2)
+
+
+def assert_same(a: TetherballResult, b: TetherballResult) -> None:
+    for f in fields(TetherballResult):
+        if f.name != "seconds":
+            np.testing.assert_array_equal(getattr(a, f.name), getattr(b, f.name), err_msg=f.name)
+
+
+def test_same_seed_same_trial_and_threads_do_not_matter() -> None:
+    seed = np.random.SeedSequence(5)
+    a = run_tetherball_trial(SMALL_HIREPS, TINY, 0, seed, threads=2)
+    b = run_tetherball_trial(SMALL_HIREPS, TINY, 0, seed, threads=1)
+    assert_same(a, b)
+    assert a.samples.tolist() == [6, 12]
+    assert a.n_options.tolist() == [3, 3] and len(a.option_direction) == 3
+    assert np.isfinite(a.mean_reward).all()
+    # Every option mean was evaluated at every iteration (eval_every = 1).
+    assert np.all(a.options_left >= 0) and np.all(a.options_right >= 0)
+
+
+def test_executor_gives_the_serial_results() -> None:
+    methods = [SMALL_HIREPS, TETHERBALL_CONFIGS["reps"]]
+    serial = run_tetherball_trials(methods, TINY, 2, seed=3)
+    with ProcessPoolExecutor(2) as pool:
+        parallel = run_tetherball_trials(methods, TINY, 2, seed=3, executor=pool)
+    assert [(r.method, r.trial) for r in parallel] == [(r.method, r.trial) for r in serial]
+    for a, b in zip(serial, parallel, strict=True):
+        assert_same(a, b)
+    # Different trials draw differently.
+    assert not np.array_equal(serial[0].mean_reward, serial[1].mean_reward)
+
+
+def test_reward_noise_changes_what_is_told_reproducibly() -> None:
+    noisy = TetherballSettings(**{**TINY.__dict__, "reward_noise": 0.5})
+    seed = np.random.SeedSequence(9)
+    a = run_tetherball_trial(SMALL_HIREPS, noisy, 0, seed)
+    b = run_tetherball_trial(SMALL_HIREPS, noisy, 0, seed)
+    clean = run_tetherball_trial(SMALL_HIREPS, TINY, 0, seed)
+    assert_same(a, b)
+    # Same first batch (noise only enters with the first update), different after.
+    assert a.mean_reward[0] == clean.mean_reward[0]
+    assert not np.array_equal(a.option_means, clean.option_means)
+
+
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["tetherball"],
+        ["reproduce", "fig8", "--trials", "1"],
+        ["reproduce", "fig9", "--trials", "1"],
+    ],
+)
+def test_cli_smoke(tmp_path: Path, command: list[str], capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "out"
+    tiny = ["--iterations", "2", "--samples-per-iteration", "6", "--keep-samples", "12", "--options", "3"]
+    assert main([*command, "--out", str(out), *tiny, "--min-options", "2", "--quiet"]) == 0
+    for name in ("curves.csv", "summary.json", "config.json", "curves.png", "topview.png", "swings.png"):
+        assert (out / name).stat().st_size > 0, name
+    summary = json.loads((out / "summary.json").read_text())
+    methods = [k for k, v in summary.items() if isinstance(v, dict)]
+    assert methods == (["hireps", "reps"] if "fig8" in command else ["hireps"])
+    for m in methods:
+        assert 0 <= summary[m]["trials_both_directions"] <= summary[m]["trials_winding"] <= 1
+    rows = list(csv.DictReader((out / "curves.csv").open()))
+    assert len(rows) == 2 * len(methods)
+    assert "both dirs" in capsys.readouterr().out
+    config = json.loads((out / "config.json").read_text())
+    if "fig9" in command:
+        assert config["settings"]["reward_noise"] == pytest.approx(0.2)
+
+
+def test_cli_rejects_unknown_method(tmp_path: Path) -> None:
+    with pytest.raises(SystemExit):
+        main(["tetherball", "--out", str(tmp_path), "--methods", "nope", "--iterations", "1"])
