@@ -182,3 +182,34 @@ def test_public_names(task: Tetherball) -> None:
         Tetherball(episode_duration=4.5001)
     with pytest.raises(ValueError):
         Tetherball(threads=0)
+
+
+def test_blocking_a_side_removes_that_winding_direction() -> None:
+    demo = load_demonstration()
+    left, right = fixture_actions()
+    no_left = Tetherball(dataclasses.replace(Scene(), blocked=1), threads=2, demonstration=demo)
+    no_right = Tetherball(dataclasses.replace(Scene(), blocked=-1), threads=2, demonstration=demo)
+    assert no_left.simulate(left[None]).direction[0] != 1
+    assert no_left.simulate(right[None]).direction[0] == -1  # the plate is on the other side
+    assert no_right.simulate(right[None]).direction[0] != -1
+    # No draw from the initial distribution winds the blocked way.
+    draws = np.random.default_rng(4).multivariate_normal(no_left.init_mean, no_left.init_cov, size=60)
+    assert not np.any(no_left.simulate(draws).direction == 1)
+    assert not np.any(no_right.simulate(draws).direction == -1)
+    with pytest.raises(ValueError):
+        Scene(blocked=2)
+
+
+def test_option_selection_switches_to_the_other_direction() -> None:
+    from hireps import HiREPS
+    from hireps.experiments.tetherball_degeneration import degenerate_trial
+
+    task = Tetherball(threads=2)
+    opt = HiREPS(29, n_options=2, min_options=1, init_mean=task.init_mean, init_cov=task.init_cov, rng=1)
+    options = dataclasses.replace(opt.policy_.options, offsets=fixture_actions())
+    opt.policy_ = dataclasses.replace(opt.policy_, options=options)
+    row = degenerate_trial(opt, "hireps", 0, iterations=1, samples_per_iteration=4, eval_every=1)
+    faster = 1 if FIXTURES["left"]["speed"] > FIXTURES["right"]["speed"] else -1
+    assert row["blocked"] == faster  # the best option's side is blocked ...
+    assert row["wound_after"] and row["direction_after"] == -faster  # ... and the other option is chosen
+    assert row["samples_to_recover"] == 0 and row["selection_episodes"] == 2

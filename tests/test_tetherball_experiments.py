@@ -96,3 +96,38 @@ def test_cli_smoke(tmp_path: Path, command: list[str], capsys: pytest.CaptureFix
 def test_cli_rejects_unknown_method(tmp_path: Path) -> None:
     with pytest.raises(SystemExit):
         main(["tetherball", "--out", str(tmp_path), "--methods", "nope", "--iterations", "1"])
+
+
+def test_degeneration_cli_smoke(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    learned, out = tmp_path / "learned", tmp_path / "deg"
+    tiny = ["--iterations", "2", "--samples-per-iteration", "6", "--keep-samples", "12", "--options", "3"]
+    assert (
+        main(
+            [
+                "reproduce",
+                "fig8",
+                "--trials",
+                "1",
+                "--out",
+                str(learned),
+                *tiny,
+                "--min-options",
+                "2",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
+    argv = ["reproduce", "tetherball-degeneration", "--learned", str(learned), "--out", str(out)]
+    assert (
+        main([*argv, "--iterations", "2", "--samples-per-iteration", "4", "--eval-every", "1", "--quiet"])
+        == 0
+    )
+    rows = list(csv.DictReader((out / "degeneration.csv").open()))
+    assert [r["method"] for r in rows] == ["hireps", "reps"]
+    assert rows[1]["selection_episodes"] == "1" and rows[0]["selection_episodes"] == "3"
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["hireps"]["trials"] == 1 and "samples to recover" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        main(["reproduce", "tetherball-degeneration", "--out", str(out)])  # --learned is required
+    assert main(["reproduce", "tetherball-degeneration", "--learned", str(tmp_path), "--out", str(out)]) == 2

@@ -50,6 +50,7 @@ KP: NDArray[np.float64] = np.array([900.0, 2500.0, 600.0, 500.0, 50.0, 50.0, 8.0
 KD: NDArray[np.float64] = np.array([10.0, 20.0, 5.0, 2.0, 0.5, 0.5, 0.05])
 # Reflected motor inertia [kg m²]: not published; the size of a geared WAM's, and it keeps the light wrist
 # stable under its servo gains at a 2 ms step.
+OBSTACLE_LENGTH = 1.6
 ARMATURE: NDArray[np.float64] = np.array([0.1, 0.1, 0.05, 0.05, 0.005, 0.005, 0.001])
 
 
@@ -77,7 +78,16 @@ class Scene:
         Time constant of the ball's contacts (MuJoCo ``solref``) [s]; it must stay above twice the step.
     timestep : float
         Simulation step [s] (see ``benchmarks/tetherball_timestep.py`` for the convergence study).
+    blocked : {0, 1, -1}
+        A degenerate scene (issue 8's experiment): +1 puts a vertical plate (`OBSTACLE_LENGTH` long,
+        floor to ceiling) on the pole's −y side, which a ball going anticlockwise (``left``, +1) meets
+        a quarter turn round the pole, before it has wound; −1 puts it on the +y side, blocking
+        ``right``. 0: no plate (the paper's scene).
     """
+
+    def __post_init__(self) -> None:
+        if self.blocked not in (-1, 0, 1):
+            raise ValueError(f"blocked must be -1, 0 or 1, got {self.blocked!r}")
 
     base_height: float = 0.6
     pivot: tuple[float, float, float] = (0.8, 0.0, 2.2)
@@ -93,6 +103,7 @@ class Scene:
     paddle_offset: float = 0.15
     contact_timeconst: float = 0.01
     timestep: float = 0.002
+    blocked: int = 0
 
     @property
     def ball_rest(self) -> NDArray[np.float64]:
@@ -151,6 +162,16 @@ def scene_xml(scene: Scene | None = None) -> str:
         f'    <position name="p{i + 1}" joint="j{i + 1}" kp="{KP[i]:g}" ctrlrange="{lo:.17g} {hi:.17g}"/>\n'
         for i, (lo, hi) in enumerate(JOINT_LIMITS)
     ) + "".join(f'    <velocity name="v{i + 1}" joint="j{i + 1}" kv="{KD[i]:g}"/>\n' for i in range(7))
+    obstacle, obstacle_pair = "", ""
+    if s.blocked:
+        half = OBSTACLE_LENGTH / 2
+        oy = qy - s.blocked * (s.pole_radius + half)
+        obstacle = (
+            f'    <geom name="obstacle" type="box" pos="{qx:g} {oy:g} {pz / 2:g}" '
+            f'size="0.01 {half:g} {pz / 2:g}" '
+            'rgba="0.6 0.2 0.2 0.6"/>\n'
+        )
+        obstacle_pair = f'    <pair geom1="ball" geom2="obstacle" solref="{s.contact_timeconst:g} 0.5"/>\n'
     return f"""<mujoco model="hireps-tetherball">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{s.timestep:g}" integrator="implicitfast" gravity="0 0 -9.81"/>
@@ -168,6 +189,7 @@ rgba="0.3 0.3 0.3 1"/>
     <geom name="ceiling" type="plane" pos="{px:g} {py:g} {pz:g}" quat="0 1 0 0" size="3 3 0.1" \
 rgba="0.9 0.9 0.9 0.3"/>
     <site name="pivot" pos="{px:g} {py:g} {pz:g}" size="0.02"/>
+{obstacle}
     <body name="base" pos="0 0 {s.base_height + BASE_TO_SHOULDER:g}">
 {inner}    </body>
     <body name="ball" pos="{bx:.17g} {by:.17g} {bz:.17g}">
@@ -188,6 +210,7 @@ damping="{s.string_damping:g}" width="0.004" rgba="0.9 0.9 0.9 1">
     <pair geom1="ball" geom2="pole" solref="{s.contact_timeconst:g} 0.5"/>
     <pair geom1="ball" geom2="floor" solref="{s.contact_timeconst:g} 1"/>
     <pair geom1="ball" geom2="ceiling" solref="{s.contact_timeconst:g} 1"/>
+{obstacle_pair}
   </contact>
   <actuator>
 {actuators}  </actuator>
