@@ -22,8 +22,6 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from .experiments import (
     CONFIGS,
     RunSettings,
@@ -31,14 +29,17 @@ from .experiments import (
     curves_from_results,
     get_config,
     read_curves,
-    run_trial,
     run_trials,
     summarise,
+    tetherball_degeneration,
 )
+from .experiments import contextual as contextual_experiment
+from .experiments import degeneration as degeneration_experiment
+from .experiments import tetherball as tetherball_experiment
+from .experiments.executors import add_executor_arguments, executor_from_args
 from .experiments.figures import fig2_experiment, fig3_experiment, kappa_label
 from .experiments.methods import MethodConfig
 from .experiments.results import format_table, write_curves, write_json
-from .experiments.runner import TrialJob
 from .tasks.viapoint import ViaPoint
 
 __all__ = ["main"]
@@ -85,13 +86,14 @@ def _common(p: argparse.ArgumentParser, out: str, trials: int) -> None:
         "--init-std", type=float, default=500.0, help="initial std of every DMP weight (default: 500)"
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_executor_arguments(p)
     p.add_argument(
         "--resume",
         type=Path,
         default=None,
         metavar="DIR",
         help="continue the interrupted run in DIR (its settings come from DIR/config.json; "
-        "only --workers and --quiet may be given besides)",
+        "only --workers, --quiet, --executor and --address may be given besides)",
     )
 
 
@@ -136,6 +138,22 @@ def _parser() -> argparse.ArgumentParser:
         f"(default: {','.join(_DEFAULT_METHODS)})",
     )
     vp.add_argument("--faithful", action="store_true", help="also run hireps-faithful and reps-faithful")
+
+    tetherball_experiment.add_arguments(
+        sub.add_parser(
+            "tetherball",
+            help="learn robot tetherball (MuJoCo WAM) with HiREPS (about a minute)",
+            description="Learn the 29 meta-parameters of the two chained hitting DMPs with HiREPS "
+            "(30 options, 50 episodes per iteration, the last 400 reused); prints per iteration the "
+            "reward, the winding episodes and their directions, at the end a table (trials whose "
+            "options wind, in both directions, best speeds) and writes CSV, JSON, the learning curves, "
+            "a top view with the best left and right option's ball paths and their swings.",
+        ),
+        "results/tetherball",
+        trials=1,
+        iterations=60,
+        methods="hireps",
+    )
 
     rep = sub.add_parser(
         "reproduce",
@@ -202,6 +220,62 @@ def _parser() -> argparse.ArgumentParser:
         "--method", default="hireps-faithful", help="HiREPS configuration (default: hireps-faithful)"
     )
 
+    degeneration_experiment.add_arguments(
+        figs.add_parser(
+            "degeneration",
+            help="remove a via point after learning: select among options, then recover",
+            description="Learn as hireps viapoint does, remove the via point at 0.25 s on one side, evaluate "
+            "the learned policy on the changed task without learning (HiREPS: best option mean, each "
+            "evaluated once), then learn on and count the samples to get within 2.0 of the new optimum.",
+        )
+    )
+    contextual_experiment.add_arguments(
+        figs.add_parser(
+            "contextual",
+            help="contextual HiREPS vs contextual REPS where the best mode switches with the context",
+            description="Learn ContextualViaPoint with contextual HiREPS and REPS and compare the greedy "
+            "policies' expected reward over the contexts with the exact per-context optimum.",
+        )
+    )
+
+    tetherball_experiment.add_arguments(
+        figs.add_parser(
+            "fig8",
+            help="tetherball: HiREPS (30 options, down to >= 5) against REPS, 200 iterations",
+            description="Fig 8: HiREPS from 30 options, deleting down to no fewer than 5, 50 new "
+            "episodes per iteration reusing the last 400, 200 iterations, against REPS; learning "
+            "curves mean ± std and, per trial, which directions its options wind.",
+        ),
+        "results/fig8",
+        trials=5,
+        iterations=200,
+    )
+    tetherball_degeneration.add_arguments(
+        figs.add_parser(
+            "tetherball-degeneration",
+            help="block the side a learned tetherball policy winds: select another option, or re-learn",
+            description="From the optimisers saved by hireps reproduce fig8 (--learned DIR): block the side "
+            "each trial's best option winds, evaluate the option means on the changed scene without "
+            "learning (HiREPS picks its best option), then learn on until an option winds again.",
+        )
+    )
+    tetherball_experiment.add_arguments(
+        figs.add_parser(
+            "fig9",
+            help="tetherball, the real-robot protocol: 15 options, 15 episodes per iteration, noisy reward",
+            description="Fig 9 in simulation: 15 options, 15 episodes per iteration, reward noise of std "
+            f"{tetherball_experiment.FIG9_NOISE} m/s (a Kinect-like speed estimate).",
+        ),
+        "results/fig9",
+        trials=5,
+        iterations=100,
+        samples=15,
+        keep=120,
+        options=15,
+        noise=tetherball_experiment.FIG9_NOISE,
+        methods="hireps",
+    )
+
     pl = sub.add_parser(
         "plot",
         help="redraw DIR/curves.png from DIR/curves.csv",
@@ -241,16 +315,18 @@ def _run(
     settings: RunSettings | Sequence[RunSettings],
 ) -> list[TrialResult]:
     """Start (or resume) the run in ``args.out`` and run every trial, checkpointing each iteration."""
-    checkpoints = _start(args, config)
-    return run_trials(
-        methods,
-        settings,
-        args.trials,
-        args.seed,
-        args.workers,
-        progress=not args.quiet,
-        checkpoint_dir=checkpoints,
-    )
+    with executor_from_args(args) as executor:
+        checkpoints = _start(args, config)
+        return run_trials(
+            methods,
+            settings,
+            args.trials,
+            args.seed,
+            args.workers,
+            executor=executor,
+            progress=not args.quiet,
+            checkpoint_dir=checkpoints,
+        )
 
 
 def _viapoint(args: argparse.Namespace) -> None:
@@ -323,7 +399,6 @@ def _fig5(args: argparse.Namespace) -> None:
 
     settings = RunSettings(args.samples_per_iteration, args.total_samples, args.keep_samples, args.init_std)
     method: MethodConfig = get_config(args.method)
-    seeds = np.random.SeedSequence(args.seed).spawn(args.trials)
     task = settings.task()
     config = {
         "command": "reproduce fig5",
@@ -332,8 +407,7 @@ def _fig5(args: argparse.Namespace) -> None:
         **vars(settings),
         "method": args.method,
     }
-    checkpoints = _start(args, config)
-    results = [run_trial(TrialJob(method, settings, k, seeds[k]), checkpoints) for k in range(args.trials)]
+    results = _run(args, config, [method], settings)
     summary = _write(args.out, results, task, config, "Fig 5 run")
     for r in results:
         path = args.out / f"trajectories_trial{r.trial}.png"
@@ -356,7 +430,7 @@ def _plot(args: argparse.Namespace) -> None:
 
 
 # Arguments that do not change any result: they may differ between a run and its resumption.
-_FREE_ARGS = ("command", "figure", "out", "resume", "workers", "quiet")
+_FREE_ARGS = ("command", "figure", "out", "resume", "workers", "quiet", "executor", "address")
 
 
 def _json(value: Any) -> Any:
@@ -453,16 +527,28 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = _parser().parse_args(argv)
     try:
-        if args.command != "plot" and args.resume is not None:
+        if args.command != "plot" and getattr(args, "resume", None) is not None:
             _apply_resume(args, argv)
         if args.command != "plot":
             _check_writable(args.out)  # before minutes of work, not after
         if args.command == "viapoint":
             _viapoint(args)
+        elif args.command == "tetherball":
+            tetherball_experiment.run_command(args, "tetherball")
+        elif args.command == "reproduce" and args.figure == "tetherball-degeneration":
+            tetherball_degeneration.run_from_args(args)
+        elif args.command == "reproduce" and args.figure in ("fig8", "fig9"):
+            tetherball_experiment.run_command(args, f"reproduce {args.figure}")
         elif args.command == "plot":
             _plot(args)
         else:
-            {"fig3": _fig3, "fig2": _fig2, "fig5": _fig5}[args.figure](args)
+            {
+                "fig3": _fig3,
+                "fig2": _fig2,
+                "fig5": _fig5,
+                "degeneration": degeneration_experiment.run_from_args,
+                "contextual": contextual_experiment.run_from_args,
+            }[args.figure](args)
     except (ValueError, OSError) as error:
         print(f"hireps: error: {error}", file=sys.stderr)
         return 2

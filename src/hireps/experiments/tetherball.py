@@ -42,6 +42,7 @@ from numpy.typing import NDArray
 from ..hireps import ConstraintWarning, HiREPS
 from ..io import save
 from ..tasks.tetherball import Tetherball
+from .executors import add_executor_arguments, executor_from_args
 from .methods import MethodConfig
 from .results import write_json
 
@@ -392,6 +393,7 @@ def add_arguments(
         "--workers", type=int, default=None, help="run trials in N processes (default: one by one)"
     )
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    add_executor_arguments(p)
 
 
 def run_command(args: argparse.Namespace, command: str) -> int:
@@ -434,7 +436,10 @@ def run_command(args: argparse.Namespace, command: str) -> int:
             print(line, file=sys.stderr, flush=True)
 
     start = time.perf_counter()
-    if args.workers and args.workers > 1:
+    if args.executor == "dask" or args.address is not None:  # Dask: a local cluster, or the one at --address
+        with executor_from_args(args) as executor:
+            results = run_tetherball_trials(methods, settings, args.trials, args.seed, out, executor)
+    elif args.workers and args.workers > 1:
         with ProcessPoolExecutor(args.workers) as pool:
             results = run_tetherball_trials(methods, settings, args.trials, args.seed, out, pool)
     else:

@@ -1,0 +1,499 @@
+"""Contextual gating: contextual HiREPS against contextual REPS on `ContextualViaPoint`.
+
+Each episode draws a context s (uniform on the task's range), asks the optimiser for an action in that
+context and tells it the reward. After learning, the **greedy policy** is measured: for each context, the
+gating's most likely option π(o|s) and that option's mean K_o s + k_o (REPS: its single linear mean). Its
+expected reward over the context distribution is averaged on a fixed grid of contexts (midpoint rule,
+``grid`` points; the task is deterministic given s), and compared with the grid average of the exact
+per-context optimum (`ContextualViaPoint.optimum`). ``gap`` is (optimum − greedy) / |optimum|, the relative
+shortfall; the issue's goal is HiREPS within 5%. The same numbers are reported on the contexts within
+``near`` of the switching context ("near the switch").
+
+Trials run in parallel on any `concurrent.futures.Executor`; trial k of every method draws from
+``SeedSequence(seed).spawn(n_trials)[k]``, so the results never depend on the number of workers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import time
+import warnings
+from collections.abc import Callable, Sequence
+from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..hireps import ConstraintWarning, HiREPS
+from ..tasks.contextual_viapoint import ContextualViaPoint
+from .executors import add_executor_arguments, executor_from_args
+from .methods import MethodConfig
+from .results import write_json
+from .runner import ProgressBar
+
+__all__ = [
+    "CONTEXTUAL_CONFIGS",
+    "ContextualJob",
+    "ContextualResult",
+    "ContextualSettings",
+    "add_arguments",
+    "greedy_actions",
+    "run_contextual",
+    "run_contextual_trial",
+    "run_from_args",
+    "summarise_contextual",
+]
+
+Array = NDArray[np.float64]
+
+CONTEXTUAL_CONFIGS: dict[str, MethodConfig] = {
+    c.name: c
+    for c in [
+        MethodConfig(
+            "hireps",
+            "hireps",
+            (
+                ("context_dim", 1),
+                ("cov_shrinkage", 30.0),
+                ("epsilon", 0.3),
+                ("features", "quadratic"),
+                ("min_samples_per_option", 5),
+                ("n_options", 10),
+            ),
+            description="contextual HiREPS: Gaussian gating over 10 linear-Gaussian options, ε = 0.3, "
+            "quadratic context features, ≥ 5 samples per option, covariances shrunk with 30 pseudo-samples",
+        ),
+        MethodConfig(
+            "reps",
+            "reps",
+            (("context_dim", 1), ("cov_shrinkage", 11.0), ("epsilon", 0.5)),
+            description="contextual REPS: one linear-Gaussian policy, ε = 0.5, linear context features, "
+            "covariance shrunk with 11 pseudo-samples (the via-point REPS; quadratic features were less "
+            "robust for REPS here)",
+        ),
+    ]
+}
+"""The methods of ``hireps reproduce contextual`` (constructor keywords include ``context_dim=1``)."""
+
+
+@dataclass(frozen=True)
+class ContextualSettings:
+    """Budget and task of one contextual trial.
+
+    Attributes
+    ----------
+    samples_per_iteration : int
+        Episodes (contexts) per iteration.
+    total_samples : int
+        Budget of episodes; ⌊total / N⌋ iterations.
+    keep_samples : int
+        Most recent samples reused with importance weights; 0 = none.
+    shift : float
+        `ContextualViaPoint.shift`.
+    grid : int
+        Contexts of the evaluation grid.
+    near : float
+        Half-width of the context window around the switch reported separately.
+    """
+
+    samples_per_iteration: int = 200
+    total_samples: int = 20000
+    keep_samples: int = 400
+    shift: float = 0.3
+    grid: int = 401
+    near: float = 0.25
+
+    def __post_init__(self) -> None:
+        if self.samples_per_iteration < 2:
+            raise ValueError("samples_per_iteration must be >= 2")
+        if self.total_samples < self.samples_per_iteration:
+            raise ValueError("total_samples must be at least samples_per_iteration")
+        if self.keep_samples < 0:
+            raise ValueError("keep_samples must be >= 0")
+        if self.grid < 2:
+            raise ValueError("grid must be >= 2")
+        if not self.near > 0:
+            raise ValueError("near must be > 0")
+
+    @property
+    def iterations(self) -> int:
+        return self.total_samples // self.samples_per_iteration
+
+    def task(self) -> ContextualViaPoint:
+        return ContextualViaPoint(shift=self.shift)
+
+
+@dataclass(frozen=True)
+class ContextualJob:
+    """One trial: method, settings, trial index, seed (picklable)."""
+
+    method: MethodConfig
+    settings: ContextualSettings
+    trial: int
+    seed: np.random.SeedSequence
+
+
+@dataclass(frozen=True)
+class ContextualResult:
+    """What one trial measured.
+
+    Attributes
+    ----------
+    method : str
+    trial : int
+    mean_reward : array, shape (n_iterations,)
+        Sampling-average reward of each iteration.
+    greedy_reward : array, shape (n_iterations,)
+        Expected reward of the greedy policy over the context grid after each iteration.
+    contexts : array, shape (grid,)
+    final_reward : array, shape (grid,)
+        The greedy policy's reward per grid context at the end.
+    final_option : array of int, shape (grid,)
+        The option it chose per context (REPS: 0).
+    final_mode : array of str, shape (grid,)
+        The mode of the chosen option's mean per context.
+    n_options : int
+        Options at the end.
+    constraint_warnings : int
+    seconds : float
+    """
+
+    method: str
+    trial: int
+    mean_reward: Array
+    greedy_reward: Array
+    contexts: Array
+    final_reward: Array
+    final_option: NDArray[np.intp]
+    final_mode: NDArray[np.str_]
+    n_options: int
+    constraint_warnings: int
+    seconds: float
+
+
+def greedy_actions(opt: HiREPS, contexts: Array) -> tuple[Array, NDArray[np.intp]]:
+    """The greedy policy: per context (rows of ``contexts``, shape (n, 1)), the gating's most likely option
+    and its mean. Returns (actions (n, action_dim), options (n,))."""
+    policy = opt.policy_
+    options = np.argmax(policy.gating.log_probs(contexts), axis=1).astype(np.intp)
+    means = policy.option_means(contexts)  # (n, n_options, action_dim)
+    return means[np.arange(len(contexts)), options], options
+
+
+def run_contextual_trial(job: ContextualJob) -> ContextualResult:
+    """Learn one contextual trial and measure its greedy policy (top level, for process pools)."""
+    start = time.perf_counter()
+    s, task = job.settings, job.settings.task()
+    rng = np.random.default_rng(job.seed)
+    n = s.samples_per_iteration
+    opt = job.method.build(task.action_dim, task.init_mean, task.init_cov, n, s.keep_samples, rng)
+    if not isinstance(opt, HiREPS):
+        raise ValueError(f"{job.method.name}: the contextual experiment needs HiREPS or REPS")
+    grid = task.context_grid(s.grid)
+    mean_reward, greedy_reward = np.empty(s.iterations), np.empty(s.iterations)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", ConstraintWarning)
+        for i in range(s.iterations):
+            contexts = task.sample_contexts(n, rng)
+            actions = opt.ask(contexts=contexts)
+            rewards = task.evaluate(actions, contexts)
+            opt.tell(actions, rewards, contexts=contexts)
+            mean_reward[i] = rewards.mean()
+            greedy_reward[i] = task.evaluate(greedy_actions(opt, grid)[0], grid).mean()
+    actions, options = greedy_actions(opt, grid)
+    return ContextualResult(
+        method=job.method.name,
+        trial=job.trial,
+        mean_reward=mean_reward,
+        greedy_reward=greedy_reward,
+        contexts=grid[:, 0].copy(),
+        final_reward=task.evaluate(actions, grid),
+        final_option=options,
+        final_mode=task.mode_of(actions),
+        n_options=opt.policy_.n_options,
+        constraint_warnings=sum(issubclass(w.category, ConstraintWarning) for w in caught),
+        seconds=time.perf_counter() - start,
+    )
+
+
+def run_contextual(
+    methods: Sequence[MethodConfig],
+    settings: ContextualSettings,
+    n_trials: int,
+    seed: int = 0,
+    workers: int | None = None,
+    executor: Executor | None = None,
+    progress: bool | Callable[[int], None] = True,
+) -> list[ContextualResult]:
+    """Run ``n_trials`` trials of every method in parallel; ordered by method, then trial, as `run_trials`."""
+    if n_trials < 1:
+        raise ValueError("n_trials must be >= 1")
+    if len({m.name for m in methods}) != len(methods):
+        raise ValueError("method names must be distinct")
+    seeds = np.random.SeedSequence(seed).spawn(n_trials)
+    jobs = [ContextualJob(m, settings, k, seeds[k]) for m in methods for k in range(n_trials)]
+    bar = ProgressBar(len(jobs)) if progress is True else None
+
+    def tick(done: int) -> None:
+        if bar is not None:
+            bar.update()
+        elif callable(progress):
+            progress(done)
+
+    results: list[ContextualResult | None] = [None] * len(jobs)
+    if executor is None and workers == 1:
+        for i, job in enumerate(jobs):
+            results[i] = run_contextual_trial(job)
+            tick(i + 1)
+        return [r for r in results if r is not None]
+    own = executor is None
+    pool = ProcessPoolExecutor(max_workers=workers or os.cpu_count()) if executor is None else executor
+    try:
+        futures: dict[Future[ContextualResult], int] = {
+            pool.submit(run_contextual_trial, job): i for i, job in enumerate(jobs)
+        }
+        for done, future in enumerate(as_completed(futures), 1):
+            results[futures[future]] = future.result()
+            tick(done)
+    finally:
+        if own:
+            pool.shutdown(cancel_futures=True)
+    return [r for r in results if r is not None]
+
+
+def summarise_contextual(results: Sequence[ContextualResult], settings: ContextualSettings) -> dict[str, Any]:
+    """Per method: expected greedy reward (all contexts and near the switch), mean ± std over trials, and
+    its relative gap to the exact optimum's average; plus the optimum itself."""
+    task = settings.task()
+    grid = task.context_grid(settings.grid)
+    optimum, _, optimal_mode = task.optimum(grid)
+    near = np.abs(grid[:, 0] - task.threshold()) <= settings.near
+    exact = {"all": float(optimum.mean()), "near_switch": float(optimum[near].mean())}
+    summary: dict[str, Any] = {"exact_optimum": exact, "methods": {}}
+    for method in dict.fromkeys(r.method for r in results):
+        rs = [r for r in results if r.method == method]
+        cells: dict[str, Any] = {}
+        for key, mask in (("all", np.ones(len(grid), dtype=bool)), ("near_switch", near)):
+            values = np.array([r.final_reward[mask].mean() for r in rs])
+            gaps = (exact[key] - values) / abs(exact[key])
+            cells[key] = {
+                "greedy_reward": {
+                    "mean": float(values.mean()),
+                    "std": float(values.std()),
+                    "median": float(np.median(values)),
+                },
+                "gap": {"mean": float(gaps.mean()), "std": float(gaps.std())},
+                "within_5_percent": int(np.sum(gaps <= 0.05)),
+            }
+        cells["optimal_mode_fraction"] = float(np.mean([np.mean(r.final_mode == optimal_mode) for r in rs]))
+        cells["options_used"] = float(np.mean([len(set(r.final_option.tolist())) for r in rs]))
+        cells["sampling_average_final"] = float(np.mean([r.mean_reward[-1] for r in rs]))
+        cells["constraint_warnings"] = int(sum(r.constraint_warnings for r in rs))
+        cells["trials"] = len(rs)
+        summary["methods"][method] = cells
+    return summary
+
+
+def format_contextual_table(summary: dict[str, Any]) -> str:
+    """Per method: greedy expected reward and gap to the optimum, over all contexts and near the switch."""
+    exact = summary["exact_optimum"]
+    lines = [
+        f"{'method':<8} {'greedy E[R]':>16} {'gap':>14} {'≤5%':>5} {'near switch':>16} {'gap':>14} "
+        f"{'optimal mode':>12} {'options used':>12}",
+        f"{'optimum':<8} {exact['all']:>16.2f} {'':>14} {'':>5} {exact['near_switch']:>16.2f}",
+    ]
+    for method, c in summary["methods"].items():
+        a, b = c["all"], c["near_switch"]
+
+        def pm(x: dict[str, float], fmt: str) -> str:
+            return f"{x['mean']:{fmt}} ± {x['std']:{fmt}}"
+
+        lines.append(
+            f"{method:<8} {pm(a['greedy_reward'], '.2f'):>16} {pm(a['gap'], '.1%'):>14} "
+            f"{a['within_5_percent']:>2}/{c['trials']:<2} {pm(b['greedy_reward'], '.2f'):>16} "
+            f"{pm(b['gap'], '.1%'):>14} {c['optimal_mode_fraction']:>12.0%} {c['options_used']:>12.1f}"
+        )
+    return "\n".join(lines)
+
+
+def _write_csv(path: Path, results: Sequence[ContextualResult], settings: ContextualSettings) -> None:
+    """Per method, trial and grid context: the chosen option, its mode and reward, and the exact optimum."""
+    task = settings.task()
+    grid = task.context_grid(settings.grid)
+    optimum, _, mode = task.optimum(grid)
+    with open(path, "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["method", "trial", "context", "option", "mode", "reward", "optimum", "optimal_mode"])
+        for r in results:
+            for j in range(len(grid)):
+                writer.writerow(
+                    [
+                        r.method,
+                        r.trial,
+                        repr(float(grid[j, 0])),
+                        int(r.final_option[j]),
+                        str(r.final_mode[j]),
+                        repr(float(r.final_reward[j])),
+                        repr(float(optimum[j])),
+                        str(mode[j]),
+                    ]
+                )
+
+
+def _write_curves(path: Path, results: Sequence[ContextualResult], n: int) -> None:
+    with open(path, "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["method", "trial", "iteration", "samples", "mean_reward", "greedy_reward"])
+        for r in results:
+            for i in range(len(r.mean_reward)):
+                writer.writerow(
+                    [
+                        r.method,
+                        r.trial,
+                        i + 1,
+                        (i + 1) * n,
+                        repr(float(r.mean_reward[i])),
+                        repr(float(r.greedy_reward[i])),
+                    ]
+                )
+
+
+def plot_contextual(results: Sequence[ContextualResult], settings: ContextualSettings, path: Path) -> None:
+    """Context on the x-axis: the greedy policies' rewards against the exact optimum (top), and the mode
+    of the option each trial's greedy policy chooses (bottom)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from .plotting import MODE_COLOURS
+
+    task = settings.task()
+    grid = task.context_grid(settings.grid)
+    optimum, _, optimal_mode = task.optimum(grid)
+    x = grid[:, 0]
+    fig = Figure(figsize=(8, 6), layout="constrained")
+    ax_r, ax_o = fig.subplots(2, 1, sharex=True, height_ratios=[2, 1])
+    methods = list(dict.fromkeys(r.method for r in results))
+    for i, method in enumerate(methods):
+        rs = [r for r in results if r.method == method]
+        rewards = np.array([r.final_reward for r in rs])
+        median = np.median(rewards, axis=0)
+        ax_r.plot(x, -median, color=f"C{i}", label=f"{method} (median of {len(rs)})")
+        lo, hi = np.percentile(rewards, [25, 75], axis=0)
+        ax_r.fill_between(x, -hi, -lo, color=f"C{i}", alpha=0.2, linewidth=0)
+        for k, r in enumerate(rs):
+            row = i * (len(rs) + 1) + k
+            for mode, colour in MODE_COLOURS.items():
+                sel = r.final_mode == mode
+                ax_o.scatter(x[sel], np.full(sel.sum(), row), s=3, color=colour, marker="s")
+    ax_r.plot(x, -optimum, color="black", linestyle="--", label="exact optimum")
+    ax_r.axvline(task.threshold(), color="grey", linewidth=0.8, linestyle=":")
+    ax_r.set_yscale("log")
+    ax_r.set_ylabel("−reward of the greedy policy")
+    ax_r.legend(fontsize="small")
+    n_trials = len(results) // max(len(methods), 1)
+    row = len(methods) * (n_trials + 1)
+    for mode, colour in MODE_COLOURS.items():
+        sel = optimal_mode == mode
+        ax_o.scatter(x[sel], np.full(sel.sum(), row), s=3, color=colour, marker="s", label=f"mode {mode}")
+    ticks = [i * (n_trials + 1) + (n_trials - 1) / 2 for i in range(len(methods))] + [row]
+    ax_o.set_yticks(ticks, [*methods, "optimum"])
+    ax_o.set_xlabel("context s")
+    ax_o.set_title("mode of the chosen option (one row per trial)", fontsize="small")
+    ax_o.legend(fontsize="x-small", ncol=4, loc="upper center", bbox_to_anchor=(0.5, -0.35))
+    FigureCanvasAgg(fig)
+    fig.savefig(path, dpi=100)
+
+
+# ------------------------------------------------------------------------------------------------------
+# Command line: ``hireps reproduce contextual``
+# ------------------------------------------------------------------------------------------------------
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of ``hireps reproduce contextual``."""
+    d = ContextualSettings()
+    p.add_argument("--out", type=Path, default=Path("results/contextual"), help="output directory")
+    p.add_argument("--seed", type=int, default=0, help="root seed of SeedSequence(seed).spawn (default: 0)")
+    p.add_argument("--trials", type=_positive_int, default=10, help="trials per method (default: 10)")
+    p.add_argument(
+        "--workers", type=_positive_int, default=None, help="worker processes (default: every core)"
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--samples-per-iteration",
+        type=_positive_int,
+        default=d.samples_per_iteration,
+        help=f"(default: {d.samples_per_iteration})",
+    )
+    p.add_argument(
+        "--total-samples", type=_positive_int, default=d.total_samples, help=f"(default: {d.total_samples})"
+    )
+    p.add_argument("--keep-samples", type=int, default=d.keep_samples, help=f"(default: {d.keep_samples})")
+    p.add_argument(
+        "--shift", type=float, default=d.shift, help=f"via-point shift per context (default: {d.shift})"
+    )
+    p.add_argument(
+        "--grid", type=_positive_int, default=d.grid, help=f"evaluation contexts (default: {d.grid})"
+    )
+    add_executor_arguments(p)
+    p.set_defaults(resume=None)  # no checkpoints
+
+
+def run_from_args(args: argparse.Namespace) -> dict[str, Any]:
+    """Run the experiment of ``args`` (from `add_arguments`), write its files, print the table."""
+    methods = list(CONTEXTUAL_CONFIGS.values())
+    settings = ContextualSettings(
+        args.samples_per_iteration, args.total_samples, args.keep_samples, args.shift, args.grid
+    )
+    start = time.perf_counter()
+    with executor_from_args(args) as executor:
+        results = run_contextual(
+            methods,
+            settings,
+            args.trials,
+            args.seed,
+            args.workers,
+            executor=executor,
+            progress=not args.quiet,
+        )
+    wall = time.perf_counter() - start
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    summary = summarise_contextual(results, settings)
+    config = {
+        "command": "reproduce contextual",
+        "seed": args.seed,
+        "trials": args.trials,
+        "methods": {m.name: dict(m.params) for m in methods},
+        **vars(settings),
+    }
+    write_json(out / "config.json", config)
+    write_json(out / "summary.json", {"config": config, **summary, "wall_seconds": wall})
+    _write_csv(out / "contexts.csv", results, settings)
+    _write_curves(out / "curves.csv", results, settings.samples_per_iteration)
+    plot_contextual(results, settings, out / "contextual.png")
+    n = settings.samples_per_iteration
+    print(
+        f"contextual via-point task (shift {settings.shift}, s ~ U(-1, 1)): {args.trials} trials, "
+        f"{settings.iterations} iterations of N = {n} ({settings.iterations * n} episodes)"
+    )
+    print(format_contextual_table(summary))
+    print(
+        "greedy: the gating's most likely option's mean per context; "
+        f"E[R] over {settings.grid} grid contexts; gap = (optimum − E[R]) / |optimum|; "
+        f"near switch: |s| ≤ {settings.near}; ≤5%: trials within 5%."
+    )
+    print(f"{wall:.1f} s wall clock; results in {out}/")
+    return summary

@@ -1,0 +1,600 @@
+"""Degeneration of the solution space: learn the via-point task, then remove a via point and see who copes.
+
+The paper's case for learning several solutions (Abstract, Section I) is that a partial degeneration of the
+solution space does not stop a robot that knows another solution. This experiment measures it:
+
+1. **Learn** as ``hireps viapoint`` does (same methods, budget and seeds: trial k's learning phase is
+   bit-identical to trial k of ``hireps viapoint``).
+2. **Change the task**: the via point at 0.25 s on one side is removed (``ViaPoint(via_points=...)``), which
+   makes the two modes on that side infeasible (`blocked_via_points`). By default the side removed is the
+   one the method's own solution takes (``blocked="used"``), so every method loses the solution it uses;
+   ``"+"`` or ``"-"`` remove a fixed side instead.
+3. **Select, without learning**: the task is deterministic, so each option mean is evaluated once on the
+   changed task and the best one is kept. HiREPS has one option mean per option (those evaluations are
+   counted in ``selection_episodes``); REPS and CMA-ES have a single mean and nothing to select (0).
+   The same rule gives the reward *before* the change (best option mean on the original task).
+4. **Recover**: learning continues on the changed task. HiREPS and REPS first forget their reused samples
+   (their rewards belong to the old task); CMA-ES keeps its state. ``samples_to_recover`` counts the new
+   samples until the selected option mean is within `FOUND_WITHIN` (2.0) of the changed task's exact
+   optimum (0 if it already is right after the change), or is None ("not recovered") within the budget.
+   Tracking the selected mean evaluates every option mean once per iteration; these monitoring episodes
+   are not counted (for any method).
+
+Trials run in parallel on any `concurrent.futures.Executor`; trial k of every method draws from
+``SeedSequence(seed).spawn(n_trials)[k]``, so results never depend on the number of workers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import time
+import warnings
+from collections.abc import Callable, Sequence
+from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..baselines import CMAES
+from ..hireps import ConstraintWarning, HiREPS
+from ..sampling import SampleBuffer
+from ..tasks.viapoint import PAPER_VIA_POINTS, ViaPoint
+from .executors import add_executor_arguments, executor_from_args
+from .methods import MethodConfig, get_config
+from .results import FOUND_WITHIN, write_json
+from .runner import ProgressBar
+
+__all__ = [
+    "DegenerationJob",
+    "DegenerationResult",
+    "DegenerationSettings",
+    "add_arguments",
+    "blocked_via_points",
+    "format_degeneration_table",
+    "run_degeneration",
+    "run_degeneration_trial",
+    "run_from_args",
+    "select_option",
+    "summarise_degeneration",
+]
+
+Array = NDArray[np.float64]
+Blocked = Literal["used", "+", "-"]
+
+DEFAULT_METHODS = ("hireps", "reps", "cmaes")
+
+
+def blocked_via_points(side: str) -> tuple[tuple[float, tuple[float, ...]], ...]:
+    """The paper's via points without the candidate of ``side`` ("+" or "-") at 0.25 s.
+
+    Without +0.5 at 0.25 s the modes "+-" and "++" are infeasible and "-+" is the optimum (and vice versa).
+    """
+    if side not in ("+", "-"):
+        raise ValueError(f"side must be '+' or '-', got {side!r}")
+    (t, (plus, minus)), *rest = PAPER_VIA_POINTS
+    return ((t, (minus,) if side == "+" else (plus,)), *rest)
+
+
+@dataclass(frozen=True)
+class DegenerationSettings:
+    """Budgets of one degeneration trial.
+
+    Attributes
+    ----------
+    samples_per_iteration : int
+        N, new samples per iteration (CMA-ES: its population size).
+    learn_samples : int
+        Budget on the original task (⌊budget / N⌋ iterations), as ``hireps viapoint --total-samples``.
+    recover_samples : int
+        Budget on the changed task.
+    keep_samples : int
+        Most recent samples reused with importance weights (HiREPS, REPS); 0 = none.
+    init_std : float
+        Initial weight standard deviation (`ViaPoint.init_std`).
+    blocked : {"used", "+", "-"}
+        Which side's via point at 0.25 s is removed: the side of the method's selected solution before the
+        change, or a fixed side.
+    tolerance : float
+        Recovered: the selected option mean within this of the changed task's exact optimum.
+    """
+
+    samples_per_iteration: int = 30
+    learn_samples: int = 6200
+    recover_samples: int = 6200
+    keep_samples: int = 200
+    init_std: float = 500.0
+    blocked: Blocked = "used"
+    tolerance: float = FOUND_WITHIN
+
+    def __post_init__(self) -> None:
+        if self.samples_per_iteration < 2:
+            raise ValueError("samples_per_iteration must be >= 2")
+        for name in ("learn_samples", "recover_samples"):
+            if getattr(self, name) < self.samples_per_iteration:
+                raise ValueError(f"{name} must be at least samples_per_iteration")
+        if self.keep_samples < 0:
+            raise ValueError("keep_samples must be >= 0")
+        if self.blocked not in ("used", "+", "-"):
+            raise ValueError(f"blocked must be 'used', '+' or '-', got {self.blocked!r}")
+        if not (np.isfinite(self.tolerance) and self.tolerance > 0):
+            raise ValueError("tolerance must be a positive number")
+
+
+@dataclass(frozen=True)
+class DegenerationJob:
+    """One trial: a method configuration, the settings, the trial index and its seed (picklable)."""
+
+    method: MethodConfig
+    settings: DegenerationSettings
+    trial: int
+    seed: np.random.SeedSequence
+
+
+@dataclass(frozen=True)
+class DegenerationResult:
+    """What one trial measured.
+
+    Attributes
+    ----------
+    method : str
+    trial : int
+    blocked : str
+        The side ("+"/"-") whose via point at 0.25 s was removed.
+    before, after : float
+        Reward of the selected option mean on the original task at the end of learning, and on the changed
+        task right after the change (no new samples for the policy).
+    before_mode, after_mode : str
+        Mode of the selected option mean before and after the change.
+    optimum_before, optimum_after : float
+        Exact optima of the original and the changed task.
+    selection_episodes : int
+        Episodes spent choosing among option means after the change (HiREPS: one per option; else 0).
+    samples_per_iteration : int
+    samples_to_recover : int or None
+        New samples on the changed task until the selected mean is within ``tolerance`` of
+        ``optimum_after``; None if not within the budget.
+    learn_greedy, learn_mean : array, shape (n_learn_iterations,)
+        After each learning iteration: the selected mean's reward and the batch's mean reward.
+    recover_greedy, recover_mean : array, shape (n_recover_iterations,)
+        The same on the changed task.
+    recover_options : array of int, shape (n_recover_iterations,)
+        Options after each recovery iteration.
+    constraint_warnings : int
+    seconds : float
+    """
+
+    method: str
+    trial: int
+    blocked: str
+    before: float
+    after: float
+    before_mode: str
+    after_mode: str
+    optimum_before: float
+    optimum_after: float
+    selection_episodes: int
+    samples_per_iteration: int
+    samples_to_recover: int | None
+    learn_greedy: Array
+    learn_mean: Array
+    recover_greedy: Array
+    recover_mean: Array
+    recover_options: NDArray[np.intp]
+    constraint_warnings: int
+    seconds: float
+
+
+def _means(opt: HiREPS | CMAES) -> Array:
+    return opt.policy_.means_ if isinstance(opt, HiREPS) else opt.means_
+
+
+def select_option(task: ViaPoint, means: Array) -> tuple[int, float, int]:
+    """Pick the best of several option means on a deterministic task by evaluating each once.
+
+    Parameters
+    ----------
+    task : ViaPoint
+    means : array, shape (n_options, action_dim)
+
+    Returns
+    -------
+    (index, reward, episodes)
+        The chosen option (the first of equally good ones), its reward, and the episodes spent choosing
+        (``n_options``; 0 when there is a single mean and hence no choice).
+    """
+    rewards = task.evaluate(means)
+    best = int(np.argmax(rewards))
+    return best, float(rewards[best]), 0 if len(means) == 1 else len(means)
+
+
+def run_degeneration_trial(job: DegenerationJob) -> DegenerationResult:
+    """Learn, change the task, select, recover: one trial (top level, so process pools can call it)."""
+    start = time.perf_counter()
+    s = job.settings
+    task = ViaPoint(init_std=s.init_std)
+    rng = np.random.default_rng(job.seed)
+    n = s.samples_per_iteration
+    # Built exactly as `runner.run_trial` builds it: the learning phase is that of `hireps viapoint`.
+    opt = job.method.build(task.action_dim, task.init_mean, task.init_cov, n, s.keep_samples, rng)
+    n_learn, n_recover = s.learn_samples // n, s.recover_samples // n
+    learn_greedy, learn_mean = np.empty(n_learn), np.empty(n_learn)
+    recover_greedy, recover_mean = np.empty(n_recover), np.empty(n_recover)
+    recover_options = np.empty(n_recover, dtype=np.intp)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", ConstraintWarning)
+        for i in range(n_learn):
+            actions = opt.ask(n)
+            rewards = task.evaluate(actions)
+            opt.tell(actions, rewards)
+            learn_mean[i] = rewards.mean()
+            learn_greedy[i] = select_option(task, _means(opt))[1]
+
+        means = _means(opt)
+        chosen, before, _ = select_option(task, means)
+        before_mode = str(task.mode_of(means[chosen])[0])
+        blocked = before_mode[0] if s.blocked == "used" else s.blocked
+        changed = ViaPoint(init_std=s.init_std, via_points=blocked_via_points(blocked))
+        optimum_after = changed.optimum().reward
+        chosen, after, episodes = select_option(changed, means)
+        after_mode = str(changed.mode_of(means[chosen])[0])
+
+        recovered: int | None = 0 if optimum_after - after <= s.tolerance else None
+        if isinstance(opt, HiREPS):
+            opt.buffer_ = SampleBuffer(opt.keep_samples)  # reused rewards belong to the old task
+        for i in range(n_recover):
+            actions = opt.ask(n)
+            rewards = changed.evaluate(actions)
+            opt.tell(actions, rewards)
+            means = _means(opt)
+            recover_mean[i], recover_options[i] = rewards.mean(), len(means)
+            recover_greedy[i] = select_option(changed, means)[1]
+            if recovered is None and optimum_after - recover_greedy[i] <= s.tolerance:
+                recovered = (i + 1) * n
+    return DegenerationResult(
+        method=job.method.name,
+        trial=job.trial,
+        blocked=blocked,
+        before=before,
+        after=after,
+        before_mode=before_mode,
+        after_mode=after_mode,
+        optimum_before=task.optimum().reward,
+        optimum_after=optimum_after,
+        selection_episodes=episodes,
+        samples_per_iteration=n,
+        samples_to_recover=recovered,
+        learn_greedy=learn_greedy,
+        learn_mean=learn_mean,
+        recover_greedy=recover_greedy,
+        recover_mean=recover_mean,
+        recover_options=recover_options,
+        constraint_warnings=sum(issubclass(w.category, ConstraintWarning) for w in caught),
+        seconds=time.perf_counter() - start,
+    )
+
+
+def run_degeneration(
+    methods: Sequence[MethodConfig],
+    settings: DegenerationSettings,
+    n_trials: int,
+    seed: int = 0,
+    workers: int | None = None,
+    executor: Executor | None = None,
+    progress: bool | Callable[[int], None] = True,
+) -> list[DegenerationResult]:
+    """Run ``n_trials`` degeneration trials of every method in parallel; ordered by method, then trial.
+
+    ``seed``, ``workers``, ``executor`` and ``progress`` as in `hireps.experiments.run_trials`: trial k of
+    every method uses ``SeedSequence(seed).spawn(n_trials)[k]``, so the results depend on the seed only.
+    """
+    if n_trials < 1:
+        raise ValueError("n_trials must be >= 1")
+    if len({m.name for m in methods}) != len(methods):
+        raise ValueError("method names must be distinct")
+    seeds = np.random.SeedSequence(seed).spawn(n_trials)
+    jobs = [DegenerationJob(m, settings, k, seeds[k]) for m in methods for k in range(n_trials)]
+    bar = ProgressBar(len(jobs)) if progress is True else None
+
+    def tick(done: int) -> None:
+        if bar is not None:
+            bar.update()
+        elif callable(progress):
+            progress(done)
+
+    results: list[DegenerationResult | None] = [None] * len(jobs)
+    if executor is None and workers == 1:
+        for i, job in enumerate(jobs):
+            results[i] = run_degeneration_trial(job)
+            tick(i + 1)
+        return [r for r in results if r is not None]
+    own = executor is None
+    pool = ProcessPoolExecutor(max_workers=workers or os.cpu_count()) if executor is None else executor
+    try:
+        futures: dict[Future[DegenerationResult], int] = {
+            pool.submit(run_degeneration_trial, job): i for i, job in enumerate(jobs)
+        }
+        for done, future in enumerate(as_completed(futures), 1):
+            results[futures[future]] = future.result()
+            tick(done)
+    finally:
+        if own:
+            pool.shutdown(cancel_futures=True)
+    return [r for r in results if r is not None]
+
+
+# ------------------------------------------------------------------------------------------------------
+# Results: CSV, JSON, table, figure
+# ------------------------------------------------------------------------------------------------------
+
+TRIAL_COLUMNS = (
+    "method",
+    "trial",
+    "blocked",
+    "before_mode",
+    "before",
+    "after_mode",
+    "after",
+    "optimum_before",
+    "optimum_after",
+    "selection_episodes",
+    "samples_to_recover",
+    "constraint_warnings",
+)
+CURVE_COLUMNS = ("method", "trial", "phase", "iteration", "samples", "selected_reward", "mean_reward")
+
+
+def _mean_std(x: Sequence[float]) -> dict[str, float | None]:
+    if len(x) == 0:
+        return {"mean": None, "std": None}
+    return {"mean": float(np.mean(x)), "std": float(np.std(x))}
+
+
+def summarise_degeneration(results: Sequence[DegenerationResult]) -> dict[str, Any]:
+    """Per method: before / after / samples to recover, mean ± std over trials (std with ddof 0).
+
+    ``retained`` is before / after, the fraction of the pre-change reward kept (rewards are negative: 1 is
+    no loss, 0.5 twice as bad); ``retained_95`` counts the trials that kept at least 95%.
+    ``feasible_after`` counts the trials whose selected mean after the change lies in a feasible mode (on
+    the side that kept its via point). ``samples_to_recover`` averages over the recovered trials only; how
+    many recovered is in ``recovered``.
+    """
+    summary: dict[str, Any] = {}
+    for method in dict.fromkeys(r.method for r in results):
+        rs = [r for r in results if r.method == method]
+        done = [r.samples_to_recover for r in rs if r.samples_to_recover is not None]
+        retained = [r.before / r.after for r in rs]
+        summary[method] = {
+            "trials": len(rs),
+            "before": _mean_std([r.before for r in rs]),
+            "after": _mean_std([r.after for r in rs]),
+            "retained": _mean_std(retained),
+            "retained_95": int(sum(f >= 0.95 for f in retained)),
+            "feasible_after": int(sum(r.after_mode[0] != r.blocked for r in rs)),
+            "selection_episodes": _mean_std([r.selection_episodes for r in rs]),
+            "recovered": len(done),
+            "samples_to_recover": _mean_std([float(d) for d in done]),
+            "recover_budget": len(rs[0].recover_greedy) * rs[0].samples_per_iteration,
+            "sampling_average_before": _mean_std([float(r.learn_mean[-1]) for r in rs]),
+            "optimum_before": rs[0].optimum_before,
+            "optimum_after": rs[0].optimum_after,
+            "constraint_warnings": int(sum(r.constraint_warnings for r in rs)),
+        }
+    return summary
+
+
+def _pm(cell: dict[str, float | None], fmt: str = ".1f") -> str:
+    if cell["mean"] is None or cell["std"] is None:
+        return "-"
+    return f"{cell['mean']:{fmt}} ± {cell['std']:{fmt}}"
+
+
+def format_degeneration_table(summary: dict[str, Any]) -> str:
+    """The text table: per method, reward before and right after the change, and samples to recover."""
+    header = (
+        f"{'method':<10} {'before':>16} {'after, no learning':>19} {'feasible':>8} {'retained':>12} "
+        f"{'selection':>9} {'recovered':>9} {'samples to recover':>19}"
+    )
+    lines = [header]
+    for method, s in summary.items():
+        n = s["trials"]
+        lines.append(
+            f"{method:<10} {_pm(s['before']):>16} {_pm(s['after']):>19} {s['feasible_after']:>5}/{n:<2} "
+            f"{_pm(s['retained'], '.2f'):>12} {s['selection_episodes']['mean']:>9.1f} "
+            f"{s['recovered']:>6}/{n:<2} {_pm(s['samples_to_recover'], '.0f'):>19}"
+        )
+    return "\n".join(lines)
+
+
+def _write_trials(path: Path, results: Sequence[DegenerationResult]) -> None:
+    with open(path, "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(TRIAL_COLUMNS)
+        for r in results:
+            row = [getattr(r, c) for c in TRIAL_COLUMNS]
+            writer.writerow(["" if v is None else repr(v) if isinstance(v, float) else v for v in row])
+
+
+def _write_curves(path: Path, results: Sequence[DegenerationResult]) -> None:
+    with open(path, "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(CURVE_COLUMNS)
+        for r in results:
+            n = r.samples_per_iteration
+            for phase, greedy, mean in (
+                ("learn", r.learn_greedy, r.learn_mean),
+                ("recover", r.recover_greedy, r.recover_mean),
+            ):
+                for i in range(len(greedy)):
+                    writer.writerow(
+                        [
+                            r.method,
+                            r.trial,
+                            phase,
+                            i + 1,
+                            (i + 1) * n,
+                            repr(float(greedy[i])),
+                            repr(float(mean[i])),
+                        ]
+                    )
+
+
+def plot_degeneration(results: Sequence[DegenerationResult], path: Path) -> None:
+    """Gap of the selected option mean to the current task's exact optimum over samples (median, quartiles),
+    learning then recovery; and the reward before / right after the change per method."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(11, 4), layout="constrained")
+    ax_gap, ax_bar = fig.subplots(1, 2, width_ratios=[2, 1])
+    methods = list(dict.fromkeys(r.method for r in results))
+    for i, method in enumerate(methods):
+        rs = [r for r in results if r.method == method]
+        colour, n = f"C{i % 10}", rs[0].samples_per_iteration
+        gap = np.array(
+            [
+                np.concatenate(
+                    [
+                        r.optimum_before - r.learn_greedy,
+                        [r.optimum_after - r.after],
+                        r.optimum_after - r.recover_greedy,
+                    ]
+                )
+                for r in rs
+            ]
+        )
+        n_learn = len(rs[0].learn_greedy)
+        x = np.concatenate(
+            [np.arange(1, n_learn + 1), [n_learn], n_learn + np.arange(1, len(rs[0].recover_greedy) + 1)]
+        )
+        x = x * n
+        gap = np.maximum(gap, 1e-3)
+        lo, med, hi = np.percentile(gap, [25, 50, 75], axis=0)
+        ax_gap.plot(x, med, color=colour, label=method)
+        ax_gap.fill_between(x, lo, hi, color=colour, alpha=0.2, linewidth=0)
+        before = [r.before for r in rs]
+        after = [r.after for r in rs]
+        ax_bar.bar([i - 0.2], [-np.mean(before)], 0.4, yerr=[np.std(before)], color=colour, alpha=0.5)
+        ax_bar.bar([i + 0.2], [-np.mean(after)], 0.4, yerr=[np.std(after)], color=colour)
+    if results:
+        r = results[0]
+        ax_gap.axvline(len(r.learn_greedy) * r.samples_per_iteration, color="black", linewidth=0.8)
+    ax_gap.axhline(FOUND_WITHIN, color="grey", linewidth=0.8, linestyle=":")
+    ax_gap.set_yscale("log")
+    ax_gap.set_xlabel("samples (vertical line: the via point is removed)")
+    ax_gap.set_ylabel("exact optimum − selected option's reward")
+    ax_gap.legend(fontsize="small")
+    ax_bar.set_xticks(range(len(methods)), methods)
+    ax_bar.set_yscale("log")
+    ax_bar.set_ylabel("−reward: before (light), right after (dark)")
+    FigureCanvasAgg(fig)
+    fig.savefig(path, dpi=100)
+
+
+# ------------------------------------------------------------------------------------------------------
+# Command line: ``hireps reproduce degeneration``
+# ------------------------------------------------------------------------------------------------------
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of ``hireps reproduce degeneration``."""
+    p.add_argument("--out", type=Path, default=Path("results/degeneration"), help="output directory")
+    p.add_argument("--seed", type=int, default=0, help="root seed of SeedSequence(seed).spawn (default: 0)")
+    p.add_argument("--trials", type=_positive_int, default=10, help="trials per method (default: 10)")
+    p.add_argument(
+        "--workers", type=_positive_int, default=None, help="worker processes (default: every core)"
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--init-std", type=float, default=500.0, help="initial std of every DMP weight")
+    p.add_argument("--samples-per-iteration", type=_positive_int, default=30, help="(default: 30)")
+    p.add_argument(
+        "--total-samples", type=_positive_int, default=6200, help="learning budget (default: 6200)"
+    )
+    p.add_argument(
+        "--recover-samples",
+        type=_positive_int,
+        default=6200,
+        help="budget on the changed task (default: 6200)",
+    )
+    p.add_argument("--keep-samples", type=int, default=200, help="samples reused with IS (default: 200)")
+    p.add_argument(
+        "--blocked",
+        choices=("used", "+", "-"),
+        default="used",
+        help="side whose via point at 0.25 s is removed: the side of each method's selected solution "
+        "('used', default) or a fixed side",
+    )
+    p.add_argument(
+        "--methods",
+        default=",".join(DEFAULT_METHODS),
+        help=f"comma-separated method configurations (default: {','.join(DEFAULT_METHODS)})",
+    )
+    add_executor_arguments(p)
+    p.set_defaults(resume=None)  # no checkpoints: the whole run takes about a minute
+
+
+def run_from_args(args: argparse.Namespace) -> dict[str, Any]:
+    """Run the experiment of ``args`` (from `add_arguments`), write its files, print the table."""
+    methods = [get_config(name) for name in args.methods.split(",") if name]
+    settings = DegenerationSettings(
+        args.samples_per_iteration,
+        args.total_samples,
+        args.recover_samples,
+        args.keep_samples,
+        args.init_std,
+        args.blocked,
+    )
+    start = time.perf_counter()
+    with executor_from_args(args) as executor:
+        results = run_degeneration(
+            methods,
+            settings,
+            args.trials,
+            args.seed,
+            args.workers,
+            executor=executor,
+            progress=not args.quiet,
+        )
+    wall = time.perf_counter() - start
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    summary = summarise_degeneration(results)
+    config = {
+        "command": "reproduce degeneration",
+        "seed": args.seed,
+        "trials": args.trials,
+        "methods": [m.name for m in methods],
+        **vars(settings),
+    }
+    write_json(out / "config.json", config)
+    write_json(out / "summary.json", {"config": config, "methods": summary, "wall_seconds": wall})
+    _write_trials(out / "trials.csv", results)
+    _write_curves(out / "curves.csv", results)
+    plot_degeneration(results, out / "degeneration.png")
+    n = settings.samples_per_iteration
+    print(
+        f"degeneration: {args.trials} trials; learn {settings.learn_samples // n * n} samples, then the via "
+        f"point at 0.25 s on the {settings.blocked} side is removed; recover up to "
+        f"{settings.recover_samples // n * n} samples"
+    )
+    print(format_degeneration_table(summary))
+    print(
+        "rewards: the selected option mean (best of the option means, each evaluated once), mean ± std over "
+        "trials; feasible: selected mean on the side that kept its via point; retained = before / after; "
+        f"selection: episodes spent selecting; recovered: within {settings.tolerance} of the changed task's "
+        f"exact optimum ({summary[methods[0].name]['optimum_after']:.2f}); samples to recover over the "
+        "recovered trials."
+    )
+    print(f"{wall:.1f} s wall clock; results in {out}/")
+    return summary

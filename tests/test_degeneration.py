@@ -1,0 +1,205 @@
+"""Changed via points against independent truth, option selection, and the degeneration experiment."""
+
+import json
+
+import numpy as np
+import pytest
+from scipy.optimize import minimize
+
+from hireps.cli import main
+from hireps.experiments import get_config
+from hireps.experiments.degeneration import (
+    DegenerationJob,
+    DegenerationSettings,
+    blocked_via_points,
+    run_degeneration,
+    run_degeneration_trial,
+    select_option,
+)
+from hireps.experiments.runner import RunSettings, TrialJob, run_trial
+from hireps.tasks import MODES, ViaPoint
+
+SCALE = 1e3  # weights are ~1e3–1e4: SLSQP works on w / SCALE
+
+
+def region_optimum(task, label, candidates):
+    """Best reward of the mode ``label`` by SLSQP on the L1 problem with slack variables, no KKT system.
+
+    ``candidates[k]`` is the single via point that the distance at via time k is measured to inside the mode
+    (the problem is then convex: max −df Σ t_k − af ‖A w‖² s.t. |x_k − v_k| ≤ t_k and the mode's sides,
+    with a "−" side closed to x ≤ 0 so that a supremum on the boundary is attained).
+    """
+    c = task._positions_basis[:, task.via_steps].T  # (m, d)
+    a = task._accelerations_basis.T
+    m, d = c.shape
+    v = np.asarray(candidates, dtype=float)
+    df, af = task.distance_factor, task.acceleration_factor
+
+    def cost(z):
+        w, t = SCALE * z[:d], z[d:]
+        return (df * t.sum() + af * np.sum((a @ w) ** 2)) / 100.0
+
+    def jac(z):
+        w = SCALE * z[:d]
+        return np.concatenate([2 * af * SCALE * a.T @ (a @ w), np.full(m, df)]) / 100.0
+
+    rows = [task.via_times.index(0.25), task.via_times.index(0.75)]
+    sign = np.array([1.0 if s == "+" else -1.0 for s in label])
+    constraints = [
+        {"type": "ineq", "fun": lambda z: z[d:] - (SCALE * c @ z[:d] - v)},
+        {"type": "ineq", "fun": lambda z: z[d:] + (SCALE * c @ z[:d] - v)},
+        {"type": "ineq", "fun": lambda z: sign * (SCALE * c[rows] @ z[:d])},
+    ]
+    z0 = np.concatenate([np.zeros(d), np.abs(v) + 1.0])
+    res = minimize(
+        cost, z0, jac=jac, constraints=constraints, method="SLSQP", options={"ftol": 1e-12, "maxiter": 1000}
+    )
+    # Status 8 ("positive directional derivative") is SLSQP stopping at its precision limit; the point must
+    # still be feasible to 1e-7 (worth at most 1e4 × 1e-7 = 1e-3 in reward); the caller compares its value.
+    assert res.success or res.status == 8, res.message
+    assert min(np.min(con["fun"](res.x)) for con in constraints) > -1e-7
+    return -100.0 * res.fun
+
+
+def test_default_via_points_are_the_papers():
+    task, explicit = ViaPoint(), ViaPoint(via_points={0.75: (0.2, -0.2), 0.25: (0.5, -0.5), 0.5: [0.0]})
+    assert task.via_times == (0.25, 0.5, 0.75)
+    assert task.via_choices == ((0.5, -0.5), (0.0,), (0.2, -0.2))
+    w = np.random.default_rng(0).normal(0, 2000, (20, 10))
+    np.testing.assert_array_equal(explicit.evaluate(w), task.evaluate(w))
+    for label in MODES:
+        assert explicit.mode_optima()[label].reward == task.mode_optima()[label].reward
+        assert task.mode_optima()[label].feasible
+
+
+def test_removing_a_via_point_makes_its_side_infeasible_and_keeps_the_other():
+    paper = ViaPoint().mode_optima()
+    changed = ViaPoint(via_points=blocked_via_points("+"))
+    assert changed.via_choices[0] == (-0.5,)
+    optima = changed.mode_optima()
+    for label in ("-+", "--"):  # untouched: the same exact optimum
+        assert optima[label].feasible
+        assert optima[label].reward == pytest.approx(paper[label].reward, rel=1e-12)
+        np.testing.assert_allclose(optima[label].weights, paper[label].weights, rtol=1e-9)
+    for label in ("+-", "++"):  # no via point of their own at 0.25 s any more
+        assert not optima[label].feasible
+        assert optima[label].via_points[0] == 0.0  # held on the boundary of the mode
+        assert optima[label].reward < paper[label].reward - 4000  # pays 1e4 × 0.5 for the missing point
+    assert changed.optimum().label == "-+"
+    assert changed.optimum().reward == pytest.approx(paper["-+"].reward, rel=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("via_points", "candidates"),
+    [
+        # one side removed: the '+' modes are measured to −0.5 at 0.25 s
+        (blocked_via_points("+"), {"+-": (-0.5, 0, -0.2), "-+": (-0.5, 0, 0.2), "++": (-0.5, 0, 0.2)}),
+        # moved, unequal via points: "+" at 0.3 only, 0.05 at 0.5 s, and a fourth via time
+        (
+            {0.25: (0.3,), 0.5: (0.05,), 0.75: (0.2, -0.2), 1.0: (0.1,)},
+            {"+-": (0.3, 0.05, -0.2, 0.1), "-+": (0.3, 0.05, 0.2, 0.1), "--": (0.3, 0.05, -0.2, 0.1)},
+        ),
+    ],
+)
+def test_mode_optima_agree_with_an_independent_optimiser(via_points, candidates):
+    task = ViaPoint(via_points=via_points)
+    optima = task.mode_optima()
+    for label, v in candidates.items():
+        assert optima[label].reward == pytest.approx(region_optimum(task, label, v), rel=1e-6, abs=1e-3)
+        x = task.via_positions(optima[label].weights)[0]
+        np.testing.assert_allclose(x, optima[label].via_points, atol=1e-9)
+
+
+def test_bad_via_points_are_rejected_with_a_clear_message():
+    bad = [
+        ({0.25: (), 0.75: (0.2,)}, "no candidate"),
+        ({0.25: (0.5,), 0.75: (0.2,), 2.0: (0.0,)}, "must lie in"),
+        ({0.5: (0.0,), 0.75: (0.2,)}, "needs via points"),
+        ({0.25: (0.5, 0.5), 0.75: (0.2,)}, "repeated"),
+        ({0.25: (np.nan,), 0.75: (0.2,)}, "finite"),
+        ({0.25: "0.5", 0.75: (0.2,)}, "sequence of numbers"),
+        ([(0.25,)], r"\(time, candidates\)"),
+        ({0.25: (0.5,), 0.75: (0.2,), 0.255: (0.0,)}, "control grid"),
+    ]
+    for via_points, message in bad:
+        with pytest.raises(ValueError, match=message):
+            ViaPoint(via_points=via_points)
+    with pytest.raises(ValueError, match="side"):
+        blocked_via_points("left")
+
+
+def test_option_selection_picks_a_feasible_option_on_a_degenerate_case():
+    optima = ViaPoint().mode_optima()
+    # Three options: the best solution of the original task, a slightly worse "-+" one, and a "++" one.
+    means = np.stack([optima["+-"].weights, 1.001 * optima["-+"].weights, optima["++"].weights])
+    changed = ViaPoint(via_points=blocked_via_points("+"))
+    index, reward, episodes = select_option(changed, means)
+    assert index == 1 and changed.mode_of(means[index])[0] == "-+"
+    assert reward == pytest.approx(changed.evaluate(means[1])[0])
+    assert reward > changed.optimum().reward - 10
+    assert episodes == 3
+    assert select_option(changed, means[:1]) == (0, pytest.approx(changed.evaluate(means[0])[0]), 0)
+
+
+TINY = DegenerationSettings(samples_per_iteration=20, learn_samples=100, recover_samples=60, keep_samples=40)
+
+
+@pytest.mark.parametrize("method", ["hireps", "cmaes"])
+def test_learning_phase_is_that_of_hireps_viapoint(method):
+    seed = np.random.SeedSequence(3).spawn(2)[1]
+    config = get_config(method)
+    ours = run_degeneration_trial(DegenerationJob(config, TINY, 1, seed))
+    theirs = run_trial(TrialJob(config, RunSettings(20, 100, 40), 1, seed))
+    np.testing.assert_array_equal(ours.learn_mean, theirs.mean_reward)
+    assert ours.before == np.nanmax(theirs.best_mode_reward[-1])
+    assert len(ours.recover_greedy) == 3
+    if ours.samples_to_recover is not None:  # counted in whole iterations of 20, or 0 right after the change
+        assert ours.samples_to_recover % 20 == 0
+
+
+def test_degeneration_results_do_not_depend_on_the_workers():
+    methods = [get_config("hireps"), get_config("reps")]
+    one = run_degeneration(methods, TINY, 2, seed=5, workers=1, progress=False)
+    two = run_degeneration(methods, TINY, 2, seed=5, workers=2, progress=False)
+    assert [(r.method, r.trial) for r in one] == [("hireps", 0), ("hireps", 1), ("reps", 0), ("reps", 1)]
+    for a, b in zip(one, two, strict=True):
+        np.testing.assert_array_equal(a.recover_greedy, b.recover_greedy)
+        assert (a.before, a.after, a.blocked, a.selection_episodes) == (
+            b.before,
+            b.after,
+            b.blocked,
+            b.selection_episodes,
+        )
+    for r in one:  # the blocked side is the one the selected solution used before the change
+        assert r.blocked == r.before_mode[0]
+        assert (r.selection_episodes == 0) == (r.method == "reps")
+
+
+def test_reproduce_degeneration_writes_its_files(tmp_path, capsys):
+    out = tmp_path / "deg"
+    flags = ["--samples-per-iteration", "20", "--total-samples", "60", "--recover-samples", "40"]
+    assert (
+        main(
+            [
+                "reproduce",
+                "degeneration",
+                "--out",
+                str(out),
+                "--trials",
+                "2",
+                "--workers",
+                "1",
+                "--quiet",
+                *flags,
+            ]
+        )
+        == 0
+    )
+    for name in ("summary.json", "config.json", "trials.csv", "curves.csv", "degeneration.png"):
+        assert (out / name).stat().st_size > 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert set(summary["methods"]) == {"hireps", "reps", "cmaes"}
+    assert summary["methods"]["reps"]["selection_episodes"]["mean"] == 0
+    assert summary["methods"]["hireps"]["selection_episodes"]["mean"] >= 4  # one episode per option
+    assert len((out / "trials.csv").read_text().splitlines()) == 1 + 6
+    assert "samples to recover" in capsys.readouterr().out
