@@ -319,7 +319,7 @@ def summarise_tetherball(results: Sequence[TetherballResult], settings: Tetherba
 def format_tetherball_table(summary: dict[str, Any]) -> str:
     lines = [
         f"{'method':<8}{'trials':>7}{'winding':>9}{'both dirs':>11}{'wound/iter':>12}"
-        f"{'best left':>11}{'best right':>12}{'options L/R (per trial)':>26}"
+        f"{'best left':>11}{'best right':>12}  options L/R per trial"
     ]
     for name, s in summary.items():
         lefts = [t["best_speed_left"] for t in s["per_trial"] if t["best_speed_left"] is not None]
@@ -330,7 +330,7 @@ def format_tetherball_table(summary: dict[str, Any]) -> str:
             f"{s['final_wound_fraction']:>12.2f}"
             f"{(f'{max(lefts):.2f} m/s' if lefts else '-'):>11}"
             f"{(f'{max(rights):.2f} m/s' if rights else '-'):>12}"
-            f"{per:>26}"
+            f"  {per}"
         )
     return "\n".join(lines)
 
