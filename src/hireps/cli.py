@@ -1,4 +1,9 @@
-"""Command line: ``hireps viapoint`` (the main job), ``hireps reproduce fig2|fig3|fig5`` and ``hireps plot``.
+"""Command line: ``hireps viapoint`` (the main job), ``hireps tetherball``, ``hireps reproduce FIGURE`` and
+``hireps plot``.
+
+Tetherball commands (``tetherball``, ``reproduce fig8|fig9|tetherball-degeneration``) are described in
+`hireps.experiments.tetherball`; ``reproduce degeneration|contextual`` in their modules. What follows holds
+for the via-point commands.
 
 Every command writes into ``--out DIR``: ``curves.csv`` (one row per method, trial and iteration),
 ``summary.json`` (per method: final sampling-average reward and, per mode, the exact optimum, the best
@@ -100,7 +105,8 @@ def _common(p: argparse.ArgumentParser, out: str, trials: int) -> None:
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="hireps",
-        description="HiREPS (Daniel, Neumann & Peters, IROS 2012): via-point experiments and figures.",
+        description="HiREPS (Daniel, Neumann & Peters, IROS 2012): via-point and tetherball experiments and "
+        "figures.",
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
@@ -157,8 +163,9 @@ def _parser() -> argparse.ArgumentParser:
 
     rep = sub.add_parser(
         "reproduce",
-        help="the paper's via-point figures (long: minutes)",
-        description="Reproduce Fig 2, 3 or 5 of the paper.",
+        help="the paper's figures and the versatility experiments (long: minutes)",
+        description="Reproduce Fig 2, 3, 5 (via-point), 8, 9 (tetherball) of the paper, or run the "
+        "degeneration and contextual experiments.",
     )
     figs = rep.add_subparsers(dest="figure", required=True, metavar="FIGURE")
 

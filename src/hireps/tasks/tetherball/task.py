@@ -197,7 +197,7 @@ class Tetherball:
             raise ValueError(f"episode_duration must be a positive multiple of the time step {self.dt}")
         self.episode_duration = float(episode_duration)
         self.episode_steps = round(steps)
-        n_threads = os.cpu_count() or 1 if threads is None else int(threads)
+        n_threads = (os.cpu_count() or 1) if threads is None else int(threads)
         if n_threads < 1:
             raise ValueError(f"threads must be >= 1, got {threads}")
         self.threads = n_threads
