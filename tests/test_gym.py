@@ -112,3 +112,17 @@ def test_tetherball_is_registered_without_importing_its_task():
 def test_a_missing_task_is_a_clear_error():
     with pytest.raises(ImportError, match="cannot load the task"):
         EpisodicTaskEnv("hireps.tasks.viapoint:NoSuchTask")
+
+
+def test_contextual_viapoint_env_passes_check_env_and_scores_like_its_task():
+    from hireps.tasks.contextual_viapoint import ContextualViaPoint
+
+    env = gym.make("hireps/ContextualViaPoint-v0")
+    _check_env_cleanly(env.unwrapped)
+    context, _ = env.reset(seed=3)
+    assert context.shape == (1,) and -1.0 <= context[0] <= 1.0
+    action = env.action_space.sample()
+    reward = env.step(action)[1]
+    task = ContextualViaPoint()
+    expected = task.evaluate(action[None].astype(float), context[None].astype(float))[0]
+    assert reward == pytest.approx(float(expected))

@@ -3,12 +3,13 @@
 Needs the optional extra ``hireps[gym]``; ``import hireps`` never imports Gymnasium. Importing this module
 registers the environments (`register_envs`, idempotent):
 
-==========================  ==============================================  ==============  ===========
-id                          task                                            action          observation
-==========================  ==============================================  ==============  ===========
-``hireps/ViaPoint-v0``      `hireps.tasks.ViaPoint` (10 DMP weights)        Box(10), ±50 σ  Box(0)
-``hireps/Tetherball-v0``    ``hireps.tasks.tetherball.Tetherball`` (29-D)   Box(29), ±10 σ  Box(0)
-==========================  ==============================================  ==============  ===========
+================================  ========================================  ==============  ===========
+id                                task                                      action          observation
+================================  ========================================  ==============  ===========
+``hireps/ViaPoint-v0``            `hireps.tasks.ViaPoint` (10 DMP weights)  Box(10), ±50 σ  Box(0)
+``hireps/Tetherball-v0``          ``tasks.tetherball.Tetherball`` (29-D)    Box(29), ±10 σ  Box(0)
+``hireps/ContextualViaPoint-v0``  ``ContextualViaPoint`` (10 DMP weights)   Box(10), ±50 σ  Box(1)
+================================  ========================================  ==============  ===========
 
 ::
 
@@ -67,6 +68,10 @@ Array = NDArray[np.float64]
 ENVIRONMENTS: dict[str, dict[str, Any]] = {
     "hireps/ViaPoint-v0": {"task": "hireps.tasks.viapoint:ViaPoint", "action_bound": 50.0},
     "hireps/Tetherball-v0": {"task": "hireps.tasks.tetherball:Tetherball", "action_bound": 10.0},
+    "hireps/ContextualViaPoint-v0": {
+        "task": "hireps.tasks.contextual_viapoint:ContextualViaPoint",
+        "action_bound": 50.0,
+    },
 }
 """Registered ids → keyword arguments of `EpisodicTaskEnv`."""
 
