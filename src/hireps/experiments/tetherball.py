@@ -383,6 +383,13 @@ def add_arguments(
     p.add_argument("--options", type=int, default=o, help=f"initial HiREPS options (default: {o})")
     p.add_argument("--min-options", type=int, default=5, help="(default: 5)")
     p.add_argument("--epsilon", type=float, default=1.0, help="KL bound ε (default: 1.0)")
+    p.add_argument(
+        "--cov-shrinkage",
+        type=float,
+        default=0.0,
+        help="pseudo-samples of the previous covariance in each weighted-ML fit, 0 = the paper's plain "
+        "weighted ML (default: 0)",
+    )
     noise = defaults.get("noise", 0.0)
     p.add_argument(
         "--reward-noise", type=float, default=noise, help=f"std of the reward noise (default: {noise})"
@@ -415,6 +422,8 @@ def run_command(args: argparse.Namespace, command: str) -> int:
         if name not in TETHERBALL_CONFIGS:
             raise SystemExit(f"hireps: unknown method {name!r}; known: {', '.join(TETHERBALL_CONFIGS)}")
         config = TETHERBALL_CONFIGS[name].with_params(epsilon=args.epsilon)
+        if args.cov_shrinkage:
+            config = config.with_params(cov_shrinkage=args.cov_shrinkage)
         if config.kind == "hireps":
             config = config.with_params(
                 n_options=args.options, min_options=min(args.min_options, args.options)
