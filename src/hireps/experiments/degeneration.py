@@ -28,11 +28,10 @@ from __future__ import annotations
 
 import argparse
 import csv
-import os
 import time
 import warnings
 from collections.abc import Callable, Sequence
-from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
+from concurrent.futures import Executor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -47,7 +46,7 @@ from ..tasks.viapoint import PAPER_VIA_POINTS, ViaPoint
 from .executors import add_executor_arguments, executor_from_args
 from .methods import MethodConfig, get_config
 from .results import FOUND_WITHIN, write_json
-from .runner import ProgressBar
+from .runner import run_jobs
 
 __all__ = [
     "DegenerationJob",
@@ -298,33 +297,7 @@ def run_degeneration(
         raise ValueError("method names must be distinct")
     seeds = np.random.SeedSequence(seed).spawn(n_trials)
     jobs = [DegenerationJob(m, settings, k, seeds[k]) for m in methods for k in range(n_trials)]
-    bar = ProgressBar(len(jobs)) if progress is True else None
-
-    def tick(done: int) -> None:
-        if bar is not None:
-            bar.update()
-        elif callable(progress):
-            progress(done)
-
-    results: list[DegenerationResult | None] = [None] * len(jobs)
-    if executor is None and workers == 1:
-        for i, job in enumerate(jobs):
-            results[i] = run_degeneration_trial(job)
-            tick(i + 1)
-        return [r for r in results if r is not None]
-    own = executor is None
-    pool = ProcessPoolExecutor(max_workers=workers or os.cpu_count()) if executor is None else executor
-    try:
-        futures: dict[Future[DegenerationResult], int] = {
-            pool.submit(run_degeneration_trial, job): i for i, job in enumerate(jobs)
-        }
-        for done, future in enumerate(as_completed(futures), 1):
-            results[futures[future]] = future.result()
-            tick(done)
-    finally:
-        if own:
-            pool.shutdown(cancel_futures=True)
-    return [r for r in results if r is not None]
+    return run_jobs(run_degeneration_trial, jobs, workers, executor, progress)
 
 
 # ------------------------------------------------------------------------------------------------------

@@ -31,7 +31,7 @@ from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_complet
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any, TextIO, TypeVar
 
 try:
     import fcntl
@@ -53,11 +53,14 @@ __all__ = [
     "TrialJob",
     "TrialResult",
     "checkpoint_paths",
+    "run_jobs",
     "run_trial",
     "run_trials",
 ]
 
 Array = NDArray[np.float64]
+J = TypeVar("J")
+R = TypeVar("R")
 
 
 @dataclass(frozen=True)
@@ -458,6 +461,22 @@ def run_trials(
     jobs = [
         TrialJob(m, s, k, seeds[k]) for m, s in zip(methods, per_method, strict=True) for k in range(n_trials)
     ]
+    return run_jobs(partial(run_trial, checkpoint_dir=checkpoint_dir), jobs, workers, executor, progress)
+
+
+def run_jobs(
+    func: Callable[[J], R],
+    jobs: Sequence[J],
+    workers: int | None = None,
+    executor: Executor | None = None,
+    progress: bool | Callable[[int], None] = True,
+) -> list[R]:
+    """``[func(job) for job in jobs]``, in parallel; the order of ``jobs``, whatever the completion order.
+
+    ``workers``, ``executor`` and ``progress`` as in `run_trials`: with neither an executor nor more than
+    one worker the jobs run in this process; a default process pool is shut down at the end (pending jobs
+    cancelled on error); a given executor is left open.
+    """
     bar = ProgressBar(len(jobs)) if progress is True else None
 
     def tick(done: int) -> None:
@@ -466,17 +485,17 @@ def run_trials(
         elif callable(progress):
             progress(done)
 
-    results: list[TrialResult | None] = [None] * len(jobs)
-    trial = partial(run_trial, checkpoint_dir=checkpoint_dir)
     if executor is None and workers == 1:
+        out = []
         for i, job in enumerate(jobs):
-            results[i] = trial(job)
+            out.append(func(job))
             tick(i + 1)
-        return [r for r in results if r is not None]
+        return out
+    results: list[R | None] = [None] * len(jobs)
     own = executor is None
     pool = ProcessPoolExecutor(max_workers=workers or os.cpu_count()) if executor is None else executor
     try:
-        futures: dict[Future[TrialResult], int] = {pool.submit(trial, job): i for i, job in enumerate(jobs)}
+        futures: dict[Future[R], int] = {pool.submit(func, job): i for i, job in enumerate(jobs)}
         for done, future in enumerate(as_completed(futures), 1):
             results[futures[future]] = future.result()
             tick(done)
