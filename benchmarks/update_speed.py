@@ -116,6 +116,10 @@ def main() -> None:
     rows.append(
         ("HiREPS 30 options, 400 kept (H=8), 29-D", t, f"goal <= 15 ms: {'met' if t <= 15 else 'NOT met'}")
     )
+    bounded = time_updates(
+        hireps(29, 30, keep=400, min_options=5, max_entropy_loss=0.03), 29, 50, 9, args.repeats
+    )
+    rows.append(("  same, max_entropy_loss=0.03", bounded, f"{bounded / t:.2f}x the unbounded update"))
     for n in (100, 1000, 10000):
         t = time_updates(hireps(10, 10), 10, n, 2, max(5, args.repeats // 3))
         rows.append((f"scaling: {n} samples, 10 options, 10-D", t, ""))

@@ -8,6 +8,7 @@ from hireps.distributions import (
     GaussianGating,
     HierarchicalPolicy,
     LinearGaussian,
+    bound_entropy_loss,
     fit_gating,
     fit_linear_gaussian,
     stratified_choice,
@@ -139,3 +140,54 @@ def test_zero_weight_option_keeps_its_parameters():
 def test_non_positive_definite_covariance_is_rejected():
     with pytest.raises(ValueError, match="positive definite"):
         LinearGaussian(np.zeros((1, 2, 0)), np.zeros((1, 2)), np.array([[[1.0, 2.0], [2.0, 1.0]]]))
+
+
+def _random_spd(rng, k, d, scale=1.0):
+    a = rng.normal(size=(k, d, d)) * scale
+    return a @ np.swapaxes(a, 1, 2) + 1e-3 * scale**2 * np.eye(d)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_entropy_loss_bound_is_tight_minimal_and_only_where_violated(seed):
+    rng = np.random.default_rng(seed)
+    k, d, max_loss = 6, 5, 0.1
+    old = _random_spd(rng, k, d)
+    # Half the estimates collapse (lose far more than 0.1 nats/dim), half barely change.
+    new = np.concatenate([0.01 * _random_spd(rng, k // 2, d), 0.98 * old[k // 2 :]])
+    new[0] = np.outer(np.ones(d), np.ones(d))  # rank one: log det = -inf before the bound
+    out = bound_entropy_loss(new, old, max_loss)
+    loss = -(np.linalg.slogdet(out)[1] - np.linalg.slogdet(old)[1]) / (2 * d)  # nats per dimension
+    assert np.all(np.linalg.eigvalsh(out) > 0)
+    np.testing.assert_allclose(loss[: k // 2], max_loss, rtol=1e-9)  # tight where it acts
+    np.testing.assert_array_equal(out[k // 2 :], new[k // 2 :])  # untouched where it does not
+    for o in range(k // 2):
+        # Σ = λ Σ_old + (1 − λ) S with λ the smallest meeting the bound: a slightly smaller λ violates it.
+        lam = np.linalg.lstsq((old[o] - new[o]).reshape(-1, 1), (out[o] - new[o]).reshape(-1), rcond=None)[0][
+            0
+        ]
+        np.testing.assert_allclose(out[o], lam * old[o] + (1 - lam) * new[o], atol=1e-12)
+        smaller = (lam - 1e-6) * old[o] + (1 - lam + 1e-6) * new[o]
+        assert -(np.linalg.slogdet(smaller)[1] - np.linalg.slogdet(old[o])[1]) / (2 * d) > max_loss
+
+
+def test_entropy_loss_bound_rejects_bad_values():
+    eye = np.eye(2)[None]
+    for bad in (-0.1, np.nan, np.inf):
+        with pytest.raises(ValueError, match="max_entropy_loss"):
+            bound_entropy_loss(eye, eye, bad)
+
+
+def test_fit_with_entropy_loss_bound_keeps_the_plain_fit_mean():
+    rng = np.random.default_rng(7)
+    policy = random_policy(rng, n_options=3, d=3, c=1)
+    a, s = rng.normal(size=(40, 3)), rng.normal(size=(40, 1))
+    w = rng.dirichlet(np.ones(40) * 0.05, size=3)  # few effective samples: the plain fit collapses
+    kw = dict(ridge=1e-6, cov_floor=np.zeros(3))
+    plain = fit_linear_gaussian(a, s, w, policy.options, **kw)
+    bounded = fit_linear_gaussian(a, s, w, policy.options, max_entropy_loss=0.05, **kw)
+    plain_loss = -(np.linalg.slogdet(plain.covs)[1] - np.linalg.slogdet(policy.options.covs)[1]) / 6
+    assert np.all(plain_loss > 0.05)  # the case this is about: the plain fit loses more
+    np.testing.assert_array_equal(bounded.offsets, plain.offsets)
+    np.testing.assert_array_equal(bounded.gains, plain.gains)
+    loss = -(np.linalg.slogdet(bounded.covs)[1] - np.linalg.slogdet(policy.options.covs)[1]) / 6
+    assert np.all(loss <= 0.05 + 1e-9)

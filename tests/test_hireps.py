@@ -167,6 +167,50 @@ def test_kl_bound_holds_in_every_update():
     assert all(h.entropy <= h.kappa * 1.001 + 1e-9 for h in opt.history_)
 
 
+def test_entropy_loss_bound_holds_for_every_option_in_every_update():
+    max_loss, d = 0.05, 2
+    opt = HiREPS(
+        d, n_options=4, min_options=4, max_entropy_loss=max_loss, keep_samples=60, init_cov=9.0, rng=8
+    )
+    plain = HiREPS(d, n_options=4, min_options=4, keep_samples=60, init_cov=9.0, rng=8)
+    losses, plain_losses = [], []
+    for o, out in ((opt, losses), (plain, plain_losses)):
+        for _ in range(15):
+            before = np.linalg.slogdet(o.policy_.options.covs)[1]
+            run(o, three_peaks, 1, n=20)
+            out.append((before - np.linalg.slogdet(o.policy_.options.covs)[1]) / (2 * d))
+    assert np.max(losses) <= max_loss + 1e-9
+    assert np.max(losses) >= 0.99 * max_loss  # it binds: without it the fits lose far more
+    assert np.max(plain_losses) > 10 * max_loss
+
+
+def test_entropy_loss_bound_stops_the_premature_collapse_on_the_via_point_task():
+    """Plain weighted ML collapses its covariance on the via-point task's sharp ridges and stalls several
+    reward units from its mode's exact optimum (median of these seeds > 4); with the bound REPS converges."""
+    from hireps.tasks import ViaPoint
+
+    task = ViaPoint()
+    optima = task.mode_optima()
+    gaps = {}
+    for bound in (None, 0.03):
+        gaps[bound] = []
+        for seed in range(3):
+            opt = REPS(
+                10,
+                epsilon=0.5,
+                init_mean=task.init_mean,
+                init_cov=task.init_cov,
+                keep_samples=200,
+                max_entropy_loss=bound,
+                rng=seed,
+            )
+            run(opt, task.evaluate, 206, n=30)
+            mean = opt.policy_.means_
+            gaps[bound].append(optima[task.mode_of(mean)[0]].reward - task.evaluate(mean)[0])
+    assert np.median(gaps[None]) > 4.0
+    assert np.median(gaps[0.03]) < 2.0
+
+
 def test_option_means_shapes():
     opt = HiREPS(3, context_dim=2, n_options=4, rng=0)
     s = np.zeros((5, 2))
@@ -195,6 +239,8 @@ def test_option_means_shapes():
         ({"init_mean": np.array([0.0, np.nan])}, "NaN"),
         ({"n_options": 0}, "n_options"),
         ({"keep_samples": -1}, "keep_samples"),
+        ({"max_entropy_loss": -0.1}, "max_entropy_loss"),
+        ({"max_entropy_loss": float("inf")}, "max_entropy_loss"),
     ],
 )
 def test_bad_hyper_parameters_raise(kwargs, match):

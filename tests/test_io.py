@@ -40,6 +40,7 @@ def same_state(a, b):
         lambda: HiREPS(3, n_options=5, keep_samples=60, init_cov=2.0, rng=1),
         lambda: HiREPS(2, context_dim=1, n_options=3, kappa=None, keep_samples=None, rng=2),
         lambda: REPS(3, keep_samples=50, cov_shrinkage=4.0, rng=np.random.default_rng(3)),
+        lambda: HiREPS(3, n_options=3, keep_samples=40, max_entropy_loss=0.05, rng=4),
     ],
 )
 def test_a_loaded_optimiser_continues_exactly(make, tmp_path):
@@ -56,6 +57,23 @@ def test_a_loaded_optimiser_continues_exactly(make, tmp_path):
         step(original, rng=rng_a)
         step(loaded, rng=rng_b)
     same_state(original, loaded)
+
+
+def test_a_file_written_before_max_entropy_loss_existed_loads_without_the_bound(tmp_path):
+    opt = HiREPS(2, n_options=3, keep_samples=30, rng=5)
+    step(opt)
+    opt.save(tmp_path / "new.npz")
+    with np.load(tmp_path / "new.npz", allow_pickle=False) as f:
+        arrays = dict(f)
+    meta = json.loads(str(arrays["meta"][()]))
+    del meta["params"]["max_entropy_loss"]  # what version-1 files written before it look like
+    arrays["meta"] = np.array(json.dumps(meta))
+    np.savez(tmp_path / "old.npz", **arrays)
+    loaded = hireps.load(tmp_path / "old.npz")
+    assert loaded.max_entropy_loss is None
+    step(opt)
+    step(loaded)
+    same_state(opt, loaded)
 
 
 def test_a_pending_ask_survives_the_round_trip(tmp_path):

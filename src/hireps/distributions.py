@@ -303,6 +303,7 @@ def fit_linear_gaussian(
     ridge: float,
     cov_floor: Array,
     cov_shrinkage: float = 0.0,
+    max_entropy_loss: float | None = None,
 ) -> LinearGaussian:
     """Weighted ML of every option's linear-Gaussian policy (Eq. 7).
 
@@ -322,6 +323,10 @@ def fit_linear_gaussian(
     cov_shrinkage : float
         Pseudo-samples of the previous covariance mixed into the fit: Σ = (n_eff Σ_ML + ν Σ_old)/(n_eff + ν),
         n_eff the option's effective sample size. 0 is the paper's plain weighted ML.
+    max_entropy_loss : float or None
+        Most entropy an option's covariance may lose in this fit, in nats per action dimension; a fit that
+        would lose more is moved towards the previous covariance just enough (`bound_entropy_loss`). None:
+        no bound (the paper).
     """
     n_options = weights.shape[0]
     totals = weights.sum(axis=1)
@@ -349,6 +354,8 @@ def fit_linear_gaussian(
             n_eff = np.where(alive, 1.0 / np.sum(w**2, axis=1), 0.0)
         mix = (n_eff / (n_eff + cov_shrinkage))[:, None, None]
         covs = mix * covs + (1.0 - mix) * previous.covs
+    if max_entropy_loss is not None:
+        covs = bound_entropy_loss(covs, previous.covs, max_entropy_loss)
     covs = regularize_cov(covs, cov_floor)
 
     offsets = np.where(alive[:, None], beta[:, 0, :], previous.offsets)
@@ -358,6 +365,41 @@ def fit_linear_gaussian(
         raise ValueError("weighted maximum likelihood produced non-finite option parameters")
     assert offsets.shape[0] == n_options
     return LinearGaussian(gains, offsets, covs)
+
+
+def bound_entropy_loss(covs: Array, previous: Array, max_loss: float) -> Array:
+    """Covariances whose entropy is at most ``max_loss`` nats per dimension below the previous ones.
+
+    Each estimate S (a stack (k, d, d), positive semi-definite) that loses more is replaced by the convex
+    combination Σ = λ Σ_old + (1 − λ) S with the smallest λ ∈ [0, 1] meeting the bound, as in the
+    entropy-controlled regularisation of weighted ML (Abdolmaleki et al., Humanoids 2015) and the entropy-loss
+    bound of MORE (Abdolmaleki et al., NIPS 2015). With μ_j the eigenvalues of Σ_old⁻¹ S,
+    log det Σ − log det Σ_old = Σ_j log(λ + (1 − λ) μ_j), concave and increasing to 0 at λ = 1, so the λ
+    is found by bisection on that scalar function. Estimates that lose less are returned unchanged.
+    """
+    if not (np.isfinite(max_loss) and max_loss >= 0):
+        raise ValueError(f"max_entropy_loss must be a finite number >= 0, got {max_loss!r}")
+    d = covs.shape[-1]
+    chol = np.linalg.cholesky(previous)
+    inv_chol = np.linalg.inv(chol)
+    whitened = inv_chol @ covs @ np.swapaxes(inv_chol, -1, -2)
+    mu = np.clip(np.linalg.eigvalsh(0.5 * (whitened + np.swapaxes(whitened, -1, -2))), 0.0, None)
+    target = -2.0 * d * max_loss  # the bound on log det Σ − log det Σ_old (entropy = ½ log det + const)
+
+    def change(lam: Array) -> Array:
+        with np.errstate(divide="ignore"):
+            return np.sum(np.log(lam[:, None] + (1.0 - lam[:, None]) * mu), axis=1)
+
+    violated = change(np.zeros(len(mu))) < target
+    if not np.any(violated):
+        return covs
+    lo, hi = np.zeros(len(mu)), np.ones(len(mu))
+    for _ in range(50):  # the interval halves each time: λ to ~1e-15
+        mid = 0.5 * (lo + hi)
+        ok = change(mid) >= target
+        hi, lo = np.where(ok, mid, hi), np.where(ok, lo, mid)
+    lam = np.where(violated, hi, 0.0)[:, None, None]
+    return lam * previous + (1.0 - lam) * covs
 
 
 def fit_gating(

@@ -167,6 +167,12 @@ class HiREPS:
     cov_shrinkage : float
         Pseudo-samples of the previous covariance mixed into each weighted-ML covariance; 0 (default) is
         the paper's plain weighted ML.
+    max_entropy_loss : float or None
+        Most entropy each option's covariance may lose per update, in nats per action dimension (its
+        geometric-mean standard deviation shrinks by at most a factor ``exp(-max_entropy_loss)``); a
+        weighted-ML covariance that loses more is moved towards the previous one just enough. Counters the
+        premature collapse of weighted ML from few effective samples. None (default): the paper's plain
+        weighted ML.
     kl_tolerance : float
         Relative tolerance before a violated bound is reported with a :class:`ConstraintWarning`.
     rng : int, SeedSequence or Generator
@@ -189,6 +195,7 @@ class HiREPS:
         features: Features = "linear",
         ridge: float = 1e-6,
         cov_shrinkage: float = 0.0,
+        max_entropy_loss: float | None = None,
         kl_tolerance: float = 0.1,
         rng: int | np.random.Generator | np.random.SeedSequence | None = 0,
     ) -> None:
@@ -205,6 +212,8 @@ class HiREPS:
             raise ValueError(f"epsilon must be a finite number > 0, got {epsilon!r}")
         if kappa is not None and not (np.isfinite(kappa) and kappa >= 0):
             raise ValueError(f"kappa must be None or a finite number >= 0, got {kappa!r}")
+        if max_entropy_loss is not None and not (np.isfinite(max_entropy_loss) and max_entropy_loss >= 0):
+            raise ValueError(f"max_entropy_loss must be None or a finite number >= 0, got {max_entropy_loss}")
         if keep_samples is not None and (not isinstance(keep_samples, int) or keep_samples < 0):
             raise ValueError(f"keep_samples must be None or an integer >= 0, got {keep_samples!r}")
         if features not in ("linear", "quadratic"):
@@ -234,6 +243,7 @@ class HiREPS:
         self.features = features
         self.ridge = float(ridge)
         self.cov_shrinkage = float(cov_shrinkage)
+        self.max_entropy_loss = None if max_entropy_loss is None else float(max_entropy_loss)
         self.kl_tolerance = float(kl_tolerance)
 
         self.rng_ = _as_rng(rng)
@@ -387,6 +397,7 @@ class HiREPS:
             ridge=self.ridge,
             cov_floor=np.full(old.n_options, self._cov_floor),
             cov_shrinkage=self.cov_shrinkage,
+            max_entropy_loss=self.max_entropy_loss,
         )
         context_var = float(np.mean(np.var(s, axis=0))) if self.context_dim else 0.0
         gating = fit_gating(s, weights, old.gating, cov_floor=1e-9 * context_var + 1e-300)

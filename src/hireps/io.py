@@ -186,6 +186,7 @@ _HIREPS_PARAMS = (
     "features",
     "ridge",
     "cov_shrinkage",
+    "max_entropy_loss",
     "kl_tolerance",
 )
 _REPS_PARAMS = (
@@ -195,6 +196,7 @@ _REPS_PARAMS = (
     "features",
     "ridge",
     "cov_shrinkage",
+    "max_entropy_loss",
     "kl_tolerance",
 )
 
@@ -248,6 +250,7 @@ def _optimiser_meta(opt: HiREPS, arrays: dict[str, Array]) -> dict[str, Any]:
 
 def _restore_optimiser(meta: dict[str, Any], arrays: dict[str, Array]) -> HiREPS:
     params = dict(meta["params"])
+    params.setdefault("max_entropy_loss", None)  # files written before the parameter existed: no bound
     allowed = _REPS_PARAMS if meta["kind"] == "REPS" else _HIREPS_PARAMS
     if set(params) != set(allowed):
         raise ValueError(f"parameters {sorted(params)} do not match {meta['kind']}")

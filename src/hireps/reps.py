@@ -31,6 +31,7 @@ class REPS(HiREPS):
         features: Features = "linear",
         ridge: float = 1e-6,
         cov_shrinkage: float = 0.0,
+        max_entropy_loss: float | None = None,
         kl_tolerance: float = 0.1,
         rng: int | np.random.Generator | np.random.SeedSequence | None = 0,
     ) -> None:
@@ -47,6 +48,7 @@ class REPS(HiREPS):
             features=features,
             ridge=ridge,
             cov_shrinkage=cov_shrinkage,
+            max_entropy_loss=max_entropy_loss,
             kl_tolerance=kl_tolerance,
             rng=rng,
         )

@@ -88,21 +88,23 @@ _FAITHFUL_HIREPS = MethodConfig(
 _FAITHFUL_REPS = MethodConfig(
     "reps-faithful", "reps", (("epsilon", 1.0),), description="REPS with plain weighted ML, ε = 1"
 )
-# d + 1 = 11 pseudo-samples of the previous covariance per weighted-ML fit (NOTES §1), a tighter KL bound.
+# The improved configurations bound each fit's entropy loss (0.03 nats per dimension: the geometric-mean
+# standard deviation shrinks by at most 3% per update), which stops the premature collapse of weighted ML;
+# a tighter KL bound; 6 options (10-seed sweep over 4, 6 and 10 options with seeds 0..19, docs/tasks.md).
 CONFIGS: dict[str, MethodConfig] = {
     c.name: c
     for c in [
         MethodConfig(
             "hireps",
             "hireps",
-            (("cov_shrinkage", 30.0), ("epsilon", 0.5), ("kappa", 1.0), ("n_options", 10)),
-            description="HiREPS, improved: ε = 0.5, covariances shrunk to the last with 30 pseudo-samples",
+            (("epsilon", 0.5), ("kappa", 1.0), ("max_entropy_loss", 0.03), ("n_options", 6)),
+            description="HiREPS, improved: ε = 0.5, entropy loss ≤ 0.03 nats/dim per update, 6 options",
         ),
         MethodConfig(
             "reps",
             "reps",
-            (("cov_shrinkage", 11.0), ("epsilon", 0.5)),
-            description="REPS, improved: ε = 0.5, covariance shrunk to the previous with 11 pseudo-samples",
+            (("epsilon", 0.5), ("max_entropy_loss", 0.03)),
+            description="REPS, improved: ε = 0.5, entropy loss ≤ 0.03 nats/dim per update",
         ),
         MethodConfig(
             "cmaes", "cmaes", reuse=False, description="CMA-ES (pycma), popsize = samples per iteration"
