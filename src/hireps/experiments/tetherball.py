@@ -390,6 +390,13 @@ def add_arguments(
         help="pseudo-samples of the previous covariance in each weighted-ML fit, 0 = the paper's plain "
         "weighted ML (default: 0)",
     )
+    p.add_argument(
+        "--max-entropy-loss",
+        type=float,
+        default=None,
+        help="bound each option fit's entropy loss to this many nats per dimension and update "
+        "(not in the paper; default: no bound)",
+    )
     noise = defaults.get("noise", 0.0)
     p.add_argument(
         "--reward-noise", type=float, default=noise, help=f"std of the reward noise (default: {noise})"
@@ -424,6 +431,8 @@ def run_command(args: argparse.Namespace, command: str) -> int:
         config = TETHERBALL_CONFIGS[name].with_params(epsilon=args.epsilon)
         if args.cov_shrinkage:
             config = config.with_params(cov_shrinkage=args.cov_shrinkage)
+        if args.max_entropy_loss is not None:
+            config = config.with_params(max_entropy_loss=args.max_entropy_loss)
         if config.kind == "hireps":
             config = config.with_params(
                 n_options=args.options, min_options=min(args.min_options, args.options)
