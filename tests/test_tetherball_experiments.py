@@ -72,6 +72,7 @@ def test_reward_noise_changes_what_is_told_reproducibly() -> None:
         ["tetherball"],
         ["reproduce", "fig8", "--trials", "1"],
         ["reproduce", "fig9", "--trials", "1"],
+        ["tetherball", "--max-entropy-loss", "0.02", "--cov-shrinkage", "5"],
     ],
 )
 def test_cli_smoke(tmp_path: Path, command: list[str], capsys: pytest.CaptureFixture[str]) -> None:
@@ -91,6 +92,9 @@ def test_cli_smoke(tmp_path: Path, command: list[str], capsys: pytest.CaptureFix
     config = json.loads((out / "config.json").read_text())
     if "fig9" in command:
         assert config["settings"]["reward_noise"] == pytest.approx(0.2)
+    params = config["methods"][0]["params"]
+    assert params.get("max_entropy_loss") == (0.02 if "--max-entropy-loss" in command else None)
+    assert params.get("cov_shrinkage", 0.0) == (5.0 if "--cov-shrinkage" in command else 0.0)
 
 
 def test_cli_rejects_unknown_method(tmp_path: Path) -> None:
