@@ -135,3 +135,67 @@ def test_degeneration_cli_smoke(tmp_path: Path, capsys: pytest.CaptureFixture[st
     with pytest.raises(SystemExit):
         main(["reproduce", "tetherball-degeneration", "--out", str(out)])  # --learned is required
     assert main(["reproduce", "tetherball-degeneration", "--learned", str(tmp_path), "--out", str(out)]) == 2
+
+
+class _Interrupt(Exception):
+    pass
+
+
+def _stop_after(k: int):
+    def progress(line: str) -> None:
+        if f"iteration {k}/" in line:
+            raise _Interrupt(line)
+
+    return progress
+
+
+@pytest.mark.parametrize("method", [SMALL_HIREPS, TETHERBALL_CONFIGS["reps"]])
+def test_an_interrupted_trial_resumes_to_the_uninterrupted_result(method, tmp_path: Path) -> None:
+    settings = TetherballSettings(
+        iterations=4, samples_per_iteration=6, keep_samples=12, eval_every=2, reward_noise=0.2
+    )
+    seed = np.random.SeedSequence(11)
+    plain = run_tetherball_trial(method, settings, 0, seed, tmp_path / "a")
+    with pytest.raises(_Interrupt):  # killed after iteration 3 was written
+        run_tetherball_trial(method, settings, 0, seed, tmp_path / "b", progress=_stop_after(3))
+    rows = list(csv.reader((tmp_path / "b" / "trials" / f"{method.name}-0.csv").open()))
+    assert len(rows) == 1 + 3
+    resumed = run_tetherball_trial(method, settings, 0, seed, tmp_path / "b")
+    assert_same(plain, resumed)  # noise generator, optimiser, records: all continued exactly
+    for name in (f"{method.name}-0.csv",):
+        assert (tmp_path / "a" / "trials" / name).read_text() == (
+            tmp_path / "b" / "trials" / name
+        ).read_text()
+    # A checkpoint of another run is refused, not silently continued.
+    other = TetherballSettings(iterations=5, samples_per_iteration=6, keep_samples=12, eval_every=2)
+    with pytest.raises(ValueError, match="different run"):
+        run_tetherball_trial(method, other, 0, seed, tmp_path / "b")
+
+
+def test_cli_resume_continues_and_refuses_conflicts(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "run"
+    flags = ["--iterations", "3", "--samples-per-iteration", "6", "--keep-samples", "12", "--options", "3"]
+    assert main(["tetherball", "--out", str(out), *flags, "--min-options", "2", "--quiet"]) == 0
+    first = json.loads((out / "summary.json").read_text())
+    curves = (out / "curves.csv").read_text()
+    assert (out / "trials" / "hireps-0.ckpt.npz").exists()
+    # As if killed after the last iteration's checkpoint, before the final files: resuming rebuilds them.
+    (out / "summary.json").unlink()
+    (out / "curves.csv").unlink()
+    assert main(["tetherball", "--resume", str(out), "--quiet"]) == 0
+    again = json.loads((out / "summary.json").read_text())
+    for summary in (first, again):
+        summary.pop("seconds")
+        for trial in summary["hireps"]["per_trial"]:
+            trial.pop("seconds")
+    assert again == first and (out / "curves.csv").read_text() == curves
+    assert main(["tetherball", "--resume", str(out), "--iterations", "4"]) == 2  # conflicts with the run
+    assert main(["reproduce", "fig8", "--resume", str(out)]) == 2  # another command
+    assert "conflicts" in capsys.readouterr().err
+    # A fresh run into the same directory starts over (its old checkpoints are removed first).
+    assert (
+        main(["tetherball", "--out", str(out), *flags, "--min-options", "2", "--seed", "1", "--quiet"]) == 0
+    )
+    assert json.loads((out / "config.json").read_text())["seed"] == 1

@@ -496,7 +496,7 @@ def _apply_resume(args: argparse.Namespace, argv: Sequence[str]) -> None:
         raise ValueError(f"--resume {directory}: no {path} (not a hireps results directory)") from None
     except (OSError, ValueError) as exc:
         raise ValueError(f"--resume {directory}: cannot read {path} ({exc})") from exc
-    command = "viapoint" if args.command == "viapoint" else f"reproduce {args.figure}"
+    command = args.command if args.command in ("viapoint", "tetherball") else f"reproduce {args.figure}"
     if not isinstance(config, dict) or not isinstance(config.get("args"), dict):
         raise ValueError(f"--resume {directory}: {path} holds no run arguments (written by an older hireps?)")
     if config.get("command") != command:
@@ -541,11 +541,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "viapoint":
             _viapoint(args)
         elif args.command == "tetherball":
-            tetherball_experiment.run_command(args, "tetherball")
+            tetherball_experiment.run_command(args, "tetherball", _run_args(args))
         elif args.command == "reproduce" and args.figure == "tetherball-degeneration":
             tetherball_degeneration.run_from_args(args)
         elif args.command == "reproduce" and args.figure in ("fig8", "fig9"):
-            tetherball_experiment.run_command(args, f"reproduce {args.figure}")
+            tetherball_experiment.run_command(args, f"reproduce {args.figure}", _run_args(args))
         elif args.command == "plot":
             _plot(args)
         else:

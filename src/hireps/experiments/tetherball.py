@@ -20,6 +20,12 @@ appended and flushed as it runs, in ``DIR/trials/{method}-{trial}.csv``, so an i
 it did), ``summary.json``, ``config.json``, the final optimiser of each trial (``DIR/trials/*.npz``,
 `hireps.io` format), ``curves.png``, ``topview.png`` (Fig 7-like: ball paths of the best left and right
 option), ``swings.png`` (Fig 6-like: the paddle paths of those two options in three projections).
+
+Checkpoints: with ``--out``, every trial also replaces ``DIR/trials/{method}-{trial}.ckpt.npz`` atomically
+after each iteration (the optimiser in `hireps.io` format, the records so far, the reward-noise generator's
+state). ``--resume DIR`` rebuilds the run from ``DIR/config.json`` and continues every trial from its
+checkpoint; the results are identical to an uninterrupted run's (``seconds`` aside). A fresh run into DIR
+first removes the checkpoints a previous run left there.
 """
 
 from __future__ import annotations
@@ -40,7 +46,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..hireps import ConstraintWarning, HiREPS
-from ..io import save
+from ..io import from_arrays, read_npz, save, to_arrays, write_npz_atomic
 from ..tasks.tetherball import Tetherball
 from .executors import add_executor_arguments, executor_from_args
 from .methods import MethodConfig
@@ -154,6 +160,55 @@ _CSV_FIELDS = [
 ]
 
 
+CHECKPOINT_FORMAT = "hireps-tetherball-checkpoint"
+CHECKPOINT_VERSION = 1
+
+
+def checkpoint_path(out_dir: Path, method: str, trial: int) -> Path:
+    """Where trial ``trial`` of ``method`` checkpoints itself under ``out_dir``."""
+    return out_dir / "trials" / f"{method}-{trial}.ckpt.npz"
+
+
+def _trial_identity(
+    method: MethodConfig, settings: TetherballSettings, trial: int, seed: Any
+) -> dict[str, Any]:
+    """What a checkpoint must match to belong to this trial (JSON-normalised)."""
+    identity = {
+        "method": method.name,
+        "kind": method.kind,
+        "params": repr(method.params),
+        "settings": asdict(settings),
+        "trial": trial,
+        "seed": [repr(seed.entropy), list(seed.spawn_key)],
+    }
+    return dict(json.loads(json.dumps(identity)))
+
+
+def _load_checkpoint(path: Path, identity: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]] | None:
+    """(meta, arrays) of the checkpoint at ``path``, None if there is none; ValueError if it is not this
+    trial's."""
+    if not path.exists():
+        return None
+    arrays = read_npz(path)
+    try:
+        meta = json.loads(str(arrays.pop("ckpt/meta")[()]))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f"{path}: not a hireps tetherball checkpoint ({exc})") from exc
+    if not isinstance(meta, dict) or meta.get("format") != CHECKPOINT_FORMAT:
+        raise ValueError(f"{path}: not a hireps tetherball checkpoint")
+    if meta.get("version") != CHECKPOINT_VERSION:
+        raise ValueError(f"{path}: checkpoint version {meta.get('version')!r}")
+    if meta.get("trial") != identity:
+        raise ValueError(f"{path}: checkpoint of a different run (method, settings or seed differ)")
+    n = int(meta["iteration"])
+    if not 0 < n <= identity["settings"]["iterations"]:
+        raise ValueError(f"{path}: {n} iterations done, the run has {identity['settings']['iterations']}")
+    for key in ["mean_reward", *_CSV_FIELDS[5:]]:
+        if arrays[f"ckpt/{key}"].shape != (n,):
+            raise ValueError(f"{path}: ckpt/{key} has shape {arrays[f'ckpt/{key}'].shape}, expected ({n},)")
+    return meta, arrays
+
+
 def run_tetherball_trial(
     method: MethodConfig,
     settings: TetherballSettings,
@@ -176,21 +231,45 @@ def run_tetherball_trial(
     opt = method.build(
         task.action_dim, task.init_mean, task.init_cov, s.samples_per_iteration, s.keep_samples, rng
     )
+    if not isinstance(opt, HiREPS):
+        raise TypeError(f"tetherball trials run HiREPS or REPS, not {method.kind}")
     n_iter = s.iterations
     ints = {k: np.full(n_iter, -1, dtype=np.intp) for k in _CSV_FIELDS[5:]}
     mean_reward = np.empty(n_iter)
-    diverged = 0
+    diverged, first, warnings_before, seconds_before = 0, 0, 0, 0.0
+    identity = _trial_identity(method, s, trial, seed)
     csv_file: TextIO | None = None
     writer = None
     if out_dir is not None:
         (out_dir / "trials").mkdir(parents=True, exist_ok=True)
+        ckpt = checkpoint_path(out_dir, method.name, trial)
+        state = _load_checkpoint(ckpt, identity)
+        if state is not None:  # continue where the interrupted run stopped
+            meta, arrays = state
+            first = int(meta["iteration"])
+            diverged, warnings_before = int(meta["diverged"]), int(meta["constraint_warnings"])
+            seconds_before = float(meta["seconds"])
+            mean_reward[:first] = arrays["ckpt/mean_reward"]
+            for k in _CSV_FIELDS[5:]:
+                ints[k][:first] = arrays[f"ckpt/{k}"]
+            noise_rng.bit_generator.state = meta["noise_rng"]
+            try:
+                restored = from_arrays({k[4:]: v for k, v in arrays.items() if k.startswith("opt/")})
+            except ValueError as exc:
+                raise ValueError(f"{ckpt}: {exc}") from exc
+            if type(restored) is not type(opt):
+                raise ValueError(f"{ckpt}: holds a {type(restored).__name__}, not a {type(opt).__name__}")
+            opt = restored
         csv_file = open(out_dir / "trials" / f"{method.name}-{trial}.csv", "w", newline="")
         writer = csv.writer(csv_file)
         writer.writerow(_CSV_FIELDS)
+        for i in range(first):  # the rows of the iterations done before, as they were written
+            writer.writerow(_csv_row(method.name, trial, i, s.samples_per_iteration, mean_reward, ints))
+        csv_file.flush()
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", ConstraintWarning)
-            for i in range(n_iter):
+            for i in range(first, n_iter):
                 actions = opt.ask(s.samples_per_iteration)
                 ep = task.simulate(actions)
                 told = ep.reward
@@ -207,10 +286,29 @@ def run_tetherball_trial(
                     directions = task.simulate(means).direction
                     ints["options_left"][i] = (directions > 0).sum()
                     ints["options_right"][i] = (directions < 0).sum()
-                if writer is not None and csv_file is not None:
-                    row = [method.name, trial, i + 1, (i + 1) * s.samples_per_iteration, mean_reward[i]]
-                    writer.writerow(row + [int(ints[k][i]) for k in _CSV_FIELDS[5:]])
+                if writer is not None and csv_file is not None and out_dir is not None:
+                    writer.writerow(
+                        _csv_row(method.name, trial, i, s.samples_per_iteration, mean_reward, ints)
+                    )
                     csv_file.flush()
+                    n_warn = warnings_before + sum(issubclass(w.category, ConstraintWarning) for w in caught)
+                    meta = {
+                        "format": CHECKPOINT_FORMAT,
+                        "version": CHECKPOINT_VERSION,
+                        "trial": identity,
+                        "iteration": i + 1,
+                        "diverged": diverged,
+                        "constraint_warnings": n_warn,
+                        "seconds": seconds_before + time.perf_counter() - start,
+                        "noise_rng": noise_rng.bit_generator.state,
+                    }
+                    arrays = {
+                        "ckpt/meta": np.array(json.dumps(meta)),
+                        "ckpt/mean_reward": mean_reward[: i + 1],
+                    }
+                    arrays.update({f"ckpt/{k}": ints[k][: i + 1].astype(np.int64) for k in _CSV_FIELDS[5:]})
+                    arrays.update({f"opt/{k}": v for k, v in to_arrays(opt).items()})
+                    write_npz_atomic(checkpoint_path(out_dir, method.name, trial), arrays)
                 if progress is not None:
                     progress(
                         f"{method.name} trial {trial}: iteration {i + 1}/{n_iter}, reward "
@@ -224,7 +322,7 @@ def run_tetherball_trial(
     final = task.simulate(means)
     if out_dir is not None and isinstance(opt, HiREPS):
         save(opt, out_dir / "trials" / f"{method.name}-{trial}.npz")
-    n_warn = sum(issubclass(w.category, ConstraintWarning) for w in caught)
+    n_warn = warnings_before + sum(issubclass(w.category, ConstraintWarning) for w in caught)
     return TetherballResult(
         method.name,
         trial,
@@ -242,8 +340,14 @@ def run_tetherball_trial(
         means,
         diverged,
         n_warn,
-        time.perf_counter() - start,
+        seconds_before + time.perf_counter() - start,
     )
+
+
+def _csv_row(
+    method: str, trial: int, i: int, n: int, mean_reward: Array, ints: dict[str, NDArray[np.intp]]
+) -> list[Any]:
+    return [method, trial, i + 1, (i + 1) * n, mean_reward[i], *(int(ints[k][i]) for k in _CSV_FIELDS[5:])]
 
 
 def _trial_call(
@@ -408,10 +512,23 @@ def add_arguments(
     )
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     add_executor_arguments(p)
+    p.add_argument(
+        "--resume",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="continue the interrupted run in DIR from its checkpoints (its settings come from "
+        "DIR/config.json; only --workers, --quiet, --executor and --address may be given besides)",
+    )
 
 
-def run_command(args: argparse.Namespace, command: str) -> int:
-    """Run ``hireps tetherball`` / ``reproduce fig8`` / ``reproduce fig9`` from parsed flags."""
+def run_command(args: argparse.Namespace, command: str, run_args: dict[str, Any] | None = None) -> int:
+    """Run ``hireps tetherball`` / ``reproduce fig8`` / ``reproduce fig9`` from parsed flags.
+
+    ``run_args`` (the flags that define the results, JSON-normalised) go into ``config.json`` for
+    ``--resume``. Without ``args.resume`` the checkpoints a previous run left in ``args.out`` are removed
+    first; with it every trial continues from its own.
+    """
     from concurrent.futures import ProcessPoolExecutor
 
     from .tetherball_plots import plot_swings, plot_tetherball_curves, plot_topview
@@ -447,7 +564,14 @@ def run_command(args: argparse.Namespace, command: str) -> int:
         "settings": asdict(settings),
         "methods": [{"name": m.name, "kind": m.kind, "params": dict(m.params)} for m in methods],
     }
-    (out / "config.json").write_text(json.dumps(run_config, indent=2) + "\n")
+    if run_args is not None:
+        run_config["args"] = run_args
+    tmp = out / "config.json.tmp"  # atomically: a run killed at any moment leaves one to resume from
+    tmp.write_text(json.dumps(run_config, indent=2) + "\n")
+    tmp.replace(out / "config.json")
+    if getattr(args, "resume", None) is None and (out / "trials").is_dir():
+        for path in (out / "trials").glob("*.ckpt.npz"):
+            path.unlink()
 
     def progress(line: str) -> None:
         if not args.quiet:

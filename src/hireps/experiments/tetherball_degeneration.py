@@ -99,7 +99,7 @@ def run_tetherball_degeneration(
     quiet: bool = False,
 ) -> list[dict[str, Any]]:
     """Every optimiser saved under ``learned/trials``; writes ``out/degeneration.csv`` and the summary."""
-    files = sorted((learned / "trials").glob("*.npz"))
+    files = sorted(p for p in (learned / "trials").glob("*.npz") if not p.name.endswith(".ckpt.npz"))
     if not files:
         raise ValueError(f"{learned}/trials holds no saved optimisers (run hireps reproduce fig8 first)")
     out.mkdir(parents=True, exist_ok=True)
