@@ -218,7 +218,12 @@ def run_tetherball_trial(
     threads: int | None = None,
     progress: Callable[[str], None] | None = None,
 ) -> TetherballResult:
-    """Run one trial (a top-level function, so process pools can call it)."""
+    """Run one trial (a top-level function, so process pools can call it).
+
+    With ``out_dir`` the trial writes its CSV rows and checkpoint there after every iteration and, if it
+    finds its own checkpoint (same method, settings, trial and seed; another run's raises ValueError),
+    continues from it to the result an uninterrupted run gives.
+    """
     start = time.perf_counter()
     s = settings
     task = Tetherball(episode_duration=s.episode_duration, threads=threads)
