@@ -195,6 +195,41 @@ def _job_identity(job: TrialJob) -> dict[str, Any]:
     }
 
 
+def read_checkpoint(
+    path: Path, fmt: str, version: int, identity: tuple[str, dict[str, Any]]
+) -> tuple[dict[str, Any], dict[str, NDArray[Any]]] | None:
+    """(meta, arrays) of the checkpoint file at ``path`` (its JSON under ``ckpt/meta`` popped), or None if
+    there is none. ValueError unless it has format ``fmt`` and ``version`` and its ``meta[key]`` equals the
+    (JSON-normalised) ``identity = (key, value)`` of the trial asking."""
+    if not path.exists():
+        return None
+    arrays = read_npz(path)
+    try:
+        meta = json.loads(str(arrays.pop("ckpt/meta")[()]))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f"{path}: not a hireps checkpoint ({exc})") from exc
+    if not isinstance(meta, dict) or meta.get("format") != fmt:
+        raise ValueError(f"{path}: not a {fmt} file")
+    if meta.get("version") != version:
+        raise ValueError(f"{path}: checkpoint version {meta.get('version')!r}")
+    key, value = identity
+    if meta.get(key) != json.loads(json.dumps(value)):
+        raise ValueError(f"{path}: checkpoint of a different run (method, settings or seed differ)")
+    return meta, arrays
+
+
+def restore_optimiser(arrays: dict[str, NDArray[Any]], like: object, where: Path) -> HiREPS:
+    """The optimiser a checkpoint holds under its ``opt/`` keys; ValueError unless of ``like``'s type."""
+    try:
+        restored = from_arrays({k[4:]: v for k, v in arrays.items() if k.startswith("opt/")})
+    except ValueError as exc:
+        raise ValueError(f"{where}: {exc}") from exc
+    if type(restored) is not type(like):
+        raise ValueError(f"{where}: holds a {type(restored).__name__}, not a {type(like).__name__}")
+    assert isinstance(restored, HiREPS)
+    return restored
+
+
 class _Checkpoint:
     """Reads and writes one trial's checkpoint and incremental CSV (see the module docstring)."""
 
@@ -212,19 +247,10 @@ class _Checkpoint:
 
     def load(self) -> tuple[dict[str, Any], dict[str, NDArray[Any]]] | None:
         """(meta, arrays) of the existing checkpoint, or None if there is none."""
-        if not self.npz.exists():
+        state = read_checkpoint(self.npz, CHECKPOINT_FORMAT, CHECKPOINT_VERSION, ("job", self.identity))
+        if state is None:
             return None
-        arrays = read_npz(self.npz)
-        try:
-            meta = json.loads(str(arrays.pop("ckpt/meta")[()]))
-        except (KeyError, TypeError, ValueError) as exc:
-            raise ValueError(f"{self.npz}: not a hireps checkpoint ({exc})") from exc
-        if not isinstance(meta, dict) or meta.get("format") != CHECKPOINT_FORMAT:
-            raise ValueError(f"{self.npz}: not a hireps checkpoint")
-        if meta.get("version") != CHECKPOINT_VERSION:
-            raise ValueError(f"{self.npz}: checkpoint version {meta.get('version')!r}")
-        if meta.get("job") != json.loads(json.dumps(self.identity)):
-            raise ValueError(f"{self.npz}: checkpoint of a different run (method, settings or seed differ)")
+        meta, arrays = state
         n = int(meta["iteration"])
         shapes = {"mean_reward": (n,), "n_options": (n,), "best_mode_reward": (n, len(MODES))}
         for key, shape in shapes.items():
@@ -345,15 +371,7 @@ def run_trial(job: TrialJob, checkpoint_dir: str | os.PathLike[str] | None = Non
                     )
                     _replay_cma(opt, cma[0][:first], cma[1][:first], ckpt.npz)
                 else:
-                    try:
-                        restored = from_arrays({k[4:]: v for k, v in arrays.items() if k.startswith("opt/")})
-                    except ValueError as exc:
-                        raise ValueError(f"{ckpt.npz}: {exc}") from exc
-                    if type(restored) is not type(opt):
-                        raise ValueError(
-                            f"{ckpt.npz}: holds a {type(restored).__name__}, not a {type(opt).__name__}"
-                        )
-                    opt = restored
+                    opt = restore_optimiser(arrays, opt, ckpt.npz)
             ckpt.open_csv(first, records)
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", ConstraintWarning)

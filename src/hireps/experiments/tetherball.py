@@ -46,11 +46,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..hireps import ConstraintWarning, HiREPS
-from ..io import from_arrays, read_npz, save, to_arrays, write_npz_atomic
+from ..io import save, to_arrays, write_npz_atomic
 from ..tasks.tetherball import Tetherball
 from .executors import add_executor_arguments, executor_from_args
 from .methods import MethodConfig
 from .results import write_json
+from .runner import read_checkpoint, restore_optimiser
 
 __all__ = [
     "FIG9_NOISE",
@@ -187,19 +188,10 @@ def _trial_identity(
 def _load_checkpoint(path: Path, identity: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]] | None:
     """(meta, arrays) of the checkpoint at ``path``, None if there is none; ValueError if it is not this
     trial's."""
-    if not path.exists():
+    state = read_checkpoint(path, CHECKPOINT_FORMAT, CHECKPOINT_VERSION, ("trial", identity))
+    if state is None:
         return None
-    arrays = read_npz(path)
-    try:
-        meta = json.loads(str(arrays.pop("ckpt/meta")[()]))
-    except (KeyError, TypeError, ValueError) as exc:
-        raise ValueError(f"{path}: not a hireps tetherball checkpoint ({exc})") from exc
-    if not isinstance(meta, dict) or meta.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"{path}: not a hireps tetherball checkpoint")
-    if meta.get("version") != CHECKPOINT_VERSION:
-        raise ValueError(f"{path}: checkpoint version {meta.get('version')!r}")
-    if meta.get("trial") != identity:
-        raise ValueError(f"{path}: checkpoint of a different run (method, settings or seed differ)")
+    meta, arrays = state
     n = int(meta["iteration"])
     if not 0 < n <= identity["settings"]["iterations"]:
         raise ValueError(f"{path}: {n} iterations done, the run has {identity['settings']['iterations']}")
@@ -258,13 +250,7 @@ def run_tetherball_trial(
             for k in _CSV_FIELDS[5:]:
                 ints[k][:first] = arrays[f"ckpt/{k}"]
             noise_rng.bit_generator.state = meta["noise_rng"]
-            try:
-                restored = from_arrays({k[4:]: v for k, v in arrays.items() if k.startswith("opt/")})
-            except ValueError as exc:
-                raise ValueError(f"{ckpt}: {exc}") from exc
-            if type(restored) is not type(opt):
-                raise ValueError(f"{ckpt}: holds a {type(restored).__name__}, not a {type(opt).__name__}")
-            opt = restored
+            opt = restore_optimiser(arrays, opt, ckpt)
         csv_file = open(out_dir / "trials" / f"{method.name}-{trial}.csv", "w", newline="")
         writer = csv.writer(csv_file)
         writer.writerow(_CSV_FIELDS)
