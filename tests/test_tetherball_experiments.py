@@ -199,3 +199,25 @@ def test_cli_resume_continues_and_refuses_conflicts(
         main(["tetherball", "--out", str(out), *flags, "--min-options", "2", "--seed", "1", "--quiet"]) == 0
     )
     assert json.loads((out / "config.json").read_text())["seed"] == 1
+
+
+def test_a_trial_waits_for_the_process_still_writing_it(tmp_path: Path) -> None:
+    """Another holder of the trial's lock (an orphaned worker of a killed run) keeps a resumed trial from
+    touching its files until it lets go."""
+    import threading
+
+    pytest.importorskip("fcntl")  # POSIX only: elsewhere there is no lock
+    from hireps.experiments.runner import lock_trial
+    from hireps.experiments.tetherball import checkpoint_path
+
+    (tmp_path / "trials").mkdir()
+    held = lock_trial(checkpoint_path(tmp_path, SMALL_HIREPS.name, 0))
+    seed = np.random.SeedSequence(2)
+    worker = threading.Thread(target=run_tetherball_trial, args=(SMALL_HIREPS, TINY, 0, seed, tmp_path))
+    worker.start()
+    worker.join(timeout=2.0)
+    csv_path = tmp_path / "trials" / f"{SMALL_HIREPS.name}-0.csv"
+    assert worker.is_alive() and not csv_path.exists()  # waiting, nothing written
+    held.close()
+    worker.join(timeout=120)
+    assert not worker.is_alive() and csv_path.exists()

@@ -195,6 +195,16 @@ def _job_identity(job: TrialJob) -> dict[str, Any]:
     }
 
 
+def lock_trial(checkpoint: Path) -> TextIO:
+    """Hold an exclusive lock on ``checkpoint``'s trial (``.lock`` beside it) until the returned file is
+    closed: waits while another process (e.g. a worker orphaned by a killed run) still writes it."""
+    stem = checkpoint.name.removesuffix(".npz").removesuffix(".ckpt")  # method names may hold dots
+    lock = open(checkpoint.with_name(stem + ".lock"), "a")
+    if fcntl is not None:
+        fcntl.flock(lock.fileno(), fcntl.LOCK_EX)
+    return lock
+
+
 def read_checkpoint(
     path: Path, fmt: str, version: int, identity: tuple[str, dict[str, Any]]
 ) -> tuple[dict[str, Any], dict[str, NDArray[Any]]] | None:
@@ -241,9 +251,7 @@ class _Checkpoint:
         self._csv: TextIO | None = None
         # One process per trial: a worker orphaned by a killed run may still be finishing this trial; the
         # lock makes the resumed run wait for it instead of writing the same files concurrently.
-        self._lock = open(self.npz.with_name(self.npz.stem + ".lock"), "a")  # closed in close()
-        if fcntl is not None:
-            fcntl.flock(self._lock.fileno(), fcntl.LOCK_EX)
+        self._lock = lock_trial(self.npz)  # closed in close()
 
     def load(self) -> tuple[dict[str, Any], dict[str, NDArray[Any]]] | None:
         """(meta, arrays) of the existing checkpoint, or None if there is none."""

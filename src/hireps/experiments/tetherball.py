@@ -51,7 +51,7 @@ from ..tasks.tetherball import Tetherball
 from .executors import add_executor_arguments, executor_from_args
 from .methods import MethodConfig
 from .results import write_json
-from .runner import read_checkpoint, restore_optimiser
+from .runner import lock_trial, read_checkpoint, restore_optimiser
 
 __all__ = [
     "FIG9_NOISE",
@@ -236,11 +236,17 @@ def run_tetherball_trial(
     diverged, first, warnings_before, seconds_before = 0, 0, 0, 0.0
     identity = _trial_identity(method, s, trial, seed)
     csv_file: TextIO | None = None
+    lock: TextIO | None = None
     writer = None
     if out_dir is not None:
         (out_dir / "trials").mkdir(parents=True, exist_ok=True)
         ckpt = checkpoint_path(out_dir, method.name, trial)
-        state = _load_checkpoint(ckpt, identity)
+        lock = lock_trial(ckpt)  # released in the finally below, or here if the checkpoint is bad
+        try:
+            state = _load_checkpoint(ckpt, identity)
+        except ValueError:
+            lock.close()
+            raise
         if state is not None:  # continue where the interrupted run stopped
             meta, arrays = state
             first = int(meta["iteration"])
@@ -309,6 +315,8 @@ def run_tetherball_trial(
     finally:
         if csv_file is not None:
             csv_file.close()
+        if lock is not None:
+            lock.close()
     means, priors = _option_means(opt)
     final = task.simulate(means)
     if out_dir is not None and isinstance(opt, HiREPS):
