@@ -90,7 +90,7 @@ _FAITHFUL_REPS = MethodConfig(
 )
 # The improved configurations bound each fit's entropy loss (0.03 nats per dimension: the geometric-mean
 # standard deviation shrinks by at most 3% per update), which stops the premature collapse of weighted ML;
-# a tighter KL bound; 6 options (10-seed sweep over 4, 6 and 10 options with seeds 0..19, docs/tasks.md).
+# a tighter KL bound; 6 options (chosen on seeds 0–19 among 4, 6 and 10 options: docs/experiments.md).
 CONFIGS: dict[str, MethodConfig] = {
     c.name: c
     for c in [
