@@ -41,7 +41,7 @@ from .experiments import (
 from .experiments import contextual as contextual_experiment
 from .experiments import degeneration as degeneration_experiment
 from .experiments import tetherball as tetherball_experiment
-from .experiments.executors import add_executor_arguments, executor_from_args
+from .experiments.executors import add_executor_arguments, executor_from_args, positive_int
 from .experiments.figures import fig2_experiment, fig3_experiment, kappa_label
 from .experiments.methods import MethodConfig
 from .experiments.results import format_table, write_curves, write_json
@@ -50,13 +50,6 @@ from .tasks.viapoint import ViaPoint
 __all__ = ["main"]
 
 _DEFAULT_METHODS = ("hireps", "reps", "cmaes")
-
-
-def _positive_int(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
 
 
 def _non_negative_int(text: str) -> int:
@@ -77,13 +70,13 @@ def _common(p: argparse.ArgumentParser, out: str, trials: int) -> None:
     )
     p.add_argument(
         "--trials",
-        type=_positive_int,
+        type=positive_int,
         default=trials,
         help=f"independent trials per method (default: {trials})",
     )
     p.add_argument(
         "--workers",
-        type=_positive_int,
+        type=positive_int,
         default=None,
         help="worker processes (default: every core); 1 runs in this process. Results do not depend on it",
     )
@@ -124,12 +117,12 @@ def _parser() -> argparse.ArgumentParser:
     _common(vp, "results/viapoint", 10)
     vp.add_argument(
         "--samples-per-iteration",
-        type=_positive_int,
+        type=positive_int,
         default=30,
         help="new samples N per iteration (default: 30)",
     )
     vp.add_argument(
-        "--total-samples", type=_positive_int, default=6200, help="budget of new samples (default: 6200)"
+        "--total-samples", type=positive_int, default=6200, help="budget of new samples (default: 6200)"
     )
     vp.add_argument(
         "--keep-samples",
@@ -177,8 +170,8 @@ def _parser() -> argparse.ArgumentParser:
         "learning curves mean ± std.",
     )
     _common(f3, "results/fig3", 20)
-    f3.add_argument("--samples-per-iteration", type=_positive_int, default=200, help="(default: 200)")
-    f3.add_argument("--iterations", type=_positive_int, default=100, help="updates per trial (default: 100)")
+    f3.add_argument("--samples-per-iteration", type=positive_int, default=200, help="(default: 200)")
+    f3.add_argument("--iterations", type=positive_int, default=100, help="updates per trial (default: 100)")
     f3.add_argument(
         "--kappas",
         type=_kappa,
@@ -200,14 +193,14 @@ def _parser() -> argparse.ArgumentParser:
     _common(f2, "results/fig2", 10)
     f2.add_argument(
         "--sizes",
-        type=_positive_int,
+        type=positive_int,
         nargs="+",
         default=[30, 50, 100, 200],
         help="values of N (default: 30 50 100 200)",
     )
-    f2.add_argument("--total-samples", type=_positive_int, default=6200, help="(default: 6200)")
+    f2.add_argument("--total-samples", type=positive_int, default=6200, help="(default: 6200)")
     f2.add_argument(
-        "--keep-samples", type=_positive_int, default=200, help="samples reused with IS (default: 200)"
+        "--keep-samples", type=positive_int, default=200, help="samples reused with IS (default: 200)"
     )
     f2.add_argument(
         "--method", default="hireps-faithful", help="HiREPS configuration (default: hireps-faithful)"
@@ -220,8 +213,8 @@ def _parser() -> argparse.ArgumentParser:
         "coloured by mode, with each mode's exact optimal trajectory dashed.",
     )
     _common(f5, "results/fig5", 1)
-    f5.add_argument("--samples-per-iteration", type=_positive_int, default=200, help="(default: 200)")
-    f5.add_argument("--total-samples", type=_positive_int, default=20000, help="(default: 20000)")
+    f5.add_argument("--samples-per-iteration", type=positive_int, default=200, help="(default: 200)")
+    f5.add_argument("--total-samples", type=positive_int, default=20000, help="(default: 20000)")
     f5.add_argument("--keep-samples", type=_non_negative_int, default=0, help="(default: 0)")
     f5.add_argument(
         "--method", default="hireps-faithful", help="HiREPS configuration (default: hireps-faithful)"

@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 
 from ..hireps import ConstraintWarning, HiREPS
 from ..tasks.contextual_viapoint import ContextualViaPoint
-from .executors import add_executor_arguments, executor_from_args
+from .executors import add_executor_arguments, executor_from_args, positive_int
 from .methods import MethodConfig
 from .results import write_json
 from .runner import run_jobs
@@ -387,38 +387,31 @@ def plot_contextual(results: Sequence[ContextualResult], settings: ContextualSet
 # ------------------------------------------------------------------------------------------------------
 
 
-def _positive_int(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
-
-
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The options of ``hireps reproduce contextual``."""
     d = ContextualSettings()
     p.add_argument("--out", type=Path, default=Path("results/contextual"), help="output directory")
     p.add_argument("--seed", type=int, default=0, help="root seed of SeedSequence(seed).spawn (default: 0)")
-    p.add_argument("--trials", type=_positive_int, default=10, help="trials per method (default: 10)")
+    p.add_argument("--trials", type=positive_int, default=10, help="trials per method (default: 10)")
     p.add_argument(
-        "--workers", type=_positive_int, default=None, help="worker processes (default: every core)"
+        "--workers", type=positive_int, default=None, help="worker processes (default: every core)"
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument(
         "--samples-per-iteration",
-        type=_positive_int,
+        type=positive_int,
         default=d.samples_per_iteration,
         help=f"(default: {d.samples_per_iteration})",
     )
     p.add_argument(
-        "--total-samples", type=_positive_int, default=d.total_samples, help=f"(default: {d.total_samples})"
+        "--total-samples", type=positive_int, default=d.total_samples, help=f"(default: {d.total_samples})"
     )
     p.add_argument("--keep-samples", type=int, default=d.keep_samples, help=f"(default: {d.keep_samples})")
     p.add_argument(
         "--shift", type=float, default=d.shift, help=f"via-point shift per context (default: {d.shift})"
     )
     p.add_argument(
-        "--grid", type=_positive_int, default=d.grid, help=f"evaluation contexts (default: {d.grid})"
+        "--grid", type=positive_int, default=d.grid, help=f"evaluation contexts (default: {d.grid})"
     )
     add_executor_arguments(p)
     p.set_defaults(resume=None)  # no checkpoints

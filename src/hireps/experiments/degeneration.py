@@ -43,7 +43,7 @@ from ..baselines import CMAES
 from ..hireps import ConstraintWarning, HiREPS
 from ..sampling import SampleBuffer
 from ..tasks.viapoint import PAPER_VIA_POINTS, ViaPoint
-from .executors import add_executor_arguments, executor_from_args
+from .executors import add_executor_arguments, executor_from_args, positive_int
 from .methods import MethodConfig, get_config
 from .results import FOUND_WITHIN, write_json
 from .runner import run_jobs
@@ -473,30 +473,21 @@ def plot_degeneration(results: Sequence[DegenerationResult], path: Path) -> None
 # ------------------------------------------------------------------------------------------------------
 
 
-def _positive_int(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
-
-
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The options of ``hireps reproduce degeneration``."""
     p.add_argument("--out", type=Path, default=Path("results/degeneration"), help="output directory")
     p.add_argument("--seed", type=int, default=0, help="root seed of SeedSequence(seed).spawn (default: 0)")
-    p.add_argument("--trials", type=_positive_int, default=10, help="trials per method (default: 10)")
+    p.add_argument("--trials", type=positive_int, default=10, help="trials per method (default: 10)")
     p.add_argument(
-        "--workers", type=_positive_int, default=None, help="worker processes (default: every core)"
+        "--workers", type=positive_int, default=None, help="worker processes (default: every core)"
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--init-std", type=float, default=500.0, help="initial std of every DMP weight")
-    p.add_argument("--samples-per-iteration", type=_positive_int, default=30, help="(default: 30)")
-    p.add_argument(
-        "--total-samples", type=_positive_int, default=6200, help="learning budget (default: 6200)"
-    )
+    p.add_argument("--samples-per-iteration", type=positive_int, default=30, help="(default: 30)")
+    p.add_argument("--total-samples", type=positive_int, default=6200, help="learning budget (default: 6200)")
     p.add_argument(
         "--recover-samples",
-        type=_positive_int,
+        type=positive_int,
         default=6200,
         help="budget on the changed task (default: 6200)",
     )

@@ -44,6 +44,7 @@ __all__ = [
     "executor_from_args",
     "local_cluster",
     "open_executor",
+    "positive_int",
     "worker_threads",
 ]
 
@@ -204,6 +205,14 @@ def dask_executor(
                 stacklevel=3,
             )
         yield client.get_executor()
+
+
+def positive_int(text: str) -> int:
+    """An argparse ``type``: an integer >= 1."""
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
 
 
 def add_executor_arguments(parser: argparse.ArgumentParser) -> None:
