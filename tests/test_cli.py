@@ -32,8 +32,8 @@ def test_viapoint_writes_its_files_and_table(tmp_path):
     for name in ("curves.csv", "summary.json", "config.json", "curves.png"):
         assert (out / name).stat().st_size > 0
     summary = json.loads((out / "summary.json").read_text())
-    assert set(summary) == {"hireps", "reps", "cmaes"}
-    assert set(summary["hireps"]["modes"]) == set(MODES)
+    assert set(summary) == {"versatile", "reps", "cmaes"}
+    assert set(summary["versatile"]["modes"]) == set(MODES)
     for method in summary:
         assert method in done.stdout
     assert "[" in done.stderr and "6/6 trials" in done.stderr  # the progress bar

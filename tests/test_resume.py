@@ -27,7 +27,7 @@ def _same(a, b):
     assert a.constraint_warnings == b.constraint_warnings
 
 
-@pytest.mark.parametrize("name", ["hireps", "reps", "cmaes"])
+@pytest.mark.parametrize("name", ["hireps", "reps", "versatile", "cmaes"])
 def test_checkpointing_changes_nothing_and_resumes_exactly(name, tmp_path):
     settings = RunSettings(samples_per_iteration=20, total_samples=200, keep_samples=40)
     job = TrialJob(get_config(name), settings, 1, np.random.SeedSequence(3).spawn(2)[1])

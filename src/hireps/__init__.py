@@ -4,6 +4,7 @@ from .distributions import GaussianGating, HierarchicalPolicy, LinearGaussian
 from .hireps import ConstraintWarning, HiREPS, UpdateInfo
 from .io import load, save
 from .reps import REPS
+from .versatile import VersatileHiREPS, VersatileInfo
 
 __all__ = [
     "REPS",
@@ -13,6 +14,8 @@ __all__ = [
     "HierarchicalPolicy",
     "LinearGaussian",
     "UpdateInfo",
+    "VersatileHiREPS",
+    "VersatileInfo",
     "load",
     "save",
 ]

@@ -49,7 +49,7 @@ from .tasks.viapoint import ViaPoint
 
 __all__ = ["main"]
 
-_DEFAULT_METHODS = ("hireps", "reps", "cmaes")
+_DEFAULT_METHODS = ("versatile", "reps", "cmaes")
 
 
 def _non_negative_int(text: str) -> int:
@@ -136,7 +136,11 @@ def _parser() -> argparse.ArgumentParser:
         help=f"comma-separated configurations among {', '.join(CONFIGS)} "
         f"(default: {','.join(_DEFAULT_METHODS)})",
     )
-    vp.add_argument("--faithful", action="store_true", help="also run hireps-faithful and reps-faithful")
+    vp.add_argument(
+        "--faithful",
+        action="store_true",
+        help="also run hireps (improved), hireps-faithful and reps-faithful",
+    )
 
     tetherball_experiment.add_arguments(
         sub.add_parser(
@@ -332,7 +336,7 @@ def _run(
 def _viapoint(args: argparse.Namespace) -> None:
     names = [n for n in args.methods.split(",") if n]
     if args.faithful:
-        names += [n for n in ("hireps-faithful", "reps-faithful") if n not in names]
+        names += [n for n in ("hireps", "hireps-faithful", "reps-faithful") if n not in names]
     methods = [get_config(n) for n in names]
     settings = RunSettings(args.samples_per_iteration, args.total_samples, args.keep_samples, args.init_std)
     config = {

@@ -29,6 +29,7 @@ from .distributions import GaussianGating, HierarchicalPolicy, LinearGaussian
 from .hireps import HiREPS, UpdateInfo
 from .reps import REPS
 from .sampling import SampleBuffer, SamplingDistribution
+from .versatile import VersatileHiREPS
 
 FORMAT = "hireps"
 FORMAT_VERSION = 1
@@ -37,7 +38,10 @@ _BIT_GENERATORS = ("PCG64", "PCG64DXSM", "MT19937", "Philox", "SFC64")
 Array = NDArray[Any]
 
 
-def to_arrays(obj: HiREPS | HierarchicalPolicy) -> dict[str, Array]:
+Saveable = HiREPS | VersatileHiREPS | HierarchicalPolicy
+
+
+def to_arrays(obj: Saveable) -> dict[str, Array]:
     """The content of :func:`save`'s file without the file: named arrays, the JSON metadata under ``meta``.
 
     Use it to put an optimiser into a larger ``.npz`` of your own (e.g. under a key prefix); `from_arrays`
@@ -49,14 +53,21 @@ def to_arrays(obj: HiREPS | HierarchicalPolicy) -> dict[str, Array]:
         _put_policy(arrays, "policy", obj)
     elif isinstance(obj, HiREPS):
         meta = _optimiser_meta(obj, arrays)
+    elif isinstance(obj, VersatileHiREPS):
+        meta, state = obj.to_state()
+        meta = {"kind": "VersatileHiREPS", **meta}
+        arrays.update({f"state/{k}": np.asarray(v) for k, v in state.items()})
     else:
-        raise TypeError(f"cannot save a {type(obj).__name__}: expected HiREPS, REPS or HierarchicalPolicy")
+        raise TypeError(
+            f"cannot save a {type(obj).__name__}: "
+            "expected HiREPS, REPS, VersatileHiREPS or HierarchicalPolicy"
+        )
     meta.update(format=FORMAT, version=FORMAT_VERSION)
     arrays["meta"] = np.array(json.dumps(meta))
     return arrays
 
 
-def from_arrays(arrays: dict[str, Array]) -> HiREPS | HierarchicalPolicy:
+def from_arrays(arrays: dict[str, Array]) -> Saveable:
     """Rebuild what `to_arrays` described; raises ``ValueError`` for anything it did not write.
 
     ``arrays`` is not modified.
@@ -75,7 +86,10 @@ def from_arrays(arrays: dict[str, Array]) -> HiREPS | HierarchicalPolicy:
             return _get_policy(arrays, "policy")
         if meta.get("kind") in ("HiREPS", "REPS"):
             return _restore_optimiser(meta, arrays)
-    except (KeyError, IndexError, TypeError, ValueError) as exc:
+        if meta.get("kind") == "VersatileHiREPS":
+            state = {k[6:]: v for k, v in arrays.items() if k.startswith("state/")}
+            return VersatileHiREPS.from_state(meta, state)
+    except (KeyError, IndexError, TypeError, ValueError, AttributeError) as exc:
         raise ValueError(f"inconsistent hireps file ({exc})") from exc
     raise ValueError(f"unknown kind {meta.get('kind')!r}")
 
@@ -103,15 +117,16 @@ def read_npz(path: str | os.PathLike[str]) -> dict[str, Array]:
         raise ValueError(f"{path}: not a readable hireps file ({exc})") from exc
 
 
-def save(obj: HiREPS | HierarchicalPolicy, path: str | os.PathLike[str]) -> None:
-    """Write an optimiser (`HiREPS`, `REPS`) or a `HierarchicalPolicy` to ``path`` (an ``.npz`` file).
+def save(obj: Saveable, path: str | os.PathLike[str]) -> None:
+    """Write an optimiser (`HiREPS`, `REPS`, `VersatileHiREPS`) or a `HierarchicalPolicy` to ``path``
+    (an ``.npz`` file).
 
     The file is written to a temporary name and renamed, so ``path`` never holds a partial file.
     """
     write_npz_atomic(path, to_arrays(obj))
 
 
-def load(path: str | os.PathLike[str]) -> HiREPS | HierarchicalPolicy:
+def load(path: str | os.PathLike[str]) -> Saveable:
     """Read what :func:`save` wrote; raises ``ValueError`` for any file it did not write."""
     arrays = read_npz(path)
     try:

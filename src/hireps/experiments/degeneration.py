@@ -43,6 +43,7 @@ from ..baselines import CMAES
 from ..hireps import ConstraintWarning, HiREPS
 from ..sampling import SampleBuffer
 from ..tasks.viapoint import PAPER_VIA_POINTS, ViaPoint
+from ..versatile import VersatileHiREPS
 from .executors import add_executor_arguments, executor_from_args, positive_int
 from .methods import MethodConfig, get_config
 from .results import FOUND_WITHIN, write_json
@@ -188,8 +189,8 @@ class DegenerationResult:
     seconds: float
 
 
-def _means(opt: HiREPS | CMAES) -> Array:
-    return opt.policy_.means_ if isinstance(opt, HiREPS) else opt.means_
+def _means(opt: HiREPS | VersatileHiREPS | CMAES) -> Array:
+    return opt.policy_.means_ if isinstance(opt, HiREPS | VersatileHiREPS) else opt.means_
 
 
 def select_option(task: ViaPoint, means: Array) -> tuple[int, float, int]:

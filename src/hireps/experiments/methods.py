@@ -15,10 +15,11 @@ from numpy.typing import NDArray
 from ..baselines import CMAES
 from ..hireps import HiREPS
 from ..reps import REPS
+from ..versatile import VersatileHiREPS
 
 __all__ = ["CONFIGS", "MethodConfig", "Optimiser", "get_config"]
 
-Kind = Literal["hireps", "reps", "cmaes"]
+Kind = Literal["hireps", "reps", "versatile", "cmaes"]
 
 
 class Optimiser(Protocol):
@@ -37,7 +38,7 @@ class MethodConfig:
     ----------
     name : str
         Label in tables, CSV files and ``summary.json``.
-    kind : {"hireps", "reps", "cmaes"}
+    kind : {"hireps", "reps", "versatile", "cmaes"}
         Which optimiser.
     params : tuple of (str, value) pairs
         Constructor keywords (hashable, so the config stays frozen), e.g. ``(("epsilon", 0.5),)``.
@@ -66,7 +67,7 @@ class MethodConfig:
         samples_per_iteration: int,
         keep_samples: int,
         rng: np.random.Generator,
-    ) -> HiREPS | CMAES:
+    ) -> HiREPS | VersatileHiREPS | CMAES:
         """The optimiser, starting from N(init_mean, init_cov) and drawing from ``rng``."""
         kw = dict(self.params)
         keep = keep_samples if (self.reuse and keep_samples > 0) else None
@@ -76,6 +77,8 @@ class MethodConfig:
             )
         if self.kind == "reps":
             return REPS(action_dim, init_mean=init_mean, init_cov=init_cov, keep_samples=keep, rng=rng, **kw)
+        if self.kind == "versatile":
+            return VersatileHiREPS(action_dim, init_mean=init_mean, init_cov=init_cov, rng=rng, **kw)
         return CMAES(action_dim, samples_per_iteration, init_mean, np.diag(init_cov), rng=rng)
 
 
@@ -95,6 +98,12 @@ CONFIGS: dict[str, MethodConfig] = {
     c.name: c
     for c in [
         MethodConfig(
+            "versatile",
+            "versatile",
+            reuse=False,
+            description="VersatileHiREPS: hill-valley discovery, per-option CMA-ES, deletion within a basin",
+        ),
+        MethodConfig(
             "hireps",
             "hireps",
             (("epsilon", 0.5), ("kappa", 1.0), ("max_entropy_loss", 0.03), ("n_options", 6)),
@@ -113,7 +122,7 @@ CONFIGS: dict[str, MethodConfig] = {
         _FAITHFUL_REPS,
     ]
 }
-"""The named configurations; ``hireps``, ``reps`` and ``cmaes`` are those of ``hireps viapoint``."""
+"""The named configurations; ``versatile``, ``reps`` and ``cmaes`` are those of ``hireps viapoint``."""
 
 
 def get_config(name: str) -> MethodConfig:

@@ -45,6 +45,7 @@ from ..baselines import CMAES
 from ..hireps import ConstraintWarning, HiREPS
 from ..io import from_arrays, read_npz, to_arrays, write_npz_atomic
 from ..tasks.viapoint import MODES, ViaPoint
+from ..versatile import VersatileHiREPS
 from .methods import MethodConfig
 
 __all__ = [
@@ -151,7 +152,7 @@ class TrialResult:
 
 
 def _means_and_priors(opt: object) -> tuple[Array, Array]:
-    if isinstance(opt, HiREPS):
+    if isinstance(opt, HiREPS | VersatileHiREPS):
         return opt.policy_.means_, opt.policy_.priors_
     means = np.asarray(opt.means_)  # type: ignore[attr-defined]
     return means, np.ones(len(means))
@@ -228,7 +229,7 @@ def read_checkpoint(
     return meta, arrays
 
 
-def restore_optimiser(arrays: dict[str, NDArray[Any]], like: object, where: Path) -> HiREPS:
+def restore_optimiser(arrays: dict[str, NDArray[Any]], like: object, where: Path) -> HiREPS | VersatileHiREPS:
     """The optimiser a checkpoint holds under its ``opt/`` keys; ValueError unless of ``like``'s type."""
     try:
         restored = from_arrays({k[4:]: v for k, v in arrays.items() if k.startswith("opt/")})
@@ -236,7 +237,7 @@ def restore_optimiser(arrays: dict[str, NDArray[Any]], like: object, where: Path
         raise ValueError(f"{where}: {exc}") from exc
     if type(restored) is not type(like):
         raise ValueError(f"{where}: holds a {type(restored).__name__}, not a {type(like).__name__}")
-    assert isinstance(restored, HiREPS)
+    assert isinstance(restored, HiREPS | VersatileHiREPS)
     return restored
 
 
@@ -317,7 +318,7 @@ class _Checkpoint:
         if cma is not None:
             arrays["ckpt/cma_rewards"], arrays["ckpt/cma_action_sums"] = cma[0][: i + 1], cma[1][: i + 1]
         else:
-            assert isinstance(opt, HiREPS)
+            assert isinstance(opt, HiREPS | VersatileHiREPS)
             arrays.update({f"opt/{k}": v for k, v in to_arrays(opt).items()})
         write_npz_atomic(self.npz, arrays)
 

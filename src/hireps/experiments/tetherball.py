@@ -46,6 +46,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..hireps import ConstraintWarning, HiREPS
+from ..versatile import VersatileHiREPS
 from ..io import save, to_arrays, write_npz_atomic
 from ..tasks.tetherball import Tetherball
 from .executors import add_executor_arguments, executor_from_args
@@ -76,6 +77,12 @@ TETHERBALL_CONFIGS: dict[str, MethodConfig] = {
             description="HiREPS as in the paper's Fig 8: 30 options, deleted down to >= 5, ε = 1, κ = 1",
         ),
         MethodConfig("reps", "reps", (("epsilon", 1.0),), description="REPS, ε = 1"),
+        MethodConfig(
+            "versatile",
+            "versatile",
+            reuse=False,
+            description="VersatileHiREPS (defaults): hill-valley discovery, per-option CMA-ES",
+        ),
     ]
 }
 
@@ -141,7 +148,7 @@ class TetherballResult:
 
 
 def _option_means(opt: Any) -> tuple[Array, Array]:
-    if isinstance(opt, HiREPS):  # REPS is HiREPS with one option
+    if isinstance(opt, HiREPS | VersatileHiREPS):  # REPS is HiREPS with one option
         return np.array(opt.policy_.means_), np.array(opt.policy_.priors_, dtype=float)
     raise TypeError(f"no options in a {type(opt).__name__}")
 
@@ -228,8 +235,8 @@ def run_tetherball_trial(
     opt = method.build(
         task.action_dim, task.init_mean, task.init_cov, s.samples_per_iteration, s.keep_samples, rng
     )
-    if not isinstance(opt, HiREPS):
-        raise TypeError(f"tetherball trials run HiREPS or REPS, not {method.kind}")
+    if not isinstance(opt, HiREPS | VersatileHiREPS):
+        raise TypeError(f"tetherball trials run HiREPS, REPS or VersatileHiREPS, not {method.kind}")
     n_iter = s.iterations
     ints = {k: np.full(n_iter, -1, dtype=np.intp) for k in _CSV_FIELDS[5:]}
     mean_reward = np.empty(n_iter)
@@ -319,7 +326,7 @@ def run_tetherball_trial(
             lock.close()
     means, priors = _option_means(opt)
     final = task.simulate(means)
-    if out_dir is not None and isinstance(opt, HiREPS):
+    if out_dir is not None and isinstance(opt, HiREPS | VersatileHiREPS):
         save(opt, out_dir / "trials" / f"{method.name}-{trial}.npz")
     n_warn = warnings_before + sum(issubclass(w.category, ConstraintWarning) for w in caught)
     return TetherballResult(
@@ -544,7 +551,11 @@ def run_command(args: argparse.Namespace, command: str, run_args: dict[str, Any]
     for name in args.methods.split(","):
         if name not in TETHERBALL_CONFIGS:
             raise SystemExit(f"hireps: unknown method {name!r}; known: {', '.join(TETHERBALL_CONFIGS)}")
-        config = TETHERBALL_CONFIGS[name].with_params(epsilon=args.epsilon)
+        config = TETHERBALL_CONFIGS[name]
+        if config.kind == "versatile":  # its own defaults; the HiREPS flags do not apply
+            methods.append(config)
+            continue
+        config = config.with_params(epsilon=args.epsilon)
         if args.cov_shrinkage:
             config = config.with_params(cov_shrinkage=args.cov_shrinkage)
         if args.max_entropy_loss is not None:

@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from ..hireps import HiREPS
+from ..versatile import VersatileHiREPS
 from ..io import load
 from ..sampling import SampleBuffer
 from ..tasks.tetherball import Scene, Tetherball, load_demonstration
@@ -54,7 +55,12 @@ _FIELDS = [
 
 
 def degenerate_trial(
-    opt: HiREPS, method: str, trial: int, iterations: int, samples_per_iteration: int, eval_every: int
+    opt: HiREPS | VersatileHiREPS,
+    method: str,
+    trial: int,
+    iterations: int,
+    samples_per_iteration: int,
+    eval_every: int,
 ) -> dict[str, Any]:
     """Steps 1–4 of the module docstring for one learned optimiser (changed in place)."""
     demo = load_demonstration()
@@ -79,7 +85,8 @@ def degenerate_trial(
     }
     if row["samples_to_recover"] == 0:
         return row
-    opt.buffer_ = SampleBuffer(opt.keep_samples)  # reused rewards belong to the old scene
+    if isinstance(opt, HiREPS):
+        opt.buffer_ = SampleBuffer(opt.keep_samples)  # reused rewards belong to the old scene
     for i in range(iterations):
         actions = opt.ask(samples_per_iteration)
         opt.tell(actions, changed.evaluate(actions))
@@ -111,7 +118,7 @@ def run_tetherball_degeneration(
         for path in files:
             method, _, trial = path.stem.rpartition("-")
             opt = load(path)
-            if not isinstance(opt, HiREPS):
+            if not isinstance(opt, HiREPS | VersatileHiREPS):
                 raise ValueError(f"{path}: not a saved optimiser")
             row = degenerate_trial(opt, method, int(trial), iterations, samples_per_iteration, eval_every)
             writer.writerow(row)

@@ -1,0 +1,969 @@
+r"""The versatile optimiser: a HiREPS-style mixture whose every option converges precisely in its basin.
+
+`VersatileHiREPS` keeps the outer structure of the paper — a gating over Gaussian options, learned by
+ask/tell, with a relative-entropy-bounded update of the gating and option deletion — and changes what made
+the paper's update lose modes (``docs/algorithm.md``, "The versatile optimiser"):
+
+1. **Discovery.** The first ``n_explore`` samples come from the initial search distribution. Their best fifth
+   is clustered by *hill-valley tests*: a candidate joins the basin of its nearest better candidate unless a
+   valley lies between them. One option starts on the best point of every basin found.
+2. **Per-option search.** Each option is :math:`\mathcal N(m_o, \sigma_o^2 C_o)` updated by its own active
+   CMA-ES generations on its own samples only (`hireps._cma`): step-size control plays the role of a trust
+   region *per option*, so an option's convergence rate depends on its own samples, not on a temperature set
+   by the leading option.
+3. **Allocation that cannot collapse.** Every option that could still become the best (its value plus an
+   optimistic multiple of its reward spread reaches the leader's value) gets an equal share of each batch; the
+   others get ``low_share`` of it, so they keep converging as precise backups but cost little.
+4. **Deletion only within a basin.** Periodically each option is hill-valley tested against its nearest
+   option; of two options in one basin the worse is deleted. Options in different basins are never deleted.
+5. **Gating.** The priors :math:`p(o)` follow the KL-bounded update :math:`p'(o)\propto p(o)\exp(V_o/\eta)`,
+   :math:`\mathrm{KL}(p'\|p)\le\epsilon_g` (the paper's bound, with the options as the samples).
+
+**Hill-valley test** (chord form): points :math:`x_a, x_b` with rewards :math:`f_a, f_b` share a basin iff at
+:math:`y_t = x_a + t (x_b - x_a)`, :math:`t \in \{1/4, 1/2, 3/4\}`,
+:math:`f(y_t) \ge (1-t) f_a + t f_b - \tau_t`. With deterministic rewards :math:`\tau_t = 0`; with noisy ones
+:math:`\tau_t = 3\hat\sigma\sqrt{1 + (1-t)^2 + t^2}`, with :math:`\hat\sigma` the reward noise, estimated by
+re-evaluating a few points once (exactly zero for a deterministic task).
+
+Every evaluation the method needs for its tests (a *probe*) is one of the rows ``ask(n)`` returns — marked in
+``last_probes_`` — so every evaluation is a real episode and counts against the budget.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ._cma import CMAParams, CMAState, generation
+from .distributions import GaussianGating, HierarchicalPolicy, LinearGaussian, stratified_choice
+from .hireps import _as_rng, _covariance, _finite
+
+__all__ = ["VersatileHiREPS", "VersatileInfo"]
+
+Array = NDArray[np.float64]
+IntArray = NDArray[np.intp]
+
+_PHASES = ("explore", "seed", "search")
+_CHORD = (0.25, 0.5, 0.75)
+_NOISE_Z = 3.0
+_TRACE = 10  # generations over which an option's rate of improvement is measured
+
+
+@dataclass(frozen=True)
+class VersatileInfo:
+    """What happened in one `VersatileHiREPS.tell`.
+
+    Attributes
+    ----------
+    iteration : int
+        Number of ``tell`` calls so far, this one included.
+    phase : {"explore", "seed", "search"}
+        Phase after the update: sampling the initial distribution, clustering it into basins, or searching
+        with options.
+    n_options : int
+        Live options after the update.
+    n_told : int
+        Rows told (probes included).
+    n_probes : int
+        Probes among them.
+    probes_total : int
+        Probes told since the start.
+    mean_reward : float
+        Mean reward of every told row, probes included (what the robot experienced).
+    noise : float
+        Estimated reward noise σ̂ (0 for a deterministic task; NaN before it is estimated).
+    option_ids : tuple of int
+        Stable identifiers of the live options.
+    shares : tuple of float
+        Their shares of the next batch.
+    values : tuple of float
+        Their values V_o: mean reward of their last CMA-ES generation (the seed's reward before the first).
+    sigmas : tuple of float
+        Their largest standard deviation σ_o √λ_max(C_o).
+    deleted : tuple of (int, str)
+        Options deleted in this update and why.
+    seeded : int
+        Options started in this update.
+    """
+
+    iteration: int
+    phase: str
+    n_options: int
+    n_told: int
+    n_probes: int
+    probes_total: int
+    mean_reward: float
+    noise: float
+    option_ids: tuple[int, ...]
+    shares: tuple[float, ...]
+    values: tuple[float, ...]
+    sigmas: tuple[float, ...]
+    deleted: tuple[tuple[int, str], ...] = ()
+    seeded: int = 0
+
+
+@dataclass
+class _Option:
+    id: int
+    cma: CMAState
+    value: float
+    spread: float = float("inf")
+    trace: list[float] = field(default_factory=list)  # values of the last generations, oldest first
+    pending_x: list[Array] = field(default_factory=list)
+    pending_f: list[float] = field(default_factory=list)
+
+
+@dataclass
+class _Stage:
+    """Hill-valley tests in progress: their points, known rewards (NaN: not yet told) and the probe queue."""
+
+    kind: str  # "seed1", "seed2" or "merge"
+    points: Array
+    values: Array
+    queue: list[int]
+    tests: list[list[int]]  # [a, b, y_1/4, y_1/2, y_3/4] point indices
+    noise_pairs: list[list[int]] = field(default_factory=list)
+    info: dict[str, Any] = field(default_factory=dict)
+
+    def add_points(self, x: Array) -> list[int]:
+        start = len(self.points)
+        self.points = np.vstack([self.points, x])
+        self.values = np.concatenate([self.values, np.full(len(x), np.nan)])
+        new = list(range(start, start + len(x)))
+        self.queue.extend(new)
+        return new
+
+    def add_test(self, a: int, b: int) -> None:
+        t = np.array(_CHORD)[:, None]
+        interior = self.points[a] + t * (self.points[b] - self.points[a])
+        self.tests.append([a, b, *self.add_points(interior)])
+
+    def done(self) -> bool:
+        return bool(np.all(np.isfinite(self.values)))
+
+    def one_basin(self, test: list[int], noise: float) -> bool:
+        a, b, *ys = test
+        fa, fb = self.values[a], self.values[b]
+        for t, y in zip(_CHORD, ys, strict=True):
+            tol = _NOISE_Z * noise * np.sqrt(1 + (1 - t) ** 2 + t**2)
+            if self.values[y] < (1 - t) * fa + t * fb - tol:
+                return False
+        return True
+
+
+class VersatileHiREPS:
+    """A versatile mixture search that finds every basin it can and converges one option precisely in each.
+
+    Ask/tell like `hireps.HiREPS`; rewards are maximised.
+
+    Parameters
+    ----------
+    action_dim : int
+        Dimension of an action.
+    init_mean : array, shape (action_dim,)
+        Centre of the initial search distribution (default zeros).
+    init_cov : array, shape (action_dim, action_dim), (action_dim,) or scalar
+        Covariance of the initial search distribution (default identity); it should cover the region where
+        solutions may lie.
+    n_options : int
+        Most options at once (the number of live options is the method's: one per basin found, at most this).
+    n_explore : int or None
+        Samples of the initial distribution before the basins are clustered; None: ``max(100, 15 d)``.
+    seed_fraction : float
+        Fraction of the best exploration samples that are clustered into basins.
+    popsize : int or None
+        Samples per CMA-ES generation of each option; None: ``max(12, 4 + ⌊3 ln d⌋)``.
+    seed_step : float
+        Initial step size of an option as a fraction of the initial standard deviation σ₀ = √(tr Σ₀ / d),
+        reduced where the nearest other basin's seed is closer (at most half that distance per sample).
+    low_share : float
+        Share, relative to a contender's, of an option that can no longer become the best: its value plus
+        ``optimism`` × its reward spread stays below the leader's value.
+    optimism : float or None
+        How many reward standard deviations an option may still gain; None: ``2 + √(d/2)`` (the expected
+        gap between a Gaussian's mean reward and the reward at its mean near a quadratic optimum is √(d/2)
+        standard deviations).
+    merge_every : float
+        A deletion round starts after every ``merge_every`` × λ × (live options) option samples.
+    epsilon_gating : float
+        Bound on KL(p'‖p) of each gating update.
+    rng : int, SeedSequence or Generator
+        Source of all randomness.
+    """
+
+    def __init__(
+        self,
+        action_dim: int,
+        init_mean: ArrayLike | None = None,
+        init_cov: ArrayLike | None = None,
+        n_options: int = 12,
+        n_explore: int | None = None,
+        seed_fraction: float = 0.2,
+        popsize: int = 24,
+        seed_step: float = 0.2,
+        low_share: float = 0.25,
+        optimism: float | None = None,
+        merge_every: float = 2.0,
+        rank_tilt: float = 0.0,
+        horizon: float = 50.0,
+        discovery: float | None = 10.0,
+        epsilon_gating: float = 0.1,
+        rng: int | np.random.Generator | np.random.SeedSequence | None = 0,
+    ) -> None:
+        d = action_dim
+        if not isinstance(d, int | np.integer) or d < 1:
+            raise ValueError(f"action_dim must be an integer >= 1, got {d!r}")
+        d = int(d)
+        integers: list[tuple[str, int | None, int]] = [
+            ("n_options", n_options, 1),
+            ("n_explore", n_explore, 2),
+            ("popsize", popsize, 4),
+        ]
+        for name, count, least in integers:
+            if count is not None and (not isinstance(count, int | np.integer) or count < least):
+                raise ValueError(f"{name} must be an integer >= {least}, got {count!r}")
+        for name, value, low, high in [
+            ("seed_fraction", seed_fraction, 0.0, 1.0),
+            ("seed_step", seed_step, 0.0, np.inf),
+            ("low_share", low_share, 0.0, 1.0),
+            ("merge_every", merge_every, 0.0, np.inf),
+            ("epsilon_gating", epsilon_gating, 0.0, np.inf),
+            ("horizon", horizon + 1.0, 0.0, np.inf),  # horizon >= 0
+            ("rank_tilt", rank_tilt + 1.0, 0.0, np.inf),  # rank_tilt >= 0
+        ]:
+            if not (np.isfinite(value) and low < value <= high):
+                raise ValueError(f"{name} must be a finite number in ({low}, {high}], got {value!r}")
+        if optimism is not None and not (np.isfinite(optimism) and optimism >= 0):
+            raise ValueError(f"optimism must be None or a finite number >= 0, got {optimism!r}")
+        self.action_dim = d
+        self.context_dim = 0
+        self.init_mean = np.zeros(d) if init_mean is None else _finite("init_mean", init_mean, (d,))
+        self.init_cov = _covariance(init_cov, d)
+        self.n_options = int(n_options)
+        self.n_explore = None if n_explore is None else int(n_explore)
+        self.seed_fraction = float(seed_fraction)
+        self.popsize = int(popsize)
+        self.seed_step = float(seed_step)
+        self.low_share = float(low_share)
+        self.optimism = None if optimism is None else float(optimism)
+        self.merge_every = float(merge_every)
+        self.rank_tilt = float(rank_tilt)
+        self.horizon = float(horizon)
+        if discovery is not None and not (np.isfinite(discovery) and discovery > 0):
+            raise ValueError(f"discovery must be None or a finite number > 0, got {discovery!r}")
+        self.discovery = None if discovery is None else float(discovery)
+        self.epsilon_gating = float(epsilon_gating)
+
+        self._explore_n = self.n_explore or max(100, 15 * d)
+        self._lam = self.popsize
+        self._optimism = self.optimism if self.optimism is not None else 2 + np.sqrt(d / 2)
+        self._cma = CMAParams.default(d, self._lam)
+        self._chol0 = np.linalg.cholesky(self.init_cov)
+        self._sigma0 = float(np.sqrt(np.trace(self.init_cov) / d))
+        self._max_std = 2 * float(np.sqrt(np.linalg.eigvalsh(self.init_cov)[-1]))
+
+        self.rng_ = _as_rng(rng)
+        self.history_: list[VersatileInfo] = []
+        self.noise_ = float("nan")
+        self.last_options_: IntArray = np.zeros(0, dtype=np.intp)
+        self.last_probes_: NDArray[np.bool_] = np.zeros(0, dtype=bool)
+        self.n_evaluations_ = 0
+        self.n_probes_ = 0
+        self._phase = "explore"
+        self._options: list[_Option] = []
+        self._priors = np.zeros(0)
+        self._next_id = 0
+        self._explore_x = np.zeros((0, d))
+        self._explore_f = np.zeros(0)
+        self._stage: _Stage | None = None
+        self._since_merge = 0
+        self._merge_round = 0
+        self._explore_target = self._explore_n  # exploration samples wanted now (0: not exploring)
+        self._since_discovery = 0
+        self._discoveries = 0
+        self._explore_spread = float("nan")  # reward std of the first exploration: the task's reward scale
+        self._backoff: dict[tuple[int, int], tuple[int, int]] = {}  # pair -> (retest at round, wait)
+        self._asks = 0
+        # the last ask: (id, actions, owner option id per row (-1: none), stage point per row (-1: none))
+        self._pending: tuple[int, Array, IntArray, IntArray] | None = None
+
+    # ----------------------------------------------------------------------------------------------
+    # What a user reads
+    # ----------------------------------------------------------------------------------------------
+
+    @property
+    def phase_(self) -> str:
+        """ "explore", "seed" or "search"."""
+        return self._phase
+
+    def _order(self) -> IntArray:
+        values = np.array([o.value for o in self._options])
+        return np.argsort(-values, kind="stable").astype(np.intp)
+
+    @property
+    def solutions_(self) -> Array:
+        """Means of the live options, best value first, shape (k, action_dim); before the search: the
+        initial mean."""
+        if not self._options:
+            return self.init_mean[None].copy()
+        return np.array([self._options[i].cma.mean for i in self._order()])
+
+    @property
+    def solution_values_(self) -> Array:
+        """Values of `solutions_` (mean reward of each option's last generation), shape (k,)."""
+        if not self._options:
+            return np.full(1, np.nan)
+        return np.array([self._options[i].value for i in self._order()])
+
+    @property
+    def option_ids_(self) -> IntArray:
+        """Stable identifiers of the live options (in `policy_` order)."""
+        return np.array([o.id for o in self._options], dtype=np.intp)
+
+    @property
+    def policy_(self) -> HierarchicalPolicy:
+        """The mixture: gating priors p(o) and options N(m_o, σ_o² C_o) (one option N(μ₀, Σ₀) before the
+        search starts)."""
+        d = self.action_dim
+        if not self._options:
+            means, covs, priors = self.init_mean[None], self.init_cov[None], np.ones(1)
+        else:
+            means = np.array([o.cma.mean for o in self._options])
+            covs = np.array([o.cma.search_cov() for o in self._options])
+            priors = self._priors
+        k = len(means)
+        gating = GaussianGating(priors.copy(), np.zeros((k, 0)), np.zeros((k, 0, 0)))
+        return HierarchicalPolicy(gating, LinearGaussian(np.zeros((k, d, 0)), means.copy(), covs.copy()))
+
+    def shares_(self) -> Array:
+        """Each live option's share of the next batch (`policy_` order)."""
+        return self._shares()
+
+    def save(self, path: str | os.PathLike[str]) -> None:
+        """Write the whole optimiser state to an ``.npz`` file (no pickle); :func:`hireps.load` reads it."""
+        from .io import save  # io imports this module
+
+        save(self, path)
+
+    # ----------------------------------------------------------------------------------------------
+    # ask / tell
+    # ----------------------------------------------------------------------------------------------
+
+    def ask(self, n: int | None = None, contexts: ArrayLike | None = None) -> Array:
+        """``n`` actions to evaluate, probes first (``last_probes_``), then samples of the options.
+
+        ``last_options_`` gives the option index (in `policy_` order) that drew each row; -1 for probes and
+        for draws of the initial distribution.
+        """
+        if contexts is not None and np.size(contexts):
+            raise ValueError("VersatileHiREPS has no contexts (context_dim=0): do not pass contexts")
+        if not isinstance(n, int | np.integer) or isinstance(n, bool) or n < 1:
+            raise ValueError(f"ask needs a number of samples n >= 1, got {n!r}")
+        n = int(n)
+        d = self.action_dim
+        self._requeue_untold()
+        stage = self._stage
+        probe_idx = [] if stage is None else [stage.queue.pop(0) for _ in range(min(n, len(stage.queue)))]
+        rows, owners = [], []
+        if probe_idx:
+            assert stage is not None
+            rows.append(stage.points[probe_idx])
+            owners.append(np.full(len(probe_idx), -1, dtype=np.intp))
+        rest = n - len(probe_idx)
+        n_explore = rest if not self._options else min(rest, self._explore_wanted())
+        if n_explore:
+            z = self.rng_.standard_normal((n_explore, d))
+            rows.append(self.init_mean + z @ self._chol0.T)
+            owners.append(np.full(n_explore, -1, dtype=np.intp))
+            rest -= n_explore
+        if rest:
+            if self._options:
+                counts = np.bincount(
+                    stratified_choice(np.tile(self._shares(), (rest, 1)), self.rng_),
+                    minlength=len(self._options),
+                )
+                for o, c in zip(self._options, counts, strict=True):
+                    if c:
+                        rows.append(o.cma.sample(int(c), self.rng_))
+                        owners.append(np.full(int(c), o.id, dtype=np.intp))
+        actions = np.vstack(rows) if rows else np.zeros((0, d))
+        owner = np.concatenate(owners)
+        point = np.concatenate(
+            [np.array(probe_idx, dtype=np.intp), np.full(n - len(probe_idx), -1, dtype=np.intp)]
+        )
+        self._asks += 1
+        self._pending = (self._asks, actions, owner, point)
+        position = {o.id: i for i, o in enumerate(self._options)}
+        self.last_options_ = np.array([position.get(int(i), -1) for i in owner], dtype=np.intp)
+        self.last_probes_ = point >= 0
+        return actions.copy()
+
+    def _explore_wanted(self) -> int:
+        """Draws of the initial distribution still needed by the exploration in progress."""
+        return max(0, self._explore_target - len(self._explore_f))
+
+    def _requeue_untold(self) -> None:
+        """Probes of the previous ask that were never told go back to the front of the queue."""
+        if self._pending is None or self._stage is None:
+            return
+        _, _, _, point = self._pending
+        untold = [int(p) for p in point if p >= 0 and not np.isfinite(self._stage.values[p])]
+        self._stage.queue[:0] = [p for p in untold if p not in self._stage.queue]
+        self._pending = None
+
+    def tell(
+        self, actions: ArrayLike, rewards: ArrayLike, contexts: ArrayLike | None = None
+    ) -> VersatileInfo:
+        """Report the rewards (maximised) of rows of the last :meth:`ask` (any subset, any order); update."""
+        if contexts is not None and np.size(contexts):
+            raise ValueError("VersatileHiREPS has no contexts (context_dim=0): do not pass contexts")
+        if self._pending is None:
+            raise ValueError("tell without a pending ask: call ask first (each ask is told once)")
+        _, asked, owner, point = self._pending
+        a = np.array(actions, dtype=float)
+        if a.ndim != 2 or a.shape[1] != self.action_dim:
+            raise ValueError(f"actions must have shape (n, {self.action_dim}), got {a.shape}")
+        r = _finite("rewards", rewards, (len(a),))
+        if not np.all(np.isfinite(a)):
+            raise ValueError("actions contain NaN or inf")
+        if a.shape == asked.shape and np.array_equal(a, asked):
+            rows = list(range(len(a)))
+        else:
+            index = {row.tobytes(): i for i, row in enumerate(asked)}
+            rows = [index.get(row.tobytes(), -1) for row in a]
+        if -1 in rows:
+            raise ValueError(
+                f"{rows.count(-1)} told action(s) were never asked (or were asked before the last tell)"
+            )
+        if len(set(rows)) != len(rows):
+            raise ValueError("the same asked action was told twice")
+        self._requeue_untold_after(rows)
+
+        by_id = {o.id: o for o in self._options}
+        n_probes = 0
+        for row, reward in zip(rows, r, strict=True):
+            if point[row] >= 0:
+                assert self._stage is not None
+                self._stage.values[point[row]] = reward
+                n_probes += 1
+            elif owner[row] >= 0:
+                opt = by_id.get(int(owner[row]))
+                if opt is not None:
+                    opt.pending_x.append(asked[row])
+                    opt.pending_f.append(float(reward))
+                    self._since_merge += 1
+                    self._since_discovery += 1
+            elif self._explore_target:
+                self._explore_x = np.vstack([self._explore_x, asked[row]])
+                self._explore_f = np.append(self._explore_f, reward)
+        self.n_evaluations_ += len(rows)
+        self.n_probes_ += n_probes
+
+        for o in self._options:
+            while len(o.pending_f) >= self._lam:
+                x = np.array(o.pending_x[: self._lam])
+                f = np.array(o.pending_f[: self._lam])
+                del o.pending_x[: self._lam], o.pending_f[: self._lam]
+                generation(o.cma, x, f, self._cma, self._max_std)
+                o.value, o.spread = float(f.mean()), float(f.std())
+                o.trace = [*o.trace, o.value][-(_TRACE + 1) :]
+
+        deleted: list[tuple[int, str]] = []
+        seeded = 0
+        if self._stage is not None and self._stage.done():
+            kind = self._stage.kind
+            if kind in ("seed1", "seed2"):
+                seeded = self._advance_seeding()
+            else:
+                deleted = self._finish_merge()
+        if self._stage is None and self._explore_target and not self._explore_wanted():
+            if self._phase == "explore":
+                self._phase = "seed"
+            self._start_seeding()
+        if (
+            self._phase == "search"
+            and self._stage is None
+            and not self._explore_target
+            and self.discovery
+            and self._since_discovery >= self.discovery * 2**self._discoveries * self._explore_n
+            and all(o.spread <= 1e-6 * self._explore_spread for o in self._options)
+        ):
+            self._explore_target = self._explore_n  # a new exploration: basins missed so far
+            self._discoveries += 1
+            self._since_discovery = 0
+        if (
+            self._phase == "search"
+            and self._stage is None
+            and len(self._options) > 1
+            and self._since_merge >= self.merge_every * self._lam * len(self._options)
+        ):
+            self._start_merge()
+        self._update_gating()
+
+        info = VersatileInfo(
+            iteration=len(self.history_) + 1,
+            phase=self._phase,
+            n_options=len(self._options),
+            n_told=len(rows),
+            n_probes=n_probes,
+            probes_total=self.n_probes_,
+            mean_reward=float(np.mean(r)) if len(r) else float("nan"),
+            noise=self.noise_,
+            option_ids=tuple(int(o.id) for o in self._options),
+            shares=tuple(float(s) for s in self._shares()) if self._options else (),
+            values=tuple(float(o.value) for o in self._options),
+            sigmas=tuple(o.cma.max_std() for o in self._options),
+            deleted=tuple(deleted),
+            seeded=seeded,
+        )
+        self.history_.append(info)
+        return info
+
+    def _requeue_untold_after(self, told_rows: list[int]) -> None:
+        """Probes of this ask that were not told go back to the queue now (the ask is consumed)."""
+        assert self._pending is not None
+        _, _, _, point = self._pending
+        told = set(told_rows)
+        if self._stage is not None:
+            untold = [int(point[i]) for i in range(len(point)) if point[i] >= 0 and i not in told]
+            self._stage.queue[:0] = [p for p in untold if p not in self._stage.queue]
+        self._pending = None
+
+    # ----------------------------------------------------------------------------------------------
+    # Allocation and gating
+    # ----------------------------------------------------------------------------------------------
+
+    def _shares(self) -> Array:
+        if not self._options:
+            return np.ones(1)
+        values = np.array([o.value for o in self._options])
+        spreads = np.array([o.spread for o in self._options])
+        # What an option may still gain: its recent improvement per generation over `horizon` more
+        # generations, plus `optimism` reward spreads. Until its trace is full it is a contender.
+        gain = np.array(
+            [
+                np.inf
+                if len(o.trace) <= _TRACE
+                else self.horizon * max(0.0, (o.trace[-1] - o.trace[0]) / _TRACE)
+                for o in self._options
+            ]
+        )
+        contender = values + gain + self._optimism * spreads >= values.max()
+        w = np.where(contender, 1.0, self.low_share)
+        k = len(values)
+        if k > 1 and self.rank_tilt:
+            rank = np.empty(k)
+            rank[np.argsort(-values, kind="stable")] = np.arange(k)
+            w = w * (1 + self.rank_tilt * (k - 1 - rank) / (k - 1))
+        return w / w.sum()
+
+    def _update_gating(self) -> None:
+        """p'(o) ∝ p(o) exp(V_o / η) with the smallest η such that KL(p'‖p) ≤ ε_g (bisection on log η)."""
+        if not self._options:
+            self._priors = np.zeros(0)
+            return
+        k = len(self._options)
+        if len(self._priors) != k:
+            self._priors = np.full(k, 1.0 / k)
+        values = np.array([o.value for o in self._options])
+        log_p = np.log(np.maximum(self._priors, 1e-300))
+        advantage = values - values.max()
+        if np.all(advantage == 0):
+            return
+
+        def tilt(log_eta: float) -> tuple[Array, float]:
+            logits = log_p + advantage / np.exp(log_eta)
+            logits -= logits.max()
+            new = np.exp(logits)
+            new /= new.sum()
+            kl = float(np.sum(new * (np.log(np.maximum(new, 1e-300)) - log_p)))
+            return new, kl
+
+        scale = float(np.abs(advantage).max())
+        lo, hi = np.log(scale) - 30.0, np.log(scale) + 30.0
+        new, kl = tilt(lo)
+        if kl > self.epsilon_gating:
+            for _ in range(60):
+                mid = (lo + hi) / 2
+                if tilt(mid)[1] > self.epsilon_gating:
+                    lo = mid
+                else:
+                    hi = mid
+            new, _ = tilt(hi)
+        # A floor keeps every option's prior positive (a prior of zero would make it unselectable forever).
+        new = np.maximum(new, 1e-12)
+        self._priors = new / new.sum()
+
+    # ----------------------------------------------------------------------------------------------
+    # Discovery: hill-valley clustering of the exploration samples
+    # ----------------------------------------------------------------------------------------------
+
+    def _whiten(self, x: Array) -> Array:
+        """Coordinates in which the initial covariance is the identity (Mahalanobis distances under Σ₀)."""
+        from scipy.linalg import solve_triangular
+
+        return solve_triangular(self._chol0, (x - self.init_mean).T, lower=True).T
+
+    def _start_seeding(self) -> None:
+        """Hill-valley tests of the best exploration samples against their nearest better ones.
+
+        Points 0..k-1 of the stage are the live options' means (a later discovery: their basins are held
+        already; counted as better than any candidate), then the candidates, best first.
+        """
+        if np.isnan(self._explore_spread):
+            self._explore_spread = float(np.std(self._explore_f))
+        order = np.argsort(-self._explore_f, kind="stable")
+        n_cand = max(2, int(np.ceil(self.seed_fraction * len(order))))
+        cand = order[:n_cand]
+        k = len(self._options)
+        held = np.array([o.cma.mean for o in self._options]).reshape(k, self.action_dim)
+        stage = _Stage("seed1", held, np.full(k, np.nan), list(range(k)), [])
+        stage.points = np.vstack([stage.points, self._explore_x[cand]])
+        stage.values = np.concatenate([stage.values, self._explore_f[cand]])
+        if np.isnan(self.noise_):  # noise: re-evaluate the best few candidates once
+            repeats = stage.add_points(stage.points[k : k + min(5, n_cand)])
+            stage.noise_pairs = [[k + i, j] for i, j in enumerate(repeats)]
+        z = self._whiten(stage.points[: k + n_cand])
+        second: dict[str, int] = {}
+        for j in range(k if k else 1, k + n_cand):
+            dist = np.sum((z[:j] - z[j]) ** 2, axis=1)
+            near = np.argsort(dist, kind="stable")[:2]
+            stage.add_test(j, int(near[0]))
+            if len(near) > 1:
+                second[str(j)] = int(near[1])
+        stage.info = {"n_held": k, "n_points": k + n_cand, "second": second, "edges": []}
+        self._stage = stage
+        self._explore_x, self._explore_f = np.zeros((0, self.action_dim)), np.zeros(0)
+        self._explore_target = 0
+
+    def _advance_seeding(self) -> int:
+        stage = self._stage
+        assert stage is not None
+        if stage.kind == "seed1" and stage.noise_pairs:
+            pairs = np.array(stage.noise_pairs, dtype=np.intp).reshape(-1, 2)
+            diffs = stage.values[pairs[:, 0]] - stage.values[pairs[:, 1]]
+            self.noise_ = float(np.sqrt(np.mean(diffs**2) / 2))
+        edges: list[list[int]] = list(stage.info["edges"])
+        valley: list[int] = []
+        for test in stage.tests:
+            if stage.one_basin(test, self.noise_):
+                edges.append([test[0], test[1]])
+            else:
+                valley.append(test[0])
+        second = stage.info["second"]
+        retry = [j for j in valley if str(j) in second] if stage.kind == "seed1" else []
+        if retry:
+            n_points = stage.info["n_points"]
+            nxt = _Stage("seed2", stage.points[:n_points].copy(), stage.values[:n_points].copy(), [], [])
+            for j in retry:
+                nxt.add_test(j, second[str(j)])
+            nxt.info = {**stage.info, "second": {}, "edges": edges}
+            self._stage = nxt
+            return 0
+        return self._seed_options(stage, edges)
+
+    def _seed_options(self, stage: _Stage, edges: list[list[int]]) -> int:
+        n_held, n_points = stage.info["n_held"], stage.info["n_points"]
+        parent = list(range(n_points))
+
+        def root(i: int) -> int:
+            while parent[i] != i:
+                parent[i] = parent[parent[i]]
+                i = parent[i]
+            return i
+
+        for a, b in edges:
+            ra, rb = root(a), root(b)
+            if ra != rb:
+                parent[max(ra, rb)] = min(ra, rb)  # held means first, then best first: the root is the best
+        roots = sorted({root(i) for i in range(n_points)})
+        seeds = [r for r in roots if r >= n_held][: max(0, self.n_options - n_held)]
+        z_all = self._whiten(stage.points[[*range(n_held), *seeds]])
+        x, z = stage.points[seeds], z_all[n_held:]
+        for k, s in enumerate(seeds):
+            others = np.delete(z_all, n_held + k, axis=0)
+            nearest = float(np.sqrt(np.min(np.sum((others - z[k]) ** 2, axis=1)))) if len(others) else np.inf
+            step = self._sigma0 * min(self.seed_step, 0.5 * nearest / np.sqrt(self.action_dim))
+            cma = CMAState.start(x[k], step)
+            cma.cov = self.init_cov / self._sigma0**2
+            self._options.append(_Option(self._next_id, cma, float(stage.values[s])))
+            self._next_id += 1
+        self._stage = None
+        self._phase = "search"
+        self._since_merge = 0
+        if len(self._priors) != len(self._options):  # new options start at the mean prior
+            new = np.full(len(self._options) - len(self._priors), 1.0 / len(self._options))
+            priors = np.concatenate([self._priors * (1 - new.sum()), new]) if len(self._priors) else new
+            self._priors = priors / priors.sum()
+        return len(seeds)
+
+    # ----------------------------------------------------------------------------------------------
+    # Deletion: an option dominated by another in the same basin
+    # ----------------------------------------------------------------------------------------------
+
+    def _start_merge(self) -> None:
+        self._merge_round += 1
+        self._since_merge = 0
+        opts = self._options
+        order = np.argsort([o.value for o in opts], kind="stable")  # worst first
+        means = np.array([o.cma.mean for o in opts])
+        chosen: list[tuple[int, int]] = []
+        seen: set[tuple[int, int]] = set()
+        for i in order:
+            cov = opts[i].cma.search_cov()
+            diff = means - means[i]
+            dist = np.einsum("kd,kd->k", diff, np.linalg.solve(cov, diff.T).T)
+            dist[i] = np.inf
+            for j in np.argsort(dist, kind="stable")[:-1]:
+                a, b = opts[i].id, opts[int(j)].id
+                key = (min(a, b), max(a, b))
+                retest = self._backoff.get(key)
+                if retest is not None and retest[0] > self._merge_round:
+                    continue
+                if key not in seen:
+                    seen.add(key)
+                    chosen.append((int(i), int(j)))
+                break
+        if not chosen:
+            return
+        involved = sorted({k for pair in chosen for k in pair})
+        stage = _Stage("merge", np.zeros((0, self.action_dim)), np.zeros(0), [], [])
+        at = dict(zip(involved, stage.add_points(means[involved]), strict=True))
+        for i, j in chosen:
+            stage.add_test(at[i], at[j])
+        stage.info = {"pairs": [[opts[i].id, opts[j].id] for i, j in chosen]}
+        self._stage = stage
+
+    def _finish_merge(self) -> list[tuple[int, str]]:
+        stage = self._stage
+        assert stage is not None
+        self._stage = None
+        by_id = {o.id: o for o in self._options}
+        deleted: list[tuple[int, str]] = []
+        gone: set[int] = set()
+        for test, (ia, ib) in zip(stage.tests, stage.info["pairs"], strict=True):
+            if ia in gone or ib in gone or ia not in by_id or ib not in by_id:
+                continue
+            key = (min(ia, ib), max(ia, ib))
+            if stage.one_basin(test, self.noise_):
+                a, b = by_id[ia], by_id[ib]
+                loser, winner = (a, b) if a.value < b.value else (b, a)
+                gone.add(loser.id)
+                self._backoff.pop(key, None)
+                deleted.append(
+                    (
+                        loser.id,
+                        f"same basin as option {winner.id} (hill-valley test), "
+                        f"value {loser.value:.6g} < {winner.value:.6g}",
+                    )
+                )
+            else:
+                wait = 2 * self._backoff.get(key, (0, 1))[1]
+                self._backoff[key] = (self._merge_round + wait, wait)
+        if gone:
+            keep = [k for k, o in enumerate(self._options) if o.id not in gone]
+            self._options = [self._options[k] for k in keep]
+            self._priors = self._priors[keep] / self._priors[keep].sum()
+            self._backoff = {k: v for k, v in self._backoff.items() if not (set(k) & gone)}
+        return deleted
+
+    # ----------------------------------------------------------------------------------------------
+    # State (the file format is hireps.io's)
+    # ----------------------------------------------------------------------------------------------
+
+    _PARAMS = (
+        "n_options",
+        "n_explore",
+        "seed_fraction",
+        "popsize",
+        "seed_step",
+        "low_share",
+        "optimism",
+        "merge_every",
+        "rank_tilt",
+        "horizon",
+        "discovery",
+        "epsilon_gating",
+    )
+
+    def get_params(self) -> dict[str, Any]:
+        """The constructor's hyper-parameters (JSON-able)."""
+        return {name: getattr(self, name) for name in self._PARAMS}
+
+    def to_state(self) -> tuple[dict[str, Any], dict[str, Array]]:
+        """(JSON-able metadata, named arrays): everything the optimiser's future depends on."""
+        d = self.action_dim
+        opts = self._options
+        arrays: dict[str, Any] = {
+            "init_mean": self.init_mean,
+            "init_cov": self.init_cov,
+            "options/ids": np.array([o.id for o in opts], dtype=np.int64),
+            "options/means": np.array([o.cma.mean for o in opts]).reshape(len(opts), d),
+            "options/sigmas": np.array([o.cma.sigma for o in opts], dtype=float),
+            "options/covs": np.array([o.cma.cov for o in opts]).reshape(len(opts), d, d),
+            "options/p_sigma": np.array([o.cma.p_sigma for o in opts]).reshape(len(opts), d),
+            "options/p_c": np.array([o.cma.p_c for o in opts]).reshape(len(opts), d),
+            "options/generations": np.array([o.cma.generations for o in opts], dtype=np.int64),
+            "options/values": np.array([o.value for o in opts], dtype=float),
+            "options/spreads": np.array([o.spread for o in opts], dtype=float),
+            "options/priors": np.asarray(self._priors, dtype=float),
+            "options/traces": np.array(
+                [o.trace + [np.nan] * (_TRACE + 1 - len(o.trace)) for o in opts], dtype=float
+            ).reshape(len(opts), _TRACE + 1),
+            "options/pending_owner": np.array([o.id for o in opts for _ in o.pending_f], dtype=np.int64),
+            "options/pending_x": np.array([x for o in opts for x in o.pending_x]).reshape(-1, d),
+            "options/pending_f": np.array([f for o in opts for f in o.pending_f], dtype=float),
+            "explore/x": self._explore_x,
+            "explore/f": self._explore_f,
+            "last_options": self.last_options_.astype(np.int64),
+            "last_probes": self.last_probes_.astype(bool),
+        }
+        stage = None
+        if self._stage is not None:
+            s = self._stage
+            arrays["stage/points"], arrays["stage/values"] = s.points, s.values
+            stage = {
+                "kind": s.kind,
+                "queue": s.queue,
+                "tests": s.tests,
+                "noise_pairs": s.noise_pairs,
+                "info": s.info,
+            }
+        pending = None
+        if self._pending is not None:
+            ask_id, actions, owner, point = self._pending
+            arrays["pending/actions"] = actions
+            arrays["pending/owner"], arrays["pending/point"] = owner.astype(np.int64), point.astype(np.int64)
+            pending = int(ask_id)
+        history = [
+            {**vars(h), "deleted": [list(x) for x in h.deleted]} for h in self.history_
+        ]  # small records; NaN is written as JSON's NaN extension and read back by json
+        bit_generator = self.rng_.bit_generator
+        meta = {
+            "action_dim": d,
+            "params": self.get_params(),
+            "rng": {"bit_generator": type(bit_generator).__name__, "state": bit_generator.state},
+            "phase": self._phase,
+            "noise": self.noise_,
+            "n_evaluations": self.n_evaluations_,
+            "n_probes": self.n_probes_,
+            "next_id": self._next_id,
+            "since_merge": self._since_merge,
+            "explore_target": self._explore_target,
+            "since_discovery": self._since_discovery,
+            "discoveries": self._discoveries,
+            "explore_spread": self._explore_spread,
+            "merge_round": self._merge_round,
+            "backoff": [[a, b, r, w] for (a, b), (r, w) in self._backoff.items()],
+            "asks": self._asks,
+            "pending": pending,
+            "stage": stage,
+        }
+        arrays["history"] = np.array(json.dumps(history))
+        return meta, arrays
+
+    @classmethod
+    def from_state(cls, meta: dict[str, Any], arrays: dict[str, Array]) -> VersatileHiREPS:
+        """Rebuild what `to_state` described (``ValueError`` / ``KeyError`` for anything inconsistent)."""
+        params = dict(meta["params"])
+        if set(params) != set(cls._PARAMS):
+            raise ValueError(f"parameters {sorted(params)} do not match VersatileHiREPS")
+        opt = cls(
+            int(meta["action_dim"]), init_mean=arrays["init_mean"], init_cov=arrays["init_cov"], **params
+        )
+        name = meta["rng"]["bit_generator"]
+        if name not in ("PCG64", "PCG64DXSM", "MT19937", "Philox", "SFC64"):
+            raise ValueError(f"unknown bit generator {name!r}")
+        bit_generator = getattr(np.random, name)()
+        bit_generator.state = meta["rng"]["state"]
+        opt.rng_ = np.random.Generator(bit_generator)
+        d = opt.action_dim
+        ids = arrays["options/ids"]
+        k = len(ids)
+        shapes = {
+            "options/means": (k, d),
+            "options/sigmas": (k,),
+            "options/covs": (k, d, d),
+            "options/p_sigma": (k, d),
+            "options/p_c": (k, d),
+            "options/generations": (k,),
+            "options/values": (k,),
+            "options/spreads": (k,),
+            "options/priors": (k,),
+            "options/traces": (k, _TRACE + 1),
+        }
+        for key, shape in shapes.items():
+            if arrays[key].shape != shape:
+                raise ValueError(f"{key} has shape {arrays[key].shape}, expected {shape}")
+        for i in range(k):
+            cma = CMAState(
+                arrays["options/means"][i].copy(),
+                float(arrays["options/sigmas"][i]),
+                arrays["options/covs"][i].copy(),
+                arrays["options/p_sigma"][i].copy(),
+                arrays["options/p_c"][i].copy(),
+                int(arrays["options/generations"][i]),
+            )
+            o = _Option(
+                int(ids[i]), cma, float(arrays["options/values"][i]), float(arrays["options/spreads"][i])
+            )
+            o.trace = [float(v) for v in arrays["options/traces"][i] if np.isfinite(v)]
+            mine = arrays["options/pending_owner"] == ids[i]
+            o.pending_x = list(arrays["options/pending_x"][mine])
+            o.pending_f = [float(f) for f in arrays["options/pending_f"][mine]]
+            opt._options.append(o)
+        opt._priors = np.array(arrays["options/priors"], dtype=float)
+        opt._explore_x = np.array(arrays["explore/x"], dtype=float).reshape(-1, d)
+        opt._explore_f = np.array(arrays["explore/f"], dtype=float)
+        opt.last_options_ = np.asarray(arrays["last_options"], dtype=np.intp)
+        opt.last_probes_ = np.asarray(arrays["last_probes"], dtype=bool)
+        if meta["phase"] not in _PHASES:
+            raise ValueError(f"unknown phase {meta['phase']!r}")
+        opt._phase = meta["phase"]
+        opt.noise_ = float(meta["noise"])
+        opt.n_evaluations_, opt.n_probes_ = int(meta["n_evaluations"]), int(meta["n_probes"])
+        opt._next_id, opt._since_merge = int(meta["next_id"]), int(meta["since_merge"])
+        opt._merge_round = int(meta["merge_round"])
+        opt._explore_target = int(meta["explore_target"])
+        opt._since_discovery, opt._discoveries = int(meta["since_discovery"]), int(meta["discoveries"])
+        opt._explore_spread = float(meta["explore_spread"])
+        opt._backoff = {(int(a), int(b)): (int(r), int(w)) for a, b, r, w in meta["backoff"]}
+        opt._asks = int(meta["asks"])
+        if meta["stage"] is not None:
+            s = meta["stage"]
+            opt._stage = _Stage(
+                s["kind"],
+                np.array(arrays["stage/points"], dtype=float),
+                np.array(arrays["stage/values"], dtype=float),
+                [int(i) for i in s["queue"]],
+                [[int(i) for i in t] for t in s["tests"]],
+                [[int(i) for i in t] for t in s["noise_pairs"]],
+                s["info"],
+            )
+        if meta["pending"] is not None:
+            opt._pending = (
+                int(meta["pending"]),
+                np.array(arrays["pending/actions"], dtype=float),
+                np.asarray(arrays["pending/owner"], dtype=np.intp),
+                np.asarray(arrays["pending/point"], dtype=np.intp),
+            )
+        records = json.loads(str(arrays["history"][()]))
+        opt.history_ = [
+            VersatileInfo(
+                **{
+                    **h,
+                    "option_ids": tuple(h["option_ids"]),
+                    "shares": tuple(h["shares"]),
+                    "values": tuple(h["values"]),
+                    "sigmas": tuple(h["sigmas"]),
+                    "deleted": tuple((int(i), str(why)) for i, why in h["deleted"]),
+                }
+            )
+            for h in records
+        ]
+        return opt

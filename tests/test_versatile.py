@@ -1,0 +1,260 @@
+"""VersatileHiREPS against truth: every peak of multi-peak functions held precisely, deletion only within a
+basin, the hill-valley test, exact budget accounting, determinism, bad input and exact save/load."""
+
+import numpy as np
+import pytest
+
+import hireps
+from hireps import VersatileHiREPS
+from hireps._cma import CMAParams, CMAState, generation
+from hireps.versatile import _Stage
+
+SQUARE = np.array([[1.0, 1.0], [1.0, -1.0], [-1.0, 1.0], [-1.0, -1.0]])
+# Eight peaks in 5-D, pairwise at least 2 apart.
+EIGHT = np.array(
+    [
+        [1, 1, 1, 0, 0],
+        [1, -1, -1, 0, 0],
+        [-1, 1, -1, 0, 0],
+        [-1, -1, 1, 0, 0],
+        [0, 0, 0, 1, 1],
+        [0, 0, 0, -1, -1],
+        [0, 0, 0, 1, -1],
+        [0, 0, 0, -1, 1],
+    ],
+    dtype=float,
+)
+
+
+def peaks(peaks, heights=None):
+    heights = np.zeros(len(peaks)) if heights is None else np.asarray(heights, dtype=float)
+
+    def f(a):
+        d2 = np.sum((a[:, None, :] - peaks[None]) ** 2, axis=2)
+        return np.max(heights - 100 * d2, axis=1)
+
+    return f
+
+
+def run(opt, f, iterations, n=100, noise=0.0, rng=None):
+    for _ in range(iterations):
+        a = opt.ask(n)
+        r = f(a) if not noise else f(a) + noise * rng.standard_normal(n)
+        opt.tell(a, r)
+    return opt
+
+
+def distances(solutions, peaks):
+    """Distance from each peak to the nearest solution."""
+    return np.sqrt(np.sum((solutions[:, None] - peaks[None]) ** 2, axis=2)).min(axis=0)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_four_equal_peaks_all_held_precisely(seed):
+    opt = run(VersatileHiREPS(2, init_cov=2.0, rng=seed), peaks(SQUARE), 60)
+    assert len(opt.solutions_) == 4
+    assert np.all(distances(opt.solutions_, SQUARE) < 1e-3)
+    np.testing.assert_allclose(opt.solution_values_, 0.0, atol=1e-3)
+
+
+def test_eight_equal_peaks_in_5d_held():
+    held = [
+        np.sum(
+            distances(run(VersatileHiREPS(5, init_cov=1.0, rng=s), peaks(EIGHT), 150).solutions_, EIGHT)
+            < 1e-2
+        )
+        for s in range(3)
+    ]
+    assert np.mean(held) >= 7.5, held
+
+
+def test_noisy_peaks_held_and_not_split():
+    rng = np.random.default_rng(5)
+    opt = run(VersatileHiREPS(2, init_cov=2.0, rng=1), peaks(SQUARE), 60, noise=0.1, rng=rng)
+    assert 0.05 < opt.noise_ < 0.2  # the noise estimate is of the right size
+    assert len(opt.solutions_) == 4  # one option per basin: noise neither split nor merged them
+    assert np.all(distances(opt.solutions_, SQUARE) < 0.05)
+
+
+def test_deterministic_task_has_zero_noise_estimate():
+    opt = run(VersatileHiREPS(2, init_cov=2.0, rng=0), peaks(SQUARE), 10)
+    assert opt.noise_ == 0.0
+
+
+def test_unequal_peaks_better_get_more_samples_and_worse_are_kept():
+    heights = [0.0, -5.0, -10.0, -20.0]
+    opt = VersatileHiREPS(2, init_cov=2.0, rng=3)
+    f = peaks(SQUARE, heights)
+    counts = {}
+    for i in range(80):
+        a = opt.ask(100)
+        if i >= 40:
+            ids = opt.option_ids_
+            for o in opt.last_options_[opt.last_options_ >= 0]:
+                counts[int(ids[o])] = counts.get(int(ids[o]), 0) + 1
+        opt.tell(a, f(a))
+    assert len(opt.solutions_) == 4  # the worse peaks are different basins: never deleted
+    assert np.all(distances(opt.solutions_, SQUARE) < 1e-3)
+    # solutions_ is best first and the best peak got the most samples in the second half
+    np.testing.assert_allclose(opt.solution_values_, heights, atol=1e-3)
+    means = {i: m for i, m in zip(opt.option_ids_, opt.policy_.means_, strict=True)}
+    best_id = min(means, key=lambda i: np.linalg.norm(means[i] - SQUARE[0]))
+    worst_id = min(means, key=lambda i: np.linalg.norm(means[i] - SQUARE[3]))
+    assert counts[best_id] > 2 * counts[worst_id] > 0
+
+
+def test_duplicates_in_one_basin_are_deleted_with_a_reason():
+    # One Gaussian bump: not concave in its tails, so the chord test splits it into several seeds at first;
+    # once the options have climbed into the concave top they are found in one basin and merged.
+    def bump(a):
+        return 100 * np.exp(-0.5 * np.sum(a**2, axis=1))
+
+    opt = VersatileHiREPS(3, init_cov=4.0, rng=0)
+    run(opt, bump, 60)
+    assert max(h.n_options for h in opt.history_) > 1
+    assert len(opt.solutions_) == 1
+    assert np.linalg.norm(opt.solutions_[0]) < 1e-3
+    reasons = [why for h in opt.history_ for _, why in h.deleted]
+    assert reasons and all("same basin" in why for why in reasons)
+
+
+def _stage_test(f, xa, xb, noise=0.0):
+    stage = _Stage("merge", np.zeros((0, len(xa))), np.zeros(0), [], [])
+    a, b = stage.add_points(np.array([xa, xb]))
+    stage.add_test(a, b)
+    stage.values = f(stage.points)
+    return stage.one_basin(stage.tests[0], noise)
+
+
+def test_hill_valley_test_separates_basins_and_joins_one():
+    f = peaks(np.array([[-1.0, 0.0], [1.0, 0.0]]))
+    assert not _stage_test(f, [-1.1, 0.1], [0.9, -0.2])  # a valley between: two basins
+    assert _stage_test(f, [-1.1, 0.1], [-0.8, -0.2])  # a concave piece: one basin
+    # Noisy: with the noise tolerance one basin stays one, a deep valley stays two.
+    rng = np.random.default_rng(0)
+
+    def noisy(x):
+        return f(x) + 0.5 * rng.standard_normal(len(x))
+
+    assert all(_stage_test(noisy, [-1.1, 0.1], [-0.8, -0.2], noise=0.5) for _ in range(50))
+    assert not any(_stage_test(noisy, [-1.1, 0.1], [0.9, -0.2], noise=0.5) for _ in range(50))
+
+
+@pytest.mark.parametrize("n", [1, 7, 30])
+def test_every_ask_returns_n_rows_and_every_evaluation_is_counted(n):
+    opt = VersatileHiREPS(2, init_cov=2.0, rng=0)
+    f = peaks(SQUARE)
+    told = probes = 0
+    for _ in range(3000 // n):
+        a = opt.ask(n)
+        assert a.shape == (n, 2) and opt.last_probes_.shape == (n,) and opt.last_options_.shape == (n,)
+        assert np.all(opt.last_options_[opt.last_probes_] == -1)
+        opt.tell(a, f(a))
+        told, probes = told + n, probes + int(opt.last_probes_.sum())
+    assert opt.n_evaluations_ == told and opt.n_probes_ == probes > 0
+    assert sum(h.n_told for h in opt.history_) == told
+    assert sum(h.n_probes for h in opt.history_) == probes
+    assert opt.phase_ == "search"
+    assert np.all(distances(opt.solutions_, SQUARE) < 0.05)  # one episode at a time works too
+
+
+def test_untold_probes_are_asked_again_and_subsets_in_any_order_work():
+    opt = VersatileHiREPS(2, init_cov=2.0, rng=0)
+    f = peaks(SQUARE)
+    rng = np.random.default_rng(1)
+    for _ in range(100):
+        a = opt.ask(40)
+        keep = rng.permutation(40)[:25]  # a random subset, shuffled
+        opt.tell(a[keep], f(a[keep]))
+    assert opt.phase_ == "search"
+    assert len(opt.solutions_) == 4 and np.all(distances(opt.solutions_, SQUARE) < 1e-2)
+
+
+def test_same_seed_same_run_and_other_seed_differs():
+    f = peaks(SQUARE)
+    a = run(VersatileHiREPS(2, init_cov=2.0, rng=7), f, 15)
+    b = run(VersatileHiREPS(2, init_cov=2.0, rng=7), f, 15)
+    c = run(VersatileHiREPS(2, init_cov=2.0, rng=8), f, 15)
+    np.testing.assert_array_equal(a.solutions_, b.solutions_)
+    assert repr(a.history_) == repr(b.history_)  # repr: NaN fields compare equal, floats exactly
+    assert not np.array_equal(a.solutions_, c.solutions_)
+
+
+@pytest.mark.parametrize("stop", [1, 2, 3, 8, 25])  # explore, seeding stages, search, a merge round
+@pytest.mark.parametrize("pending", [False, True])
+def test_save_load_continues_bit_identically(tmp_path, stop, pending):
+    f = peaks(SQUARE)
+    rng = np.random.default_rng(2)
+    ref = VersatileHiREPS(2, init_cov=2.0, rng=4)
+    cut = VersatileHiREPS(2, init_cov=2.0, rng=4)
+    noise = [0.01 * rng.standard_normal(50) for _ in range(40)]
+    for i in range(40):
+        if i == stop:
+            a = cut.ask(50) if pending else None
+            cut.save(tmp_path / "opt.npz")
+            cut = hireps.load(tmp_path / "opt.npz")
+            assert isinstance(cut, VersatileHiREPS)
+            if pending:
+                np.testing.assert_array_equal(cut._pending[1], a)
+        for opt in (ref, cut):
+            if not (opt is cut and pending and i == stop):
+                a = opt.ask(50)
+            else:
+                a = cut._pending[1].copy()
+            opt.tell(a, f(a) + noise[i])
+    np.testing.assert_array_equal(ref.solutions_, cut.solutions_)
+    np.testing.assert_array_equal(ref.policy_.covs_, cut.policy_.covs_)
+    assert repr(ref.history_) == repr(cut.history_)
+    assert ref.rng_.bit_generator.state == cut.rng_.bit_generator.state
+
+
+def test_bad_input_is_refused():
+    with pytest.raises(ValueError, match="action_dim"):
+        VersatileHiREPS(0)
+    with pytest.raises(ValueError, match="n_options"):
+        VersatileHiREPS(2, n_options=0)
+    with pytest.raises(ValueError, match="low_share"):
+        VersatileHiREPS(2, low_share=0.0)
+    with pytest.raises(ValueError, match="popsize"):
+        VersatileHiREPS(2, popsize=2)
+    with pytest.raises(ValueError, match="init_cov"):
+        VersatileHiREPS(2, init_cov=-np.eye(2))
+    opt = VersatileHiREPS(2)
+    with pytest.raises(ValueError, match="pending ask"):
+        opt.tell(np.zeros((1, 2)), [0.0])
+    for n in (0, -1, 2.5, None):
+        with pytest.raises(ValueError, match="n >= 1"):
+            opt.ask(n)
+    with pytest.raises(ValueError, match="contexts"):
+        opt.ask(3, contexts=np.zeros((3, 1)))
+    a = opt.ask(3)
+    with pytest.raises(ValueError, match="NaN or inf"):
+        opt.tell(a, [0.0, np.nan, 1.0])
+    with pytest.raises(ValueError, match="NaN or inf"):
+        opt.tell(a, [0.0, np.inf, 1.0])
+    with pytest.raises(ValueError, match="shape"):
+        opt.tell(a, [0.0, 1.0])
+    with pytest.raises(ValueError, match="never asked"):
+        opt.tell(a + 1.0, [0.0, 1.0, 2.0])
+    with pytest.raises(ValueError, match="twice"):
+        opt.tell(a[[0, 0]], [0.0, 1.0])
+    opt.tell(a, [0.0, 1.0, 2.0])  # the failed tells changed nothing
+
+
+def test_one_cma_generation_matches_the_equations_on_a_sphere():
+    """The CMA-ES update itself: on a sphere a single option converges linearly, σ adapts both ways."""
+    d = 5
+    p = CMAParams.default(d, 24)
+    np.testing.assert_allclose(p.weights[: p.mu].sum(), 1.0)
+    assert p.weights[p.mu :].sum() < 0
+    rng = np.random.default_rng(0)
+    state = CMAState.start(np.full(d, 3.0), 1.0)
+    for _ in range(150):
+        x = state.sample(24, rng)
+        generation(state, x, -np.sum(x**2, axis=1), p, max_std=10.0)
+    assert np.linalg.norm(state.mean) < 1e-6 and state.sigma < 1e-5
+    grow = CMAState.start(np.full(d, 1e3), 1e-2)  # far away, tiny step: σ must grow
+    for _ in range(30):
+        x = grow.sample(24, rng)
+        generation(grow, x, -np.sum(x**2, axis=1), p, max_std=1e6)
+    assert grow.sigma > 1.0
