@@ -46,9 +46,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..hireps import ConstraintWarning, HiREPS
-from ..versatile import VersatileHiREPS
 from ..io import save, to_arrays, write_npz_atomic
 from ..tasks.tetherball import Tetherball
+from ..versatile import VersatileHiREPS
 from .executors import add_executor_arguments, executor_from_args
 from .methods import MethodConfig
 from .results import write_json

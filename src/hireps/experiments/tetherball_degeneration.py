@@ -32,10 +32,10 @@ from typing import Any
 import numpy as np
 
 from ..hireps import HiREPS
-from ..versatile import VersatileHiREPS
 from ..io import load
 from ..sampling import SampleBuffer
 from ..tasks.tetherball import Scene, Tetherball, load_demonstration
+from ..versatile import VersatileHiREPS
 from .results import write_json
 
 __all__ = ["add_arguments", "run_from_args", "run_tetherball_degeneration"]
