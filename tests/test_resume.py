@@ -63,7 +63,7 @@ def _cli(*args):
 
 
 def test_kill_9_and_resume_gives_the_uninterrupted_files(tmp_path):
-    flags = ["--trials", "2", "--workers", "1", "--total-samples", "1500", "--quiet"]
+    flags = ["--trials", "2", "--workers", "1", "--total-samples", "4500", "--quiet"]
     ref, out = tmp_path / "ref", tmp_path / "out"
     subprocess.run(_cli("--out", str(ref), *flags), check=True, capture_output=True, timeout=120)
 

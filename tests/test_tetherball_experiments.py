@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from hireps import VersatileHiREPS, load
 from hireps.cli import main
 from hireps.experiments.tetherball import (
     TETHERBALL_CONFIGS,
@@ -149,7 +150,10 @@ def _stop_after(k: int):
     return progress
 
 
-@pytest.mark.parametrize("method", [SMALL_HIREPS, TETHERBALL_CONFIGS["reps"]])
+SMALL_VERSATILE = TETHERBALL_CONFIGS["versatile"].with_params(n_explore=8)  # reaches its hill-valley stages
+
+
+@pytest.mark.parametrize("method", [SMALL_HIREPS, TETHERBALL_CONFIGS["reps"], SMALL_VERSATILE])
 def test_an_interrupted_trial_resumes_to_the_uninterrupted_result(method, tmp_path: Path) -> None:
     settings = TetherballSettings(
         iterations=4, samples_per_iteration=6, keep_samples=12, eval_every=2, reward_noise=0.2
@@ -221,3 +225,13 @@ def test_a_trial_waits_for_the_process_still_writing_it(tmp_path: Path) -> None:
     held.close()
     worker.join(timeout=120)
     assert not worker.is_alive() and csv_path.exists()
+
+
+
+def test_versatile_runs_in_the_tetherball_command(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    flags = ["--iterations", "3", "--samples-per-iteration", "10", "--quiet", "--methods", "versatile"]
+    assert main(["tetherball", "--out", str(out), *flags]) == 0
+    assert len((out / "curves.csv").read_text().splitlines()) == 1 + 3
+    saved = load(out / "trials" / "versatile-0.npz")
+    assert isinstance(saved, VersatileHiREPS) and saved.n_evaluations_ == 30

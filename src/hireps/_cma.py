@@ -114,10 +114,13 @@ class CMAState:
         return self.sigma * float(np.sqrt(np.linalg.eigvalsh(self.cov)[-1]))
 
 
-def generation(state: CMAState, x: Array, rewards: Array, p: CMAParams, max_std: float) -> None:
+def generation(
+    state: CMAState, x: Array, rewards: Array, p: CMAParams, max_std: float, min_std: float = 0.0
+) -> None:
     """One active CMA-ES generation on the λ samples ``x`` (λ, d) with ``rewards`` (λ,), in place.
 
-    ``max_std`` caps :math:`\\sigma\\sqrt{\\lambda_{max}(C)}` (an option never grows broader than that).
+    ``max_std`` caps :math:`\\sigma\\sqrt{\\lambda_{max}(C)}` (an option never grows broader than that);
+    ``min_std`` is its floor (σ would otherwise shrink towards underflow on a kink, e.g. an optimum on a bound).
     """
     if x.shape != (p.lam, p.d) or rewards.shape != (p.lam,):
         raise ValueError(f"a generation needs {p.lam} samples of dimension {p.d}, got {x.shape}")
@@ -153,13 +156,17 @@ def generation(state: CMAState, x: Array, rewards: Array, p: CMAParams, max_std:
     )
     cov = (cov + cov.T) / 2
     values, vectors = np.linalg.eigh(cov)
-    if values[0] < 1e-14 * values[-1]:  # keep C positive definite with condition number <= 1e14
-        cov = (vectors * np.maximum(values, 1e-14 * values[-1])) @ vectors.T
-    state.cov = cov
+    if np.all(np.isfinite(values)) and values[-1] > 0:
+        if values[0] < 1e-14 * values[-1]:  # keep C positive definite with condition number <= 1e14
+            cov = (vectors * np.maximum(values, 1e-14 * values[-1])) @ vectors.T
+        state.cov = cov
+    # else: the active update removed all variance (possible in 1-D); C stays as it was
     state.sigma *= float(np.exp(min(1.0, (p.c_sigma / p.d_sigma) * (norm_ps / p.chi_n - 1))))
     state.generations = g
 
-    # Guard: the largest standard deviation stays below max_std.
+    # Guard: the largest standard deviation stays in [min_std, max_std].
     top = state.max_std()
-    if top > max_std:
-        state.sigma *= max_std / top
+    if not np.isfinite(top) or top > max_std:
+        state.sigma = max_std / float(np.sqrt(np.linalg.eigvalsh(state.cov)[-1]))
+    elif top < min_std:
+        state.sigma = min_std / float(np.sqrt(np.linalg.eigvalsh(state.cov)[-1]))

@@ -149,8 +149,9 @@ class _Stage:
     def one_basin(self, test: list[int], noise: float) -> bool:
         a, b, *ys = test
         fa, fb = self.values[a], self.values[b]
+        rounding = 1e-12 * (abs(fa) + abs(fb))  # a linear piece lies on its chord up to rounding
         for t, y in zip(_CHORD, ys, strict=True):
-            tol = _NOISE_Z * noise * np.sqrt(1 + (1 - t) ** 2 + t**2)
+            tol = _NOISE_Z * noise * np.sqrt(1 + (1 - t) ** 2 + t**2) + rounding
             if self.values[y] < (1 - t) * fa + t * fb - tol:
                 return False
         return True
@@ -205,7 +206,7 @@ class VersatileHiREPS:
         n_explore: int | None = None,
         seed_fraction: float = 0.2,
         popsize: int = 24,
-        seed_step: float = 0.2,
+        seed_step: float = 0.1,
         low_share: float = 0.25,
         optimism: float | None = None,
         merge_every: float = 2.0,
@@ -266,6 +267,7 @@ class VersatileHiREPS:
         self._chol0 = np.linalg.cholesky(self.init_cov)
         self._sigma0 = float(np.sqrt(np.trace(self.init_cov) / d))
         self._max_std = 2 * float(np.sqrt(np.linalg.eigvalsh(self.init_cov)[-1]))
+        self._min_std = 1e-12 * self._sigma0
 
         self.rng_ = _as_rng(rng)
         self.history_: list[VersatileInfo] = []
@@ -469,7 +471,7 @@ class VersatileHiREPS:
                 x = np.array(o.pending_x[: self._lam])
                 f = np.array(o.pending_f[: self._lam])
                 del o.pending_x[: self._lam], o.pending_f[: self._lam]
-                generation(o.cma, x, f, self._cma, self._max_std)
+                generation(o.cma, x, f, self._cma, self._max_std, self._min_std)
                 o.value, o.spread = float(f.mean()), float(f.std())
                 o.trace = [*o.trace, o.value][-(_TRACE + 1) :]
 
@@ -715,20 +717,22 @@ class VersatileHiREPS:
         chosen: list[tuple[int, int]] = []
         seen: set[tuple[int, int]] = set()
         for i in order:
-            cov = opts[i].cma.search_cov()
-            diff = means - means[i]
-            dist = np.einsum("kd,kd->k", diff, np.linalg.solve(cov, diff.T).T)
+            b, dd = opts[i].cma.eig()
+            scale = opts[i].cma.sigma * np.maximum(dd, 1e-7 * dd.max())  # C's condition is <= 1e14
+            dist = np.sum(((means - means[i]) @ b / scale) ** 2, axis=1)
             dist[i] = np.inf
-            for j in np.argsort(dist, kind="stable")[:-1]:
-                a, b = opts[i].id, opts[int(j)].id
-                key = (min(a, b), max(a, b))
-                retest = self._backoff.get(key)
-                if retest is not None and retest[0] > self._merge_round:
-                    continue
-                if key not in seen:
-                    seen.add(key)
-                    chosen.append((int(i), int(j)))
-                break
+            # Only the nearest option: a farther one is more likely behind other basins, where a
+            # few interior points can miss the valleys.
+            j = int(np.argmin(dist))
+            if j == i or not np.isfinite(dist[j]):
+                continue
+            a, b = opts[i].id, opts[j].id
+            key = (min(a, b), max(a, b))
+            retest = self._backoff.get(key)
+            if (retest is not None and retest[0] > self._merge_round) or key in seen:
+                continue
+            seen.add(key)
+            chosen.append((int(i), j))
         if not chosen:
             return
         involved = sorted({k for pair in chosen for k in pair})

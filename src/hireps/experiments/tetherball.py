@@ -512,7 +512,9 @@ def add_arguments(
         "--reward-noise", type=float, default=noise, help=f"std of the reward noise (default: {noise})"
     )
     methods = defaults.get("methods", "hireps,reps")
-    p.add_argument("--methods", default=methods, help=f"comma-separated: hireps, reps (default: {methods})")
+    p.add_argument(
+        "--methods", default=methods, help=f"comma-separated: hireps, reps, versatile (default: {methods})"
+    )
     p.add_argument(
         "--workers", type=int, default=None, help="run trials in N processes (default: one by one)"
     )
