@@ -29,7 +29,9 @@ Array = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class CMAParams:
-    """Hansen's (2016) default strategy parameters for dimension ``d`` and population ``lam``."""
+    """Hansen's (2016) strategy parameters for dimension ``d``, population ``lam`` and covariance learning
+    rate factor ``alpha_cov`` (his default 2; c₁ and c_μ are proportional to it), with c₁ + c_μ scaled down
+    to at most ``max_rate`` (Hansen: 1)."""
 
     d: int
     lam: int
@@ -44,7 +46,7 @@ class CMAParams:
     chi_n: float
 
     @classmethod
-    def default(cls, d: int, lam: int) -> CMAParams:
+    def default(cls, d: int, lam: int, alpha_cov: float = 2.0, max_rate: float = 1.0) -> CMAParams:
         if lam < 2:
             raise ValueError(f"a CMA-ES generation needs at least 2 samples, got {lam}")
         raw = np.log((lam + 1) / 2) - np.log(np.arange(1, lam + 1))
@@ -56,8 +58,10 @@ class CMAParams:
         c_sigma = (mu_eff + 2) / (d + mu_eff + 5)
         d_sigma = 1 + 2 * max(0.0, np.sqrt((mu_eff - 1) / (d + 1)) - 1) + c_sigma
         c_c = (4 + mu_eff / d) / (d + 4 + 2 * mu_eff / d)
-        c_1 = 2 / ((d + 1.3) ** 2 + mu_eff)
-        c_mu = min(1 - c_1, 2 * (mu_eff - 2 + 1 / mu_eff) / ((d + 2) ** 2 + mu_eff))
+        c_1 = alpha_cov / ((d + 1.3) ** 2 + mu_eff)
+        c_mu = min(1 - c_1, alpha_cov * (mu_eff - 2 + 1 / mu_eff) / ((d + 2) ** 2 + alpha_cov * mu_eff / 2))
+        if c_1 + c_mu > max_rate:  # a larger α_cov saturates in few dimensions: keep c₁ + c_μ bounded
+            c_1, c_mu = c_1 * max_rate / (c_1 + c_mu), c_mu * max_rate / (c_1 + c_mu)
         # Eq. (53): scale the negative weights so that C stays positive definite and the active update does
         # not remove more variance than the positive one adds.
         alpha = min(1 + c_1 / c_mu, 1 + 2 * mu_eff_neg / (mu_eff + 2), (1 - c_1 - c_mu) / (d * c_mu))
@@ -120,7 +124,7 @@ def generation(
     """One active CMA-ES generation on the λ samples ``x`` (λ, d) with ``rewards`` (λ,), in place.
 
     ``max_std`` caps :math:`\\sigma\\sqrt{\\lambda_{max}(C)}` (an option never grows broader than that);
-    ``min_std`` is its floor (σ would otherwise shrink towards underflow on a kink, e.g. an optimum on a bound).
+    ``min_std`` is its floor (σ would otherwise shrink to underflow on a kink, e.g. an optimum on a bound).
     """
     if x.shape != (p.lam, p.d) or rewards.shape != (p.lam,):
         raise ValueError(f"a generation needs {p.lam} samples of dimension {p.d}, got {x.shape}")

@@ -51,6 +51,7 @@ IntArray = NDArray[np.intp]
 _PHASES = ("explore", "seed", "search")
 _CHORD = (0.25, 0.5, 0.75)
 _NOISE_Z = 3.0
+_FAR = 100.0  # options more than this many σ apart, both ways, are not tested for one basin
 _TRACE = 10  # generations over which an option's rate of improvement is measured
 
 
@@ -174,11 +175,16 @@ class VersatileHiREPS:
     n_options : int
         Most options at once (the number of live options is the method's: one per basin found, at most this).
     n_explore : int or None
-        Samples of the initial distribution before the basins are clustered; None: ``max(100, 15 d)``.
+        Samples of the initial distribution before the basins are clustered; None: ``max(150, 15 d)``.
     seed_fraction : float
         Fraction of the best exploration samples that are clustered into basins.
-    popsize : int or None
-        Samples per CMA-ES generation of each option; None: ``max(12, 4 + ⌊3 ln d⌋)``.
+    popsize : int
+        Samples per CMA-ES generation of each option (λ).
+    alpha_cov : float
+        Hansen's α_cov, the factor of CMA-ES's covariance learning rates c₁ and c_μ (his default: 2). The
+        via-point's L1 ridges are learnt far faster with 8 (both optimal modes at 12,390 samples in 76/80
+        tuning trials, against 25/80 with 2; ``docs/algorithm.md``). c₁ + c_μ is capped at 0.4 (what α_cov = 2
+        gives in 3-D), where a larger α_cov would replace the covariance every generation.
     seed_step : float
         Initial step size of an option as a fraction of the initial standard deviation σ₀ = √(tr Σ₀ / d),
         reduced where the nearest other basin's seed is closer (at most half that distance per sample).
@@ -206,13 +212,13 @@ class VersatileHiREPS:
         n_explore: int | None = None,
         seed_fraction: float = 0.2,
         popsize: int = 24,
-        seed_step: float = 0.1,
+        alpha_cov: float = 8.0,
+        seed_step: float = 0.15,
         low_share: float = 0.25,
         optimism: float | None = None,
         merge_every: float = 2.0,
-        rank_tilt: float = 0.0,
         horizon: float = 50.0,
-        discovery: float | None = 10.0,
+        discovery: float | None = None,
         epsilon_gating: float = 0.1,
         rng: int | np.random.Generator | np.random.SeedSequence | None = 0,
     ) -> None:
@@ -234,8 +240,8 @@ class VersatileHiREPS:
             ("low_share", low_share, 0.0, 1.0),
             ("merge_every", merge_every, 0.0, np.inf),
             ("epsilon_gating", epsilon_gating, 0.0, np.inf),
+            ("alpha_cov", alpha_cov, 0.0, np.inf),
             ("horizon", horizon + 1.0, 0.0, np.inf),  # horizon >= 0
-            ("rank_tilt", rank_tilt + 1.0, 0.0, np.inf),  # rank_tilt >= 0
         ]:
             if not (np.isfinite(value) and low < value <= high):
                 raise ValueError(f"{name} must be a finite number in ({low}, {high}], got {value!r}")
@@ -249,21 +255,21 @@ class VersatileHiREPS:
         self.n_explore = None if n_explore is None else int(n_explore)
         self.seed_fraction = float(seed_fraction)
         self.popsize = int(popsize)
+        self.alpha_cov = float(alpha_cov)
         self.seed_step = float(seed_step)
         self.low_share = float(low_share)
         self.optimism = None if optimism is None else float(optimism)
         self.merge_every = float(merge_every)
-        self.rank_tilt = float(rank_tilt)
         self.horizon = float(horizon)
         if discovery is not None and not (np.isfinite(discovery) and discovery > 0):
             raise ValueError(f"discovery must be None or a finite number > 0, got {discovery!r}")
         self.discovery = None if discovery is None else float(discovery)
         self.epsilon_gating = float(epsilon_gating)
 
-        self._explore_n = self.n_explore or max(100, 15 * d)
+        self._explore_n = self.n_explore or max(150, 15 * d)
         self._lam = self.popsize
         self._optimism = self.optimism if self.optimism is not None else 2 + np.sqrt(d / 2)
-        self._cma = CMAParams.default(d, self._lam)
+        self._cma = CMAParams.default(d, self._lam, self.alpha_cov, max_rate=0.4)  # 0.4: α_cov = 2 in 3-D
         self._chol0 = np.linalg.cholesky(self.init_cov)
         self._sigma0 = float(np.sqrt(np.trace(self.init_cov) / d))
         self._max_std = 2 * float(np.sqrt(np.linalg.eigvalsh(self.init_cov)[-1]))
@@ -290,6 +296,8 @@ class VersatileHiREPS:
         self._discoveries = 0
         self._explore_spread = float("nan")  # reward std of the first exploration: the task's reward scale
         self._backoff: dict[tuple[int, int], tuple[int, int]] = {}  # pair -> (retest at round, wait)
+        # pair -> the two means (lower id first) when the last test found a valley between them
+        self._valleys: dict[tuple[int, int], tuple[Array, Array]] = {}
         self._asks = 0
         # the last ask: (id, actions, owner option id per row (-1: none), stage point per row (-1: none))
         self._pending: tuple[int, Array, IntArray, IntArray] | None = None
@@ -557,11 +565,6 @@ class VersatileHiREPS:
         )
         contender = values + gain + self._optimism * spreads >= values.max()
         w = np.where(contender, 1.0, self.low_share)
-        k = len(values)
-        if k > 1 and self.rank_tilt:
-            rank = np.empty(k)
-            rank[np.argsort(-values, kind="stable")] = np.arange(k)
-            w = w * (1 + self.rank_tilt * (k - 1 - rank) / (k - 1))
         return w / w.sum()
 
     def _update_gating(self) -> None:
@@ -716,21 +719,28 @@ class VersatileHiREPS:
         means = np.array([o.cma.mean for o in opts])
         chosen: list[tuple[int, int]] = []
         seen: set[tuple[int, int]] = set()
+        dists = np.array([self._mahalanobis2(o, means) for o in opts])  # (k, k): row under option i
         for i in order:
-            b, dd = opts[i].cma.eig()
-            scale = opts[i].cma.sigma * np.maximum(dd, 1e-7 * dd.max())  # C's condition is <= 1e14
-            dist = np.sum(((means - means[i]) @ b / scale) ** 2, axis=1)
+            dist = dists[i].copy()
             dist[i] = np.inf
             # Only the nearest option: a farther one is more likely behind other basins, where a
             # few interior points can miss the valleys.
             j = int(np.argmin(dist))
             if j == i or not np.isfinite(dist[j]):
                 continue
+            if min(dist[j], dists[j, i]) > _FAR**2:
+                # Each option is far narrower than their separation: two converged searches in one basin
+                # would have met (duplicates shrink towards the same optimum, at distances of a few σ).
+                continue
             a, b = opts[i].id, opts[j].id
             key = (min(a, b), max(a, b))
             retest = self._backoff.get(key)
             if (retest is not None and retest[0] > self._merge_round) or key in seen:
                 continue
+            if key in self._valleys and not self._moved(
+                key, means[i] if a < b else means[j], means[j] if a < b else means[i]
+            ):
+                continue  # neither mean moved much since a valley was found between them: same answer
             seen.add(key)
             chosen.append((int(i), j))
         if not chosen:
@@ -769,12 +779,28 @@ class VersatileHiREPS:
             else:
                 wait = 2 * self._backoff.get(key, (0, 1))[1]
                 self._backoff[key] = (self._merge_round + wait, wait)
+                xa, xb = stage.points[test[0]].copy(), stage.points[test[1]].copy()
+                self._valleys[key] = (xa, xb) if ia < ib else (xb, xa)
         if gone:
             keep = [k for k, o in enumerate(self._options) if o.id not in gone]
             self._options = [self._options[k] for k in keep]
             self._priors = self._priors[keep] / self._priors[keep].sum()
             self._backoff = {k: v for k, v in self._backoff.items() if not (set(k) & gone)}
+            self._valleys = {k: v for k, v in self._valleys.items() if not (set(k) & gone)}
         return deleted
+
+    @staticmethod
+    def _mahalanobis2(option: _Option, x: Array) -> Array:
+        """Squared Mahalanobis distances of the rows of ``x`` from ``option`` under its σ²C."""
+        b, dd = option.cma.eig()
+        scale = option.cma.sigma * np.maximum(dd, 1e-7 * dd.max())  # C's condition is <= 1e14
+        return np.asarray(np.sum(((x - option.cma.mean) @ b / scale) ** 2, axis=1))
+
+    def _moved(self, key: tuple[int, int], ma: Array, mb: Array) -> bool:
+        """Whether either mean moved by more than a tenth of their distance since the valley test."""
+        xa, xb = self._valleys[key]
+        za, zb, ya, yb = self._whiten(np.array([xa, xb, ma, mb]))
+        return bool(max(np.linalg.norm(ya - za), np.linalg.norm(yb - zb)) > 0.1 * np.linalg.norm(zb - za))
 
     # ----------------------------------------------------------------------------------------------
     # State (the file format is hireps.io's)
@@ -785,11 +811,11 @@ class VersatileHiREPS:
         "n_explore",
         "seed_fraction",
         "popsize",
+        "alpha_cov",
         "seed_step",
         "low_share",
         "optimism",
         "merge_every",
-        "rank_tilt",
         "horizon",
         "discovery",
         "epsilon_gating",
@@ -826,6 +852,8 @@ class VersatileHiREPS:
             "explore/f": self._explore_f,
             "last_options": self.last_options_.astype(np.int64),
             "last_probes": self.last_probes_.astype(bool),
+            "valleys/pairs": np.array(list(self._valleys), dtype=np.int64).reshape(-1, 2),
+            "valleys/means": np.array(list(self._valleys.values()), dtype=float).reshape(-1, 2, d),
         }
         stage = None
         if self._stage is not None:
@@ -937,6 +965,12 @@ class VersatileHiREPS:
         opt._since_discovery, opt._discoveries = int(meta["since_discovery"]), int(meta["discoveries"])
         opt._explore_spread = float(meta["explore_spread"])
         opt._backoff = {(int(a), int(b)): (int(r), int(w)) for a, b, r, w in meta["backoff"]}
+        pairs, pair_means = arrays["valleys/pairs"], arrays["valleys/means"]
+        if pair_means.shape != (len(pairs), 2, d):
+            raise ValueError(f"valleys/means has shape {pair_means.shape}, expected {(len(pairs), 2, d)}")
+        opt._valleys = {
+            (int(a), int(b)): (m[0].copy(), m[1].copy()) for (a, b), m in zip(pairs, pair_means, strict=True)
+        }
         opt._asks = int(meta["asks"])
         if meta["stage"] is not None:
             s = meta["stage"]
