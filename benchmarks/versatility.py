@@ -159,15 +159,16 @@ def peaks_table(seeds: int) -> None:
 # ------------------------------------------------------------------------------------------------------
 
 
-def _versatile_solutions(fn: MultimodalFunction, seed: int) -> np.ndarray:
+def _versatile_solutions(fn: MultimodalFunction, seed: int, discovery: float | None = None) -> np.ndarray:
     # The cap on live options must allow one per optimum; a broader exploration (1/50 of the budget) for
-    # with many optima. Everything else is the default.
+    # suites with many optima. Everything else is the default, or with rediscovery.
     opt = VersatileHiREPS(
         fn.dim,
         fn.init_mean(),
         fn.init_cov(),
         n_options=max(12, 2 * fn.n_optima),
         n_explore=fn.budget // 50,
+        discovery=discovery,
         rng=seed,
     )
     used = 0
@@ -178,35 +179,25 @@ def _versatile_solutions(fn: MultimodalFunction, seed: int) -> np.ndarray:
     return opt.solutions_
 
 
+def _rediscovering_solutions(fn: MultimodalFunction, seed: int) -> np.ndarray:
+    return _versatile_solutions(fn, seed, discovery=10.0)
+
+
 def _restart_cmaes_solutions(fn: MultimodalFunction, seed: int) -> np.ndarray:
+    """pycma restarted from uniform random points until the budget is spent; each restart's best point."""
     rng = np.random.default_rng(seed)
     width = fn.upper - fn.lower
+    pad = 1 if fn.dim == 1 else 0  # pycma needs two dimensions: a dummy coordinate, penalised towards 0
     solutions, used = [], 0
     while used < fn.budget:
-        x0 = fn.lower + rng.random(fn.dim) * width
-        if fn.dim == 1:  # pycma needs two dimensions: optimise a dummy second coordinate
-
-            def f(x: np.ndarray) -> float:
-                return -float(fn.evaluate(np.array([[x[0]]]))[0]) + x[1] ** 2
-
-            x0 = np.array([x0[0], 0.0])
-        else:
-
-            def f(x: np.ndarray) -> float:
-                return -float(fn.evaluate(np.asarray(x)[None])[0])
-
-        es = cma.CMAEvolutionStrategy(
-            x0, 0.1 * float(width.mean()),
-            {
-                "seed": int(rng.integers(1, 2**31)),
-                "verbose": -9,
-                "maxfevals": fn.budget - used,
-                "tolfun": 1e-12,
-            },
-        )  # fmt: skip
-        es.optimize(f)
-        used += es.result.evaluations
-        solutions.append(es.result.xbest[: fn.dim])
+        x0 = np.concatenate([fn.lower + rng.random(fn.dim) * width, np.zeros(pad)])
+        options = {"seed": int(rng.integers(1, 2**31)), "verbose": -9, "tolfun": 1e-12, "tolx": 1e-12}
+        es = cma.CMAEvolutionStrategy(x0, 0.1 * float(width.mean()), options)
+        while not es.stop() and used < fn.budget:
+            x = np.array(es.ask())
+            used += len(x)
+            es.tell(list(x), list(-fn.evaluate(x[:, : fn.dim]) + np.sum(x[:, fn.dim :] ** 2, axis=1)))
+        solutions.append(np.asarray(es.result.xbest)[: fn.dim])
     return np.array(solutions)
 
 
@@ -215,15 +206,18 @@ def peak_ratio_table(runs: int) -> None:
         f"\n3. peak ratio (CEC 2013 niching functions, usual budgets), mean over {runs} runs, "
         f"accuracy {' / '.join(f'{a:g}' for a in ACCURACIES)}"
     )
-    print(f"{'function':<32}{'optima':>7}{'budget':>9}   {'versatile':<28}{'restarted CMA-ES':<28}")
+    print(
+        f"{'function':<32}{'optima':>7}{'budget':>9}   {'versatile':<28}{'versatile, discovery=10':<28}"
+        f"{'restarted CMA-ES':<28}"
+    )
     for fn in SUITE:
         row = []
-        for solver in (_versatile_solutions, _restart_cmaes_solutions):
+        for solver in (_versatile_solutions, _rediscovering_solutions, _restart_cmaes_solutions):
             ratios = np.array(
                 [[peak_ratio(fn, solver(fn, s), acc) for acc in ACCURACIES] for s in range(runs)]
             )
             row.append(" / ".join(f"{v:.2f}" for v in ratios.mean(axis=0)))
-        print(f"{fn.name:<32}{fn.n_optima:>7}{fn.budget:>9}   {row[0]:<28}{row[1]:<28}")
+        print(f"{fn.name:<32}{fn.n_optima:>7}{fn.budget:>9}   {row[0]:<28}{row[1]:<28}{row[2]:<28}")
 
 
 # ------------------------------------------------------------------------------------------------------

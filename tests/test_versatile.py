@@ -258,3 +258,19 @@ def test_one_cma_generation_matches_the_equations_on_a_sphere():
         x = grow.sample(24, rng)
         generation(grow, x, -np.sum(x**2, axis=1), p, max_std=1e6)
     assert grow.sigma > 1.0
+
+
+def test_an_option_that_drifts_out_of_its_basin_is_reseeded_there():
+    """The five-uneven-peak trap (CEC 2013 F1): the optimum at the bound x = 30 sits in a basin 2.5 wide, and its
+    first option drifts into the neighbouring basin and is merged there; its seed point, tested against the
+    winner, lies across a valley, so the basin gets a new option: both global optima are held."""
+    from hireps.tasks.multimodal import get_function, peak_ratio
+
+    fn = get_function("F1")
+    opt = VersatileHiREPS(1, fn.init_mean(), fn.init_cov(), n_explore=1000, rng=0)
+    for _ in range(fn.budget // 100):
+        a = opt.ask(100)
+        opt.tell(a, fn.evaluate(a))
+    assert any(h.seeded for h in opt.history_[1:] if h.iteration > 20)  # a re-seed after the first seeding
+    assert peak_ratio(fn, opt.solutions_, 1e-4) == 1.0
+    np.testing.assert_allclose(np.sort(opt.solutions_[:2, 0]), [0.0, 30.0], atol=1e-6)

@@ -117,13 +117,19 @@ class _Option:
     trace: list[float] = field(default_factory=list)  # values of the last generations, oldest first
     pending_x: list[Array] = field(default_factory=list)
     pending_f: list[float] = field(default_factory=list)
+    # Where the option started (its basin's best exploration point), its reward there, its initial step, and
+    # whether it is itself a re-seed (then it is not re-seeded again).
+    seed_point: Array = field(default_factory=lambda: np.zeros(0))
+    seed_value: float = float("nan")
+    seed_step: float = float("nan")
+    reseeded: bool = False
 
 
 @dataclass
 class _Stage:
     """Hill-valley tests in progress: their points, known rewards (NaN: not yet told) and the probe queue."""
 
-    kind: str  # "seed1", "seed2" or "merge"
+    kind: str  # "seed1", "seed2", "merge" or "reseed"
     points: Array
     values: Array
     queue: list[int]
@@ -489,8 +495,10 @@ class VersatileHiREPS:
             kind = self._stage.kind
             if kind in ("seed1", "seed2"):
                 seeded = self._advance_seeding()
-            else:
+            elif kind == "merge":
                 deleted = self._finish_merge()
+            else:
+                seeded = self._finish_reseed()
         if self._stage is None and self._explore_target and not self._explore_wanted():
             if self._phase == "explore":
                 self._phase = "seed"
@@ -694,10 +702,7 @@ class VersatileHiREPS:
             others = np.delete(z_all, n_held + k, axis=0)
             nearest = float(np.sqrt(np.min(np.sum((others - z[k]) ** 2, axis=1)))) if len(others) else np.inf
             step = self._sigma0 * min(self.seed_step, 0.5 * nearest / np.sqrt(self.action_dim))
-            cma = CMAState.start(x[k], step)
-            cma.cov = self.init_cov / self._sigma0**2
-            self._options.append(_Option(self._next_id, cma, float(stage.values[s])))
-            self._next_id += 1
+            self._add_option(x[k], float(stage.values[s]), step)
         self._stage = None
         self._phase = "search"
         self._since_merge = 0
@@ -706,6 +711,14 @@ class VersatileHiREPS:
             priors = np.concatenate([self._priors * (1 - new.sum()), new]) if len(self._priors) else new
             self._priors = priors / priors.sum()
         return len(seeds)
+
+    def _add_option(self, point: Array, value: float, step: float, reseeded: bool = False) -> None:
+        cma = CMAState.start(point, step)
+        cma.cov = self.init_cov / self._sigma0**2
+        option = _Option(self._next_id, cma, value, seed_point=point.copy(), seed_value=value, seed_step=step)
+        option.reseeded = reseeded
+        self._options.append(option)
+        self._next_id += 1
 
     # ----------------------------------------------------------------------------------------------
     # Deletion: an option dominated by another in the same basin
@@ -760,6 +773,8 @@ class VersatileHiREPS:
         by_id = {o.id: o for o in self._options}
         deleted: list[tuple[int, str]] = []
         gone: set[int] = set()
+        reseed = _Stage("reseed", np.zeros((0, self.action_dim)), np.zeros(0), [], [])
+        steps: list[float] = []
         for test, (ia, ib) in zip(stage.tests, stage.info["pairs"], strict=True):
             if ia in gone or ib in gone or ia not in by_id or ib not in by_id:
                 continue
@@ -768,6 +783,16 @@ class VersatileHiREPS:
                 a, b = by_id[ia], by_id[ib]
                 loser, winner = (a, b) if a.value < b.value else (b, a)
                 gone.add(loser.id)
+                if not loser.reseeded and len(loser.seed_point):
+                    # Did the loser drift out of the basin it was started in? Test its seed against the
+                    # winner's mean; a valley means that basin has lost its option: it gets a new one.
+                    w = test[0] if winner.id == ia else test[1]
+                    points = np.array([loser.seed_point, stage.points[w]])
+                    at = len(reseed.points)
+                    reseed.points = np.vstack([reseed.points, points])
+                    reseed.values = np.concatenate([reseed.values, [loser.seed_value, stage.values[w]]])
+                    reseed.add_test(at, at + 1)
+                    steps.append(loser.seed_step / 2)
                 self._backoff.pop(key, None)
                 deleted.append(
                     (
@@ -787,7 +812,25 @@ class VersatileHiREPS:
             self._priors = self._priors[keep] / self._priors[keep].sum()
             self._backoff = {k: v for k, v in self._backoff.items() if not (set(k) & gone)}
             self._valleys = {k: v for k, v in self._valleys.items() if not (set(k) & gone)}
+        if reseed.tests:
+            reseed.info = {"steps": steps}
+            self._stage = reseed
         return deleted
+
+    def _finish_reseed(self) -> int:
+        stage = self._stage
+        assert stage is not None
+        self._stage = None
+        new = 0
+        for test, step in zip(stage.tests, stage.info["steps"], strict=True):
+            if len(self._options) < self.n_options and not stage.one_basin(test, self.noise_):
+                self._add_option(stage.points[test[0]].copy(), float(stage.values[test[0]]), step, True)
+                new += 1
+        if new:
+            k = len(self._options)
+            priors = np.concatenate([self._priors * (1 - new / k), np.full(new, 1 / k)])
+            self._priors = priors / priors.sum()
+        return new
 
     @staticmethod
     def _mahalanobis2(option: _Option, x: Array) -> Array:
@@ -842,6 +885,10 @@ class VersatileHiREPS:
             "options/values": np.array([o.value for o in opts], dtype=float),
             "options/spreads": np.array([o.spread for o in opts], dtype=float),
             "options/priors": np.asarray(self._priors, dtype=float),
+            "options/seed_points": np.array([o.seed_point for o in opts], dtype=float).reshape(len(opts), d),
+            "options/seed_values": np.array([o.seed_value for o in opts], dtype=float),
+            "options/seed_steps": np.array([o.seed_step for o in opts], dtype=float),
+            "options/reseeded": np.array([o.reseeded for o in opts], dtype=bool),
             "options/traces": np.array(
                 [o.trace + [np.nan] * (_TRACE + 1 - len(o.trace)) for o in opts], dtype=float
             ).reshape(len(opts), _TRACE + 1),
@@ -928,6 +975,10 @@ class VersatileHiREPS:
             "options/spreads": (k,),
             "options/priors": (k,),
             "options/traces": (k, _TRACE + 1),
+            "options/seed_points": (k, d),
+            "options/seed_values": (k,),
+            "options/seed_steps": (k,),
+            "options/reseeded": (k,),
         }
         for key, shape in shapes.items():
             if arrays[key].shape != shape:
@@ -945,6 +996,10 @@ class VersatileHiREPS:
                 int(ids[i]), cma, float(arrays["options/values"][i]), float(arrays["options/spreads"][i])
             )
             o.trace = [float(v) for v in arrays["options/traces"][i] if np.isfinite(v)]
+            o.seed_point = arrays["options/seed_points"][i].copy()
+            o.seed_value = float(arrays["options/seed_values"][i])
+            o.seed_step = float(arrays["options/seed_steps"][i])
+            o.reseeded = bool(arrays["options/reseeded"][i])
             mine = arrays["options/pending_owner"] == ids[i]
             o.pending_x = list(arrays["options/pending_x"][mine])
             o.pending_f = [float(f) for f in arrays["options/pending_f"][mine]]
@@ -974,6 +1029,8 @@ class VersatileHiREPS:
         opt._asks = int(meta["asks"])
         if meta["stage"] is not None:
             s = meta["stage"]
+            if s["kind"] not in ("seed1", "seed2", "merge", "reseed"):
+                raise ValueError(f"unknown stage {s['kind']!r}")
             opt._stage = _Stage(
                 s["kind"],
                 np.array(arrays["stage/points"], dtype=float),
