@@ -227,7 +227,6 @@ def test_a_trial_waits_for_the_process_still_writing_it(tmp_path: Path) -> None:
     assert not worker.is_alive() and csv_path.exists()
 
 
-
 def test_versatile_runs_in_the_tetherball_command(tmp_path: Path) -> None:
     out = tmp_path / "out"
     flags = ["--iterations", "3", "--samples-per-iteration", "10", "--quiet", "--methods", "versatile"]

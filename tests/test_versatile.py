@@ -274,3 +274,20 @@ def test_an_option_that_drifts_out_of_its_basin_is_reseeded_there():
     assert any(h.seeded for h in opt.history_[1:] if h.iteration > 20)  # a re-seed after the first seeding
     assert peak_ratio(fn, opt.solutions_, 1e-4) == 1.0
     np.testing.assert_allclose(np.sort(opt.solutions_[:2, 0]), [0.0, 30.0], atol=1e-6)
+
+
+def test_a_corrupted_file_is_refused(tmp_path):
+    opt = run(VersatileHiREPS(2, init_cov=2.0, rng=0), peaks(SQUARE), 8)
+    opt.save(tmp_path / "ok.npz")
+    arrays = dict(np.load(tmp_path / "ok.npz"))
+    for key, bad in [("state/options/means", np.nan), ("state/options/sigmas", -1.0)]:
+        broken = dict(arrays)
+        broken[key] = np.full_like(arrays[key], bad)
+        np.savez(tmp_path / "bad.npz", **broken)
+        with pytest.raises(ValueError):
+            hireps.load(tmp_path / "bad.npz")
+    broken = dict(arrays)
+    broken["state/options/covs"] = arrays["state/options/covs"][:, :1]
+    np.savez(tmp_path / "bad.npz", **broken)
+    with pytest.raises(ValueError, match="shape"):
+        hireps.load(tmp_path / "bad.npz")

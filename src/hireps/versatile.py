@@ -983,6 +983,12 @@ class VersatileHiREPS:
         for key, shape in shapes.items():
             if arrays[key].shape != shape:
                 raise ValueError(f"{key} has shape {arrays[key].shape}, expected {shape}")
+        finite = ("means", "sigmas", "covs", "p_sigma", "p_c", "values", "priors", "seed_points", "pending_x")
+        for key in [f"options/{name}" for name in finite] + ["explore/x", "explore/f"]:
+            if not np.all(np.isfinite(np.asarray(arrays[key], dtype=float))):
+                raise ValueError(f"{key} contains NaN or inf")
+        if np.any(np.isnan(arrays["options/spreads"])) or np.any(arrays["options/sigmas"] <= 0):
+            raise ValueError("options/spreads contains NaN or options/sigmas is not positive")
         for i in range(k):
             cma = CMAState(
                 arrays["options/means"][i].copy(),
