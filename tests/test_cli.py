@@ -58,7 +58,7 @@ def test_reproduce_runs_tiny(tmp_path, figure, flags):
     summary = json.loads((out / "summary.json").read_text())
     assert (out / "curves.png").exists()
     if figure == "fig3":
-        assert set(summary) == {"kappa=none", "kappa=1", "reps"}
+        assert set(summary) == {"kappa=none", "kappa=1", "reps", "versatile"}
     if figure == "fig2":
         assert set(summary) == {"N30+IS", "N30", "N60+IS", "N60"}
     if figure == "fig5":

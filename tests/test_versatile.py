@@ -261,9 +261,9 @@ def test_one_cma_generation_matches_the_equations_on_a_sphere():
 
 
 def test_an_option_that_drifts_out_of_its_basin_is_reseeded_there():
-    """The five-uneven-peak trap (CEC 2013 F1): the optimum at the bound x = 30 sits in a basin 2.5 wide, and its
-    first option drifts into the neighbouring basin and is merged there; its seed point, tested against the
-    winner, lies across a valley, so the basin gets a new option: both global optima are held."""
+    """The five-uneven-peak trap (CEC 2013 F1): the optimum at the bound x = 30 sits in a basin 2.5 wide,
+    and its first option drifts into the neighbouring basin and is merged there; its seed point, tested
+    against the winner, lies across a valley, so the basin gets a new option: both optima are held."""
     from hireps.tasks.multimodal import get_function, peak_ratio
 
     fn = get_function("F1")

@@ -187,6 +187,11 @@ def _parser() -> argparse.ArgumentParser:
         "--method", default="hireps-faithful", help="HiREPS configuration (default: hireps-faithful)"
     )
     f3.add_argument("--baseline", default="reps-faithful", help="REPS configuration (default: reps-faithful)")
+    f3.add_argument(
+        "--extra",
+        default="versatile",
+        help="comma-separated configurations run beside the κ sweep ('' for none; default: versatile)",
+    )
 
     f2 = figs.add_parser(
         "fig2",
@@ -221,7 +226,9 @@ def _parser() -> argparse.ArgumentParser:
     f5.add_argument("--total-samples", type=positive_int, default=20000, help="(default: 20000)")
     f5.add_argument("--keep-samples", type=_non_negative_int, default=0, help="(default: 0)")
     f5.add_argument(
-        "--method", default="hireps-faithful", help="HiREPS configuration (default: hireps-faithful)"
+        "--method",
+        default="versatile",
+        help="configuration (default: versatile; the paper's: hireps-faithful)",
     )
 
     degeneration_experiment.add_arguments(
@@ -361,7 +368,8 @@ def _viapoint(args: argparse.Namespace) -> None:
 
 
 def _fig3(args: argparse.Namespace) -> None:
-    methods = fig3_experiment(args.kappas, args.method, args.baseline)
+    extra = [n for n in args.extra.split(",") if n]
+    methods = fig3_experiment(args.kappas, args.method, args.baseline, extra)
     total = args.iterations * args.samples_per_iteration
     settings = RunSettings(args.samples_per_iteration, total, 0, args.init_std)
     config = {
@@ -372,6 +380,7 @@ def _fig3(args: argparse.Namespace) -> None:
         "kappas": [kappa_label(k) for k in args.kappas],
         "method": args.method,
         "baseline": args.baseline,
+        "extra": extra,
     }
     results = _run(args, config, methods, settings)
     summary = _write(args.out, results, settings.task(), config, "Fig 3: entropy bound κ, N = 200, no IS")

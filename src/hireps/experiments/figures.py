@@ -19,18 +19,22 @@ def kappa_label(kappa: float | None) -> str:
     return "kappa=none" if kappa is None else f"kappa={kappa:g}"
 
 
-def fig3_experiment(kappas: Sequence[float | None], method: str, baseline: str) -> list[MethodConfig]:
-    """Fig 3: HiREPS with each entropy bound κ (None: no bound) and REPS.
+def fig3_experiment(
+    kappas: Sequence[float | None], method: str, baseline: str, extra: Sequence[str] = ()
+) -> list[MethodConfig]:
+    """Fig 3: HiREPS with each entropy bound κ (None: no bound) and REPS, and optionally other methods.
 
     Parameters
     ----------
     kappas : sequence of float or None
     method, baseline : str
         Names of the HiREPS and REPS configurations (`hireps.experiments.methods.CONFIGS`).
+    extra : sequence of str
+        Further configurations run beside them (e.g. ``versatile``, which has no κ).
     """
     base = get_config(method)
     configs = [base.with_params(name=kappa_label(k), kappa=k) for k in kappas]
-    return [*configs, get_config(baseline).with_params(name="reps")]
+    return [*configs, get_config(baseline).with_params(name="reps"), *(get_config(n) for n in extra)]
 
 
 def fig2_experiment(
