@@ -73,7 +73,7 @@ def test_reward_noise_changes_what_is_told_reproducibly() -> None:
         ["tetherball"],
         ["reproduce", "fig8", "--trials", "1"],
         ["reproduce", "fig9", "--trials", "1"],
-        ["tetherball", "--max-entropy-loss", "0.02", "--cov-shrinkage", "5"],
+        ["tetherball", "--methods", "hireps", "--max-entropy-loss", "0.02", "--cov-shrinkage", "5"],
     ],
 )
 def test_cli_smoke(tmp_path: Path, command: list[str], capsys: pytest.CaptureFixture[str]) -> None:
@@ -84,7 +84,9 @@ def test_cli_smoke(tmp_path: Path, command: list[str], capsys: pytest.CaptureFix
         assert (out / name).stat().st_size > 0, name
     summary = json.loads((out / "summary.json").read_text())
     methods = [k for k, v in summary.items() if isinstance(v, dict)]
-    assert methods == (["hireps", "reps"] if "fig8" in command else ["hireps"])
+    expected = {"tetherball": ["versatile"], "fig8": ["versatile", "reps"], "fig9": ["hireps"]}
+    name = command[1] if command[0] == "reproduce" else command[0]
+    assert methods == (["hireps"] if "--methods" in command else expected[name])
     for m in methods:
         assert 0 <= summary[m]["trials_both_directions"] <= summary[m]["trials_winding"] <= 1
     rows = list(csv.DictReader((out / "curves.csv").open()))
@@ -94,8 +96,10 @@ def test_cli_smoke(tmp_path: Path, command: list[str], capsys: pytest.CaptureFix
     if "fig9" in command:
         assert config["settings"]["reward_noise"] == pytest.approx(0.2)
     params = config["methods"][0]["params"]
-    assert params.get("max_entropy_loss") == (0.02 if "--max-entropy-loss" in command else None)
-    assert params.get("cov_shrinkage", 0.0) == (5.0 if "--cov-shrinkage" in command else 0.0)
+    if "--max-entropy-loss" in command:  # the HiREPS flags reach the HiREPS configuration
+        assert params.get("max_entropy_loss") == 0.02 and params.get("cov_shrinkage") == 5.0
+    elif methods[0] == "hireps":
+        assert params.get("max_entropy_loss") is None and params.get("cov_shrinkage", 0.0) == 0.0
 
 
 def test_cli_rejects_unknown_method(tmp_path: Path) -> None:
@@ -111,6 +115,8 @@ def test_degeneration_cli_smoke(tmp_path: Path, capsys: pytest.CaptureFixture[st
             [
                 "reproduce",
                 "fig8",
+                "--methods",
+                "hireps,reps",
                 "--trials",
                 "1",
                 "--out",
@@ -181,6 +187,7 @@ def test_cli_resume_continues_and_refuses_conflicts(
 ) -> None:
     out = tmp_path / "run"
     flags = ["--iterations", "3", "--samples-per-iteration", "6", "--keep-samples", "12", "--options", "3"]
+    flags += ["--methods", "hireps"]
     assert main(["tetherball", "--out", str(out), *flags, "--min-options", "2", "--quiet"]) == 0
     first = json.loads((out / "summary.json").read_text())
     curves = (out / "curves.csv").read_text()

@@ -145,9 +145,10 @@ def _parser() -> argparse.ArgumentParser:
     tetherball_experiment.add_arguments(
         sub.add_parser(
             "tetherball",
-            help="learn robot tetherball (MuJoCo WAM) with HiREPS (about a minute)",
-            description="Learn the 29 meta-parameters of the two chained hitting DMPs with HiREPS "
-            "(30 options, 50 episodes per iteration, the last 400 reused); prints per iteration the "
+            help="learn robot tetherball (MuJoCo WAM) with the versatile optimiser (about a minute)",
+            description="Learn the 29 meta-parameters of the two chained hitting DMPs with the versatile "
+            "optimiser (--methods hireps: the paper's HiREPS, 30 options, reusing the last 400), 50 episodes "
+            "per iteration; prints per iteration the "
             "reward, the winding episodes and their directions, at the end a table (trials whose "
             "options wind, in both directions, best speeds) and writes CSV, JSON, the learning curves, "
             "a top view with the best left and right option's ball paths and their swings.",
@@ -155,7 +156,7 @@ def _parser() -> argparse.ArgumentParser:
         "results/tetherball",
         trials=1,
         iterations=60,
-        methods="hireps",
+        methods="versatile",
     )
 
     rep = sub.add_parser(
@@ -252,14 +253,16 @@ def _parser() -> argparse.ArgumentParser:
     tetherball_experiment.add_arguments(
         figs.add_parser(
             "fig8",
-            help="tetherball: HiREPS (30 options, down to >= 5) against REPS, 200 iterations",
-            description="Fig 8: HiREPS from 30 options, deleting down to no fewer than 5, 50 new "
-            "episodes per iteration reusing the last 400, 200 iterations, against REPS; learning "
-            "curves mean ± std and, per trial, which directions its options wind.",
+            help="tetherball: the versatile optimiser against REPS (--methods hireps,reps: the paper's)",
+            description="Fig 8: the versatile optimiser (--methods hireps,reps: the paper's HiREPS from 30 "
+            "options, deleting down to no fewer than 5, reusing the last 400) against REPS, 50 new "
+            "episodes per iteration, 200 iterations; learning curves mean ± std and, per trial, which "
+            "directions its options wind.",
         ),
         "results/fig8",
         trials=5,
         iterations=200,
+        methods="versatile,reps",
     )
     tetherball_degeneration.add_arguments(
         figs.add_parser(

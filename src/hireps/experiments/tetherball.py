@@ -77,6 +77,8 @@ TETHERBALL_CONFIGS: dict[str, MethodConfig] = {
             description="HiREPS as in the paper's Fig 8: 30 options, deleted down to >= 5, ε = 1, κ = 1",
         ),
         MethodConfig("reps", "reps", (("epsilon", 1.0),), description="REPS, ε = 1"),
+        # The defaults. At most 8 options with generations of 12 wind more (64% against 54% at iteration 100
+        # of fig8's 10 trials) but lost one direction in 1 of 10 trials (docs/tetherball.md).
         MethodConfig(
             "versatile",
             "versatile",
