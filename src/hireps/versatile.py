@@ -188,19 +188,28 @@ class VersatileHiREPS:
         Samples per CMA-ES generation of each option (λ).
     alpha_cov : float
         Hansen's α_cov, the factor of CMA-ES's covariance learning rates c₁ and c_μ (his default: 2). The
-        via-point's L1 ridges are learnt far faster with 8 (both optimal modes at 12,390 samples in 76/80
-        tuning trials, against 25/80 with 2; ``docs/algorithm.md``). c₁ + c_μ is capped at 0.4 (what α_cov = 2
-        gives in 3-D), where a larger α_cov would replace the covariance every generation.
+        via-point's L1 ridges are learnt far faster with 8 (both optimal modes at 12,390 samples in 37 of 40
+        tuning trials, against 20 of 40 with 2; ``docs/algorithm.md``). c₁ + c_μ is capped at 0.4 (what
+        α_cov = 2 gives in 3-D), where a larger α_cov would replace the covariance every generation.
     seed_step : float
         Initial step size of an option as a fraction of the initial standard deviation σ₀ = √(tr Σ₀ / d),
         reduced where the nearest other basin's seed is closer (at most half that distance per sample).
     low_share : float
-        Share, relative to a contender's, of an option that can no longer become the best: its value plus
-        ``optimism`` × its reward spread stays below the leader's value.
+        Share, relative to a contender's, of an option that can no longer become the best: its value, plus
+        ``horizon`` × its improvement per generation over its last 10 generations, plus ``optimism`` × its
+        reward spread, stays below the leader's value.
     optimism : float or None
         How many reward standard deviations an option may still gain; None: ``2 + √(d/2)`` (the expected
         gap between a Gaussian's mean reward and the reward at its mean near a quadratic optimum is √(d/2)
         standard deviations).
+    horizon : float
+        Generations over which an option's recent rate of improvement is extrapolated (see ``low_share``).
+    discovery : float or None
+        Rediscovery: once every option has converged (reward spread below 1e-6 of the exploration's), and at
+        least ``discovery`` × 2^k × ``n_explore`` option samples after the k-th one, explore the initial
+        distribution again and start options in basins no option holds. None (default): never — each
+        exploration is a batch of episodes from the broad initial distribution, which costs the sampling
+        average (via-point at 24,780 samples: −197 against −30.4).
     merge_every : float
         A deletion round starts after every ``merge_every`` × λ × (live options) option samples.
     epsilon_gating : float
