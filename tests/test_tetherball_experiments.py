@@ -84,7 +84,7 @@ def test_cli_smoke(tmp_path: Path, command: list[str], capsys: pytest.CaptureFix
         assert (out / name).stat().st_size > 0, name
     summary = json.loads((out / "summary.json").read_text())
     methods = [k for k, v in summary.items() if isinstance(v, dict)]
-    expected = {"tetherball": ["versatile"], "fig8": ["versatile", "reps"], "fig9": ["hireps"]}
+    expected = {"tetherball": ["versatile"], "fig8": ["versatile", "reps"], "fig9": ["versatile"]}
     name = command[1] if command[0] == "reproduce" else command[0]
     assert methods == (["hireps"] if "--methods" in command else expected[name])
     for m in methods:

@@ -276,8 +276,9 @@ def _parser() -> argparse.ArgumentParser:
     tetherball_experiment.add_arguments(
         figs.add_parser(
             "fig9",
-            help="tetherball, the real-robot protocol: 15 options, 15 episodes per iteration, noisy reward",
-            description="Fig 9 in simulation: 15 options, 15 episodes per iteration, reward noise of std "
+            help="tetherball, the real-robot protocol: 15 episodes per iteration, noisy reward",
+            description="Fig 9 in simulation with the versatile optimiser (--methods hireps: the paper's "
+            "HiREPS with 15 options), 15 episodes per iteration, reward noise of std "
             f"{tetherball_experiment.FIG9_NOISE} m/s (a Kinect-like speed estimate).",
         ),
         "results/fig9",
@@ -287,7 +288,7 @@ def _parser() -> argparse.ArgumentParser:
         keep=120,
         options=15,
         noise=tetherball_experiment.FIG9_NOISE,
-        methods="hireps",
+        methods="versatile",
     )
 
     pl = sub.add_parser(
