@@ -108,6 +108,29 @@ def _finite(name: str, x: ArrayLike, shape: tuple[int, ...]) -> Array:
     return arr
 
 
+def told_rows(asked: Array, actions: ArrayLike, rewards: ArrayLike) -> tuple[Array, Array, list[int]]:
+    """(actions, rewards, their rows in ``asked``) of a ``tell``: the told actions must be distinct rows of
+    the last ask (any subset, any order), finite, with one finite reward each; ``ValueError`` otherwise."""
+    a = np.array(actions, dtype=float)
+    if a.ndim != 2 or a.shape[1] != asked.shape[1]:
+        raise ValueError(f"actions must have shape (n, {asked.shape[1]}), got {a.shape}")
+    r = _finite("rewards", rewards, (len(a),))
+    if not np.all(np.isfinite(a)):
+        raise ValueError("actions contain NaN or inf")
+    if a.shape == asked.shape and np.array_equal(a, asked):
+        rows = list(range(len(a)))  # the common case: everything told back in the asked order
+    else:
+        index = {row.tobytes(): i for i, row in enumerate(asked)}
+        rows = [index.get(row.tobytes(), -1) for row in a]
+    if -1 in rows:
+        raise ValueError(
+            f"{rows.count(-1)} told action(s) were never asked (or were asked before the last update)"
+        )
+    if len(set(rows)) != len(rows):
+        raise ValueError("the same asked action was told twice")
+    return a, r, rows
+
+
 def _covariance(init_cov: ArrayLike | None, d: int) -> Array:
     if init_cov is None:
         return np.eye(d)
@@ -341,23 +364,7 @@ class HiREPS:
         if self._pending is None:
             raise ValueError("tell without a pending ask: call ask first (each ask is told once)")
         batch_id, asked, asked_s, _, q_k = self._pending
-        a = np.array(actions, dtype=float)
-        if a.ndim != 2 or a.shape[1] != self.action_dim:
-            raise ValueError(f"actions must have shape (n, {self.action_dim}), got {a.shape}")
-        r = _finite("rewards", rewards, (len(a),))
-        if not np.all(np.isfinite(a)):
-            raise ValueError("actions contain NaN or inf")
-        if a.shape == asked.shape and np.array_equal(a, asked):
-            rows = list(range(len(a)))  # the common case: everything told back in the asked order
-        else:
-            index = {row.tobytes(): i for i, row in enumerate(asked)}
-            rows = [index.get(row.tobytes(), -1) for row in a]
-        if -1 in rows:
-            raise ValueError(
-                f"{rows.count(-1)} told action(s) were never asked (or were asked before the last update)"
-            )
-        if len(set(rows)) != len(rows):
-            raise ValueError("the same asked action was told twice")
+        a, r, rows = told_rows(asked, actions, rewards)
         s = asked_s[rows]
         if self.context_dim:
             told_s = _finite("contexts", contexts, s.shape) if contexts is not None else s

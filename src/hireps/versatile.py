@@ -41,7 +41,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ._cma import CMAParams, CMAState, generation
 from .distributions import GaussianGating, HierarchicalPolicy, LinearGaussian, stratified_choice
-from .hireps import _as_rng, _covariance, _finite
+from .hireps import _as_rng, _covariance, _finite, told_rows
 
 __all__ = ["VersatileHiREPS", "VersatileInfo"]
 
@@ -450,23 +450,7 @@ class VersatileHiREPS:
         if self._pending is None:
             raise ValueError("tell without a pending ask: call ask first (each ask is told once)")
         _, asked, owner, point = self._pending
-        a = np.array(actions, dtype=float)
-        if a.ndim != 2 or a.shape[1] != self.action_dim:
-            raise ValueError(f"actions must have shape (n, {self.action_dim}), got {a.shape}")
-        r = _finite("rewards", rewards, (len(a),))
-        if not np.all(np.isfinite(a)):
-            raise ValueError("actions contain NaN or inf")
-        if a.shape == asked.shape and np.array_equal(a, asked):
-            rows = list(range(len(a)))
-        else:
-            index = {row.tobytes(): i for i, row in enumerate(asked)}
-            rows = [index.get(row.tobytes(), -1) for row in a]
-        if -1 in rows:
-            raise ValueError(
-                f"{rows.count(-1)} told action(s) were never asked (or were asked before the last tell)"
-            )
-        if len(set(rows)) != len(rows):
-            raise ValueError("the same asked action was told twice")
+        _, r, rows = told_rows(asked, actions, rewards)
         self._requeue_untold_after(rows)
 
         by_id = {o.id: o for o in self._options}
