@@ -198,8 +198,8 @@ def test_reproduce_degeneration_writes_its_files(tmp_path, capsys):
     for name in ("summary.json", "config.json", "trials.csv", "curves.csv", "degeneration.png"):
         assert (out / name).stat().st_size > 0
     summary = json.loads((out / "summary.json").read_text())
-    assert set(summary["methods"]) == {"hireps", "reps", "cmaes"}
+    assert set(summary["methods"]) == {"versatile", "hireps", "reps", "cmaes"}
     assert summary["methods"]["reps"]["selection_episodes"]["mean"] == 0
     assert summary["methods"]["hireps"]["selection_episodes"]["mean"] >= 4  # one episode per option
-    assert len((out / "trials.csv").read_text().splitlines()) == 1 + 6
+    assert len((out / "trials.csv").read_text().splitlines()) == 1 + 8
     assert "samples to recover" in capsys.readouterr().out

@@ -66,7 +66,7 @@ __all__ = [
 Array = NDArray[np.float64]
 Blocked = Literal["used", "+", "-"]
 
-DEFAULT_METHODS = ("hireps", "reps", "cmaes")
+DEFAULT_METHODS = ("versatile", "hireps", "reps", "cmaes")
 
 
 def blocked_via_points(side: str) -> tuple[tuple[float, tuple[float, ...]], ...]:
