@@ -391,7 +391,7 @@ class VersatileHiREPS:
             raise ValueError(f"ask needs a number of samples n >= 1, got {n!r}")
         n = int(n)
         d = self.action_dim
-        self._requeue_untold()
+        self._release_pending(set())  # an ask that was never told
         stage = self._stage
         probe_idx = [] if stage is None else [stage.queue.pop(0) for _ in range(min(n, len(stage.queue)))]
         rows, owners = [], []
@@ -432,13 +432,14 @@ class VersatileHiREPS:
         """Draws of the initial distribution still needed by the exploration in progress."""
         return max(0, self._explore_target - len(self._explore_f))
 
-    def _requeue_untold(self) -> None:
-        """Probes of the previous ask that were never told go back to the front of the queue."""
-        if self._pending is None or self._stage is None:
+    def _release_pending(self, told: set[int]) -> None:
+        """Consume the last ask: its probes not among the ``told`` rows go back to the front of the queue."""
+        if self._pending is None:
             return
         _, _, _, point = self._pending
-        untold = [int(p) for p in point if p >= 0 and not np.isfinite(self._stage.values[p])]
-        self._stage.queue[:0] = [p for p in untold if p not in self._stage.queue]
+        if self._stage is not None:
+            untold = [int(p) for i, p in enumerate(point) if p >= 0 and i not in told]
+            self._stage.queue[:0] = [p for p in untold if p not in self._stage.queue]
         self._pending = None
 
     def tell(
@@ -451,7 +452,7 @@ class VersatileHiREPS:
             raise ValueError("tell without a pending ask: call ask first (each ask is told once)")
         _, asked, owner, point = self._pending
         _, r, rows = told_rows(asked, actions, rewards)
-        self._requeue_untold_after(rows)
+        self._release_pending(set(rows))
 
         by_id = {o.id: o for o in self._options}
         n_probes = 0
@@ -534,16 +535,6 @@ class VersatileHiREPS:
         )
         self.history_.append(info)
         return info
-
-    def _requeue_untold_after(self, told_rows: list[int]) -> None:
-        """Probes of this ask that were not told go back to the queue now (the ask is consumed)."""
-        assert self._pending is not None
-        _, _, _, point = self._pending
-        told = set(told_rows)
-        if self._stage is not None:
-            untold = [int(point[i]) for i in range(len(point)) if point[i] >= 0 and i not in told]
-            self._stage.queue[:0] = [p for p in untold if p not in self._stage.queue]
-        self._pending = None
 
     # ----------------------------------------------------------------------------------------------
     # Allocation and gating
@@ -699,10 +690,7 @@ class VersatileHiREPS:
         self._stage = None
         self._phase = "search"
         self._since_merge = 0
-        if len(self._priors) != len(self._options):  # new options start at the mean prior
-            new = np.full(len(self._options) - len(self._priors), 1.0 / len(self._options))
-            priors = np.concatenate([self._priors * (1 - new.sum()), new]) if len(self._priors) else new
-            self._priors = priors / priors.sum()
+        self._extend_priors()
         return len(seeds)
 
     def _add_option(self, point: Array, value: float, step: float, reseeded: bool = False) -> None:
@@ -819,11 +807,15 @@ class VersatileHiREPS:
             if len(self._options) < self.n_options and not stage.one_basin(test, self.noise_):
                 self._add_option(stage.points[test[0]].copy(), float(stage.values[test[0]]), step, True)
                 new += 1
+        self._extend_priors()
+        return new
+
+    def _extend_priors(self) -> None:
+        """Options added since the priors were set start at the mean prior 1/k; the others share the rest."""
+        k, new = len(self._options), len(self._options) - len(self._priors)
         if new:
-            k = len(self._options)
             priors = np.concatenate([self._priors * (1 - new / k), np.full(new, 1 / k)])
             self._priors = priors / priors.sum()
-        return new
 
     @staticmethod
     def _mahalanobis2(option: _Option, x: Array) -> Array:
