@@ -143,3 +143,128 @@ def test_reproduce_contextual_writes_its_files(tmp_path, capsys):
     assert summary["exact_optimum"]["all"] == pytest.approx(ContextualViaPoint().optimum(grid)[0].mean())
     assert len((out / "contexts.csv").read_text().splitlines()) == 1 + 2 * 2 * 21
     assert "greedy E[R]" in capsys.readouterr().out
+
+
+# ------------------------------------------------------------------------------------------------------
+# Stored trials, --resume and --methods
+# ------------------------------------------------------------------------------------------------------
+
+CTX_FLAGS = [
+    "--samples-per-iteration",
+    "50",
+    "--total-samples",
+    "150",
+    "--grid",
+    "21",
+    "--keep-samples",
+    "100",
+    "--trials",
+    "2",
+    "--workers",
+    "1",
+    "--quiet",
+]
+
+
+def _ctx(*args):
+    return main(["reproduce", "contextual", *(str(a) for a in args)])
+
+
+def _snapshot(directory):
+    """Every file under ``directory``: relative path -> (content, mtime)."""
+    return {
+        str(p.relative_to(directory)): (p.read_bytes(), p.stat().st_mtime_ns)
+        for p in sorted(directory.rglob("*"))
+        if p.is_file()
+    }
+
+
+def test_an_interrupted_contextual_run_resumes_to_the_uninterrupted_files(tmp_path, monkeypatch):
+    import hireps.experiments.contextual as ctx
+
+    ref, out = tmp_path / "ref", tmp_path / "out"
+    assert _ctx("--out", ref, *CTX_FLAGS, "--methods", "hireps,reps") == 0
+    assert _ctx("--out", out, *CTX_FLAGS, "--methods", "hireps,reps") == 0
+    assert sorted(p.name for p in (out / "trials").glob("*.npz")) == [
+        "hireps-0.npz",
+        "hireps-1.npz",
+        "reps-0.npz",
+        "reps-1.npz",
+    ]
+    # An interruption before the last two trials had finished, and before the final files were written:
+    for name in ("trials/hireps-1.npz", "trials/reps-0.npz", "summary.json", "contexts.csv", "curves.csv"):
+        (out / name).unlink()
+    real, calls = ctx.run_contextual_trial, []
+
+    def trial(job):
+        calls.append((job.method.name, job.trial))
+        return real(job)
+
+    monkeypatch.setattr(ctx, "run_contextual_trial", trial)
+    assert _ctx("--resume", out, "--workers", "1", "--quiet") == 0
+    assert calls == [("hireps", 1), ("reps", 0)]  # the stored trials did not run again
+    for name in ("contexts.csv", "curves.csv", "config.json"):
+        assert (out / name).read_bytes() == (ref / name).read_bytes(), name
+    lines = [(d / "summary.json").read_text().splitlines(keepends=True) for d in (ref, out)]
+    kept = [[line for line in t if not line.startswith('  "wall_seconds": ')] for t in lines]
+    assert kept[0] == kept[1] and len(kept[0]) == len(lines[0]) - 1
+
+
+def test_contextual_refuses_a_stored_result_of_another_job(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert _ctx("--out", out, *CTX_FLAGS, "--methods", "reps") == 0
+    path = out / "trials" / "reps-1.npz"
+    with np.load(path) as data:
+        arrays = {k: data[k] for k in data.files}
+    meta = json.loads(str(arrays["meta"][()]))
+    meta["job"]["seed"][1] = [7]  # another seed
+    arrays["meta"] = np.array(json.dumps(meta))
+    np.savez(path, allow_pickle=False, **arrays)
+    (out / "summary.json").unlink()
+    assert _ctx("--resume", out, "--workers", "1", "--quiet") == 2
+    err = capsys.readouterr().err
+    assert "reps-1.npz" in err and "different job" in err
+    assert not (out / "summary.json").exists()
+
+
+def test_contextual_resume_refuses_conflicting_flags_and_changes_nothing(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert _ctx("--out", out, *CTX_FLAGS, "--methods", "hireps,reps") == 0
+    assert json.loads((out / "config.json").read_text())["args"]["methods"] == ["hireps", "reps"]
+    before = _snapshot(out)
+    assert _ctx("--resume", out, "--methods", "reps,hireps") == 2
+    assert "--methods ['reps', 'hireps'] conflicts" in capsys.readouterr().err
+    assert _ctx("--resume", out, "--grid", "11") == 2
+    assert main(["reproduce", "degeneration", "--resume", str(out)]) == 2
+    assert "'reproduce contextual', not 'reproduce degeneration'" in capsys.readouterr().err
+    assert _snapshot(out) == before
+    assert _ctx("--resume", out, "--methods", "hireps,reps", "--workers", "1", "--quiet") == 0  # agrees
+
+
+@pytest.mark.parametrize(
+    ("methods", "message"),
+    [
+        ("nope", "unknown method 'nope'"),
+        ("hireps,reps,hireps", "method 'hireps' given twice"),
+        ("", "no method given"),
+        ("hireps,,reps", "empty method name"),
+    ],
+)
+def test_contextual_methods_are_checked_before_anything_is_written(tmp_path, capsys, methods, message):
+    out = tmp_path / "out"
+    with pytest.raises(SystemExit) as exit_:
+        _ctx("--out", out, *CTX_FLAGS, "--methods", methods)
+    assert exit_.value.code == 2
+    assert message in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_contextual_runs_the_methods_asked_for_in_their_order(tmp_path):
+    out = tmp_path / "out"
+    assert _ctx("--out", out, *CTX_FLAGS, "--methods", "reps,hireps") == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert list(summary["methods"]) == ["reps", "hireps"]
+    assert list(summary["config"]["methods"]) == ["reps", "hireps"]
+    assert _ctx("--out", out, *CTX_FLAGS, "--methods", "reps") == 0  # a fresh run: the old trials go
+    assert sorted(p.name for p in (out / "trials").glob("*.npz")) == ["reps-0.npz", "reps-1.npz"]
+    assert list(json.loads((out / "summary.json").read_text())["methods"]) == ["reps"]

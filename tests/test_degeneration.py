@@ -203,3 +203,168 @@ def test_reproduce_degeneration_writes_its_files(tmp_path, capsys):
     assert summary["methods"]["hireps"]["selection_episodes"]["mean"] >= 4  # one episode per option
     assert len((out / "trials.csv").read_text().splitlines()) == 1 + 8
     assert "samples to recover" in capsys.readouterr().out
+
+
+# ------------------------------------------------------------------------------------------------------
+# Stored trials and --resume
+# ------------------------------------------------------------------------------------------------------
+
+DEG_FLAGS = [
+    "--samples-per-iteration",
+    "20",
+    "--total-samples",
+    "60",
+    "--recover-samples",
+    "40",
+    "--trials",
+    "2",
+    "--workers",
+    "1",
+    "--quiet",
+]
+
+
+def _deg(*args):
+    return main(["reproduce", "degeneration", *(str(a) for a in args)])
+
+
+def _snapshot(directory):
+    """Every file under ``directory``: relative path -> (content, mtime)."""
+    return {
+        str(p.relative_to(directory)): (p.read_bytes(), p.stat().st_mtime_ns)
+        for p in sorted(directory.rglob("*"))
+        if p.is_file()
+    }
+
+
+def _same_files(a, b, names):
+    for name in names:
+        assert (a / name).read_bytes() == (b / name).read_bytes(), name
+    # summary.json byte for byte, but for its wall-clock line
+    lines = [(d / "summary.json").read_text().splitlines(keepends=True) for d in (a, b)]
+    kept = [[line for line in t if not line.startswith('  "wall_seconds": ')] for t in lines]
+    assert kept[0] == kept[1] and len(kept[0]) == len(lines[0]) - 1
+
+
+def test_an_interrupted_degeneration_run_resumes_to_the_uninterrupted_files(tmp_path, monkeypatch):
+    import hireps.experiments.degeneration as deg
+
+    ref, out = tmp_path / "ref", tmp_path / "out"
+    methods = ["--methods", "versatile,hireps,cmaes"]
+    assert _deg("--out", ref, *DEG_FLAGS, *methods) == 0
+
+    real, calls, stop_at = deg.run_degeneration_trial, [], [3]
+
+    def trial(job):
+        if len(calls) == stop_at[0]:
+            raise KeyboardInterrupt  # the run is stopped during its 4th trial
+        calls.append((job.method.name, job.trial))
+        return real(job)
+
+    monkeypatch.setattr(deg, "run_degeneration_trial", trial)
+    with pytest.raises(KeyboardInterrupt):
+        _deg("--out", out, *DEG_FLAGS, *methods)
+    assert not (out / "summary.json").exists()
+    stored = sorted(p.name for p in (out / "trials").glob("*.npz"))
+    assert stored == ["hireps-0.npz", "versatile-0.npz", "versatile-1.npz"]
+
+    calls.clear()
+    stop_at[0] = -1
+    assert _deg("--resume", out, "--workers", "1", "--quiet") == 0
+    assert calls == [("hireps", 1), ("cmaes", 0), ("cmaes", 1)]  # the stored trials did not run again
+    _same_files(ref, out, ["trials.csv", "curves.csv", "config.json"])
+    summary = json.loads((out / "summary.json").read_text())
+    assert list(summary["methods"]) == ["versatile", "hireps", "cmaes"]
+
+
+def test_degeneration_refuses_a_stored_result_of_another_job(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert _deg("--out", out, *DEG_FLAGS, "--methods", "reps") == 0
+    trials = out / "trials"
+    (trials / "reps-1.npz").write_bytes((trials / "reps-0.npz").read_bytes())  # trial 0's result as trial 1's
+    (out / "summary.json").unlink()
+    before = {k: v[0] for k, v in _snapshot(out).items()}
+    assert _deg("--resume", out, "--workers", "1", "--quiet") == 2
+    err = capsys.readouterr().err
+    assert "reps-1.npz" in err and "different job" in err
+    assert {k: v[0] for k, v in _snapshot(out).items()} == before  # nothing written but the same config.json
+    # A fresh run (no --resume) into the directory starts over, as hireps viapoint does.
+    assert _deg("--out", out, *DEG_FLAGS, "--methods", "reps") == 0
+    assert (out / "summary.json").exists()
+
+
+def test_degeneration_resume_refuses_conflicting_flags_and_changes_nothing(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert _deg("--out", out, *DEG_FLAGS, "--methods", "reps") == 0
+    before = _snapshot(out)
+    assert _deg("--resume", out, "--trials", "3") == 2
+    assert "--trials 3 conflicts with the run's 2" in capsys.readouterr().err
+    assert _deg("--resume", out, "--methods", "reps,cmaes") == 2
+    assert _deg("--resume", out, "--out", tmp_path / "elsewhere") == 2
+    assert main(["reproduce", "contextual", "--resume", str(out)]) == 2
+    assert "'reproduce degeneration', not 'reproduce contextual'" in capsys.readouterr().err
+    assert main(["viapoint", "--resume", str(out)]) == 2
+    assert _deg("--resume", tmp_path / "none") == 2
+    assert _snapshot(out) == before
+    assert not (tmp_path / "elsewhere").exists() and not (tmp_path / "none").exists()
+    assert _deg("--resume", out, "--trials", "2", "--workers", "1", "--quiet") == 0  # an agreeing flag: fine
+
+
+def test_a_stored_trial_result_round_trips_and_refuses_other_fields(tmp_path):
+    from dataclasses import dataclass
+
+    from hireps.experiments.store import read_result, write_result
+
+    @dataclass(frozen=True)
+    class Result:
+        name: str
+        count: int
+        value: float
+        missing: int | None
+        items: list
+        table: dict
+        curve: np.ndarray
+        modes: np.ndarray
+        scalar: np.float64
+
+    result = Result(
+        "a", 3, 0.1 + 0.2, None, [1, 2.5, "x"], {"k": [True]}, np.array([np.nan, 1 / 3]),
+        np.array(["+-", "-+"]), np.float64(2 / 3),
+    )  # fmt: skip
+    path, identity = tmp_path / "a-1.npz", {"trial": 1, "settings": {"n": 2.0}}
+    write_result(path, result, identity)
+    back = read_result(path, Result, identity)
+    for name in ("name", "count", "value", "missing", "items", "table", "scalar"):
+        assert type(getattr(back, name)) is type(getattr(result, name)), name
+        assert getattr(back, name) == getattr(result, name), name
+    for name in ("curve", "modes"):
+        assert getattr(back, name).dtype == getattr(result, name).dtype
+        np.testing.assert_array_equal(getattr(back, name), getattr(result, name))
+    assert read_result(tmp_path / "none.npz", Result, identity) is None
+    with pytest.raises(ValueError, match=r"a-1\.npz.*different job"):
+        read_result(path, Result, {"trial": 2, "settings": {"n": 2.0}})
+
+    @dataclass(frozen=True)
+    class Result:  # the same name, a field added
+        name: str
+        count: int
+        value: float
+        missing: int | None
+        items: list
+        table: dict
+        curve: np.ndarray
+        modes: np.ndarray
+        scalar: np.float64
+        added: int = 0
+
+    with pytest.raises(ValueError, match=r"a-1\.npz: its fields do not match Result \(missing: \['added'\]"):
+        read_result(path, Result, identity)
+
+    @dataclass(frozen=True)
+    class Other:
+        pair: tuple
+
+    with pytest.raises(TypeError, match=r"Other\.pair"):
+        write_result(tmp_path / "b.npz", Other((1, 2)), identity)
+    with pytest.raises(ValueError, match="holds a 'Result', not a Other"):
+        read_result(path, Other, identity)

@@ -556,16 +556,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             tetherball_degeneration.run_from_args(args)
         elif args.command == "reproduce" and args.figure in ("fig8", "fig9"):
             tetherball_experiment.run_command(args, f"reproduce {args.figure}", _run_args(args))
+        elif args.command == "reproduce" and args.figure in ("degeneration", "contextual"):
+            module = degeneration_experiment if args.figure == "degeneration" else contextual_experiment
+            module.run_from_args(args, _run_args(args))
         elif args.command == "plot":
             _plot(args)
         else:
-            {
-                "fig3": _fig3,
-                "fig2": _fig2,
-                "fig5": _fig5,
-                "degeneration": degeneration_experiment.run_from_args,
-                "contextual": contextual_experiment.run_from_args,
-            }[args.figure](args)
+            {"fig3": _fig3, "fig2": _fig2, "fig5": _fig5}[args.figure](args)
     except (ValueError, OSError) as error:
         print(f"hireps: error: {error}", file=sys.stderr)
         return 2

@@ -17,11 +17,13 @@ from __future__ import annotations
 
 import argparse
 import csv
+import os
 import time
 import warnings
 from collections.abc import Callable, Sequence
 from concurrent.futures import Executor
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -30,10 +32,11 @@ from numpy.typing import NDArray
 
 from ..hireps import ConstraintWarning, HiREPS
 from ..tasks.contextual_viapoint import ContextualViaPoint
-from .executors import add_executor_arguments, executor_from_args, positive_int
+from .executors import add_executor_arguments, executor_from_args, method_list, method_names, positive_int
 from .methods import MethodConfig
 from .results import write_json
 from .runner import run_jobs
+from .store import start_run, stored_trial
 
 __all__ = [
     "CONTEXTUAL_CONFIGS",
@@ -228,15 +231,21 @@ def run_contextual(
     workers: int | None = None,
     executor: Executor | None = None,
     progress: bool | Callable[[int], None] = True,
+    checkpoint_dir: str | os.PathLike[str] | None = None,
 ) -> list[ContextualResult]:
-    """Run ``n_trials`` trials of every method in parallel; ordered by method, then trial, as `run_trials`."""
+    """Run ``n_trials`` trials of every method in parallel; ordered by method, then trial, as `run_trials`.
+
+    With ``checkpoint_dir`` every finished trial is stored there and a trial already stored is not run
+    again (`hireps.experiments.store.stored_trial`); the results are the same.
+    """
     if n_trials < 1:
         raise ValueError("n_trials must be >= 1")
     if len({m.name for m in methods}) != len(methods):
         raise ValueError("method names must be distinct")
     seeds = np.random.SeedSequence(seed).spawn(n_trials)
     jobs = [ContextualJob(m, settings, k, seeds[k]) for m in methods for k in range(n_trials)]
-    return run_jobs(run_contextual_trial, jobs, workers, executor, progress)
+    func = partial(stored_trial, run_contextual_trial, directory=checkpoint_dir, result_type=ContextualResult)
+    return run_jobs(func, jobs, workers, executor, progress)
 
 
 def summarise_contextual(results: Sequence[ContextualResult], settings: ContextualSettings) -> dict[str, Any]:
@@ -413,18 +422,54 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--grid", type=positive_int, default=d.grid, help=f"evaluation contexts (default: {d.grid})"
     )
+    p.add_argument(
+        "--methods",
+        type=method_list(CONTEXTUAL_CONFIGS),
+        default=",".join(CONTEXTUAL_CONFIGS),
+        help=f"comma-separated, among {', '.join(CONTEXTUAL_CONFIGS)} (default: all, in this order)",
+    )
     add_executor_arguments(p)
-    p.set_defaults(resume=None)  # no checkpoints
+    p.add_argument(
+        "--resume",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="continue the interrupted run in DIR: its finished trials are kept, the others run (its "
+        "settings come from DIR/config.json; only --workers, --quiet, --executor and --address may be "
+        "given besides)",
+    )
 
 
-def run_from_args(args: argparse.Namespace) -> dict[str, Any]:
-    """Run the experiment of ``args`` (from `add_arguments`), write its files, print the table."""
-    methods = list(CONTEXTUAL_CONFIGS.values())
+def run_from_args(args: argparse.Namespace, run_args: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Run the experiment of ``args`` (from `add_arguments`), write its files, print the table.
+
+    ``config.json`` is written first, with ``run_args`` (the flags that define the results) under
+    ``args`` for ``--resume``; every finished trial is stored in ``OUT/trials/{method}-{trial}.npz``
+    (`hireps.experiments.store`), and a resumed run (``args.resume``) runs only the trials not stored
+    there, to the files of an uninterrupted run (``wall_seconds`` aside). A fresh run first removes the
+    trials a previous run stored in OUT.
+    """
+    names = getattr(args, "methods", None)
+    names = ",".join(CONTEXTUAL_CONFIGS) if names is None else names
+    methods = [
+        CONTEXTUAL_CONFIGS[n]
+        for n in method_names(names if isinstance(names, str) else ",".join(names), CONTEXTUAL_CONFIGS)
+    ]
     settings = ContextualSettings(
         args.samples_per_iteration, args.total_samples, args.keep_samples, args.shift, args.grid
     )
+    config = {
+        "command": "reproduce contextual",
+        "seed": args.seed,
+        "trials": args.trials,
+        "methods": {m.name: dict(m.params) for m in methods},
+        **vars(settings),
+    }
+    out: Path = args.out
+    resume = getattr(args, "resume", None) is not None
     start = time.perf_counter()
     with executor_from_args(args) as executor:
+        checkpoints = start_run(out, config if run_args is None else {**config, "args": run_args}, resume)
         results = run_contextual(
             methods,
             settings,
@@ -433,19 +478,10 @@ def run_from_args(args: argparse.Namespace) -> dict[str, Any]:
             args.workers,
             executor=executor,
             progress=not args.quiet,
+            checkpoint_dir=checkpoints,
         )
     wall = time.perf_counter() - start
-    out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
     summary = summarise_contextual(results, settings)
-    config = {
-        "command": "reproduce contextual",
-        "seed": args.seed,
-        "trials": args.trials,
-        "methods": {m.name: dict(m.params) for m in methods},
-        **vars(settings),
-    }
-    write_json(out / "config.json", config)
     write_json(out / "summary.json", {"config": config, **summary, "wall_seconds": wall})
     _write_csv(out / "contexts.csv", results, settings)
     _write_curves(out / "curves.csv", results, settings.samples_per_iteration)

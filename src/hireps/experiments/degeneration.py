@@ -22,17 +22,25 @@ solution space does not stop a robot that knows another solution. This experimen
 
 Trials run in parallel on any `concurrent.futures.Executor`; trial k of every method draws from
 ``SeedSequence(seed).spawn(n_trials)[k]``, so results never depend on the number of workers.
+
+Checkpoints: ``hireps reproduce degeneration`` stores every finished trial in
+``DIR/trials/{method}-{trial}.npz`` (`hireps.experiments.store`) and writes ``DIR/config.json`` when it
+starts; ``--resume DIR`` rebuilds the run from that file, takes the finished trials from their files and
+runs the others, and ends with the files of an uninterrupted run (``wall_seconds`` aside). A fresh run into
+DIR first removes the trials stored there.
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import os
 import time
 import warnings
 from collections.abc import Callable, Sequence
 from concurrent.futures import Executor
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any, Literal
 
@@ -48,6 +56,7 @@ from .executors import add_executor_arguments, executor_from_args, positive_int
 from .methods import MethodConfig, get_config
 from .results import FOUND_WITHIN, write_json
 from .runner import run_jobs
+from .store import start_run, stored_trial
 
 __all__ = [
     "DegenerationJob",
@@ -286,11 +295,14 @@ def run_degeneration(
     workers: int | None = None,
     executor: Executor | None = None,
     progress: bool | Callable[[int], None] = True,
+    checkpoint_dir: str | os.PathLike[str] | None = None,
 ) -> list[DegenerationResult]:
     """Run ``n_trials`` degeneration trials of every method in parallel; ordered by method, then trial.
 
     ``seed``, ``workers``, ``executor`` and ``progress`` as in `hireps.experiments.run_trials`: trial k of
     every method uses ``SeedSequence(seed).spawn(n_trials)[k]``, so the results depend on the seed only.
+    With ``checkpoint_dir`` every finished trial is stored there and a trial already stored is not run
+    again (`hireps.experiments.store.stored_trial`); the results are the same.
     """
     if n_trials < 1:
         raise ValueError("n_trials must be >= 1")
@@ -298,7 +310,10 @@ def run_degeneration(
         raise ValueError("method names must be distinct")
     seeds = np.random.SeedSequence(seed).spawn(n_trials)
     jobs = [DegenerationJob(m, settings, k, seeds[k]) for m in methods for k in range(n_trials)]
-    return run_jobs(run_degeneration_trial, jobs, workers, executor, progress)
+    func = partial(
+        stored_trial, run_degeneration_trial, directory=checkpoint_dir, result_type=DegenerationResult
+    )
+    return run_jobs(func, jobs, workers, executor, progress)
 
 
 # ------------------------------------------------------------------------------------------------------
@@ -506,12 +521,27 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help=f"comma-separated method configurations (default: {','.join(DEFAULT_METHODS)})",
     )
     add_executor_arguments(p)
-    p.set_defaults(resume=None)  # no checkpoints: the whole run takes about a minute
+    p.add_argument(
+        "--resume",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="continue the interrupted run in DIR: its finished trials are kept, the others run (its "
+        "settings come from DIR/config.json; only --workers, --quiet, --executor and --address may be "
+        "given besides)",
+    )
 
 
-def run_from_args(args: argparse.Namespace) -> dict[str, Any]:
-    """Run the experiment of ``args`` (from `add_arguments`), write its files, print the table."""
-    methods = [get_config(name) for name in args.methods.split(",") if name]
+def run_from_args(args: argparse.Namespace, run_args: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Run the experiment of ``args`` (from `add_arguments`), write its files, print the table.
+
+    ``config.json`` is written first, with ``run_args`` (the flags that define the results) under
+    ``args`` for ``--resume``; finished trials are stored in ``OUT/trials`` (see the module docstring).
+    """
+    names = [name for name in args.methods.split(",") if name]
+    if len(set(names)) != len(names):
+        raise ValueError(f"--methods {args.methods}: a method is named twice")
+    methods = [get_config(name) for name in names]
     settings = DegenerationSettings(
         args.samples_per_iteration,
         args.total_samples,
@@ -520,8 +550,18 @@ def run_from_args(args: argparse.Namespace) -> dict[str, Any]:
         args.init_std,
         args.blocked,
     )
+    config = {
+        "command": "reproduce degeneration",
+        "seed": args.seed,
+        "trials": args.trials,
+        "methods": [m.name for m in methods],
+        **vars(settings),
+    }
+    out: Path = args.out
+    resume = getattr(args, "resume", None) is not None
     start = time.perf_counter()
     with executor_from_args(args) as executor:
+        checkpoints = start_run(out, config if run_args is None else {**config, "args": run_args}, resume)
         results = run_degeneration(
             methods,
             settings,
@@ -530,19 +570,10 @@ def run_from_args(args: argparse.Namespace) -> dict[str, Any]:
             args.workers,
             executor=executor,
             progress=not args.quiet,
+            checkpoint_dir=checkpoints,
         )
     wall = time.perf_counter() - start
-    out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
     summary = summarise_degeneration(results)
-    config = {
-        "command": "reproduce degeneration",
-        "seed": args.seed,
-        "trials": args.trials,
-        "methods": [m.name for m in methods],
-        **vars(settings),
-    }
-    write_json(out / "config.json", config)
     write_json(out / "summary.json", {"config": config, "methods": summary, "wall_seconds": wall})
     _write_trials(out / "trials.csv", results)
     _write_curves(out / "curves.csv", results)

@@ -29,7 +29,7 @@ import glob
 import os
 import socket
 import warnings
-from collections.abc import Iterator
+from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import Executor
 from contextlib import contextmanager
 from typing import Any, Literal
@@ -43,6 +43,8 @@ __all__ = [
     "dask_executor",
     "executor_from_args",
     "local_cluster",
+    "method_list",
+    "method_names",
     "open_executor",
     "positive_int",
     "worker_threads",
@@ -213,6 +215,38 @@ def positive_int(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
     return value
+
+
+def method_names(text: str, known: Iterable[str]) -> list[str]:
+    """The names of a comma-separated ``--methods`` value, in its order; ValueError unless each is one of
+    ``known`` and none is empty or given twice."""
+    known = list(known)
+    names = [name.strip() for name in text.split(",")]
+    if not text.strip():
+        raise ValueError(f"no method given; choose among {', '.join(known)}")
+    if "" in names:
+        raise ValueError(f"{text!r} holds an empty method name")
+    unknown = [name for name in names if name not in known]
+    if unknown:
+        raise ValueError(f"unknown method {unknown[0]!r}; known: {', '.join(known)}")
+    twice = sorted({name for name in names if names.count(name) > 1})
+    if twice:
+        raise ValueError(f"method {twice[0]!r} given twice")
+    return names
+
+
+def method_list(known: Iterable[str]) -> Callable[[str], list[str]]:
+    """An argparse ``type`` for ``--methods``: `method_names` against ``known``, its ValueError an argparse
+    error (exit status 2, before anything runs)."""
+    known = list(known)
+
+    def parse(text: str) -> list[str]:
+        try:
+            return method_names(text, known)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+
+    return parse
 
 
 def add_executor_arguments(parser: argparse.ArgumentParser) -> None:
