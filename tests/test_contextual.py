@@ -138,10 +138,10 @@ def test_reproduce_contextual_writes_its_files(tmp_path, capsys):
     for name in ("summary.json", "config.json", "contexts.csv", "curves.csv", "contextual.png"):
         assert (out / name).stat().st_size > 0
     summary = json.loads((out / "summary.json").read_text())
-    assert set(summary["methods"]) == {"hireps", "reps"}
+    assert set(summary["methods"]) == {"versatile", "hireps", "reps"}
     grid = ContextualViaPoint().context_grid(21)
     assert summary["exact_optimum"]["all"] == pytest.approx(ContextualViaPoint().optimum(grid)[0].mean())
-    assert len((out / "contexts.csv").read_text().splitlines()) == 1 + 2 * 2 * 21
+    assert len((out / "contexts.csv").read_text().splitlines()) == 1 + 3 * 2 * 21
     assert "greedy E[R]" in capsys.readouterr().out
 
 

@@ -32,6 +32,7 @@ from numpy.typing import NDArray
 
 from ..hireps import ConstraintWarning, HiREPS
 from ..tasks.contextual_viapoint import ContextualViaPoint
+from ..versatile import VersatileHiREPS
 from .executors import add_executor_arguments, executor_from_args, method_list, method_names, positive_int
 from .methods import MethodConfig
 from .results import write_json
@@ -56,6 +57,14 @@ Array = NDArray[np.float64]
 CONTEXTUAL_CONFIGS: dict[str, MethodConfig] = {
     c.name: c
     for c in [
+        MethodConfig(
+            "versatile",
+            "versatile",
+            (("context_dim", 1),),
+            reuse=False,
+            description="VersatileHiREPS with contexts: one contextual CMA-ES per basin found (defaults, "
+            "λ = 32), greedy choice of the option with the best value model V_o(s)",
+        ),
         MethodConfig(
             "hireps",
             "hireps",
@@ -178,9 +187,13 @@ class ContextualResult:
     seconds: float
 
 
-def greedy_actions(opt: HiREPS, contexts: Array) -> tuple[Array, NDArray[np.intp]]:
+def greedy_actions(opt: HiREPS | VersatileHiREPS, contexts: Array) -> tuple[Array, NDArray[np.intp]]:
     """The greedy policy: per context (rows of ``contexts``, shape (n, 1)), the gating's most likely option
-    and its mean. Returns (actions (n, action_dim), options (n,))."""
+    and its mean (`VersatileHiREPS`: the option with the best value, `VersatileHiREPS.solutions`).
+    Returns (actions (n, action_dim), options (n,))."""
+    if isinstance(opt, VersatileHiREPS):
+        means, _, options = opt.solutions(contexts)
+        return means[:, 0], options[:, 0]
     policy = opt.policy_
     options = np.argmax(policy.gating.log_probs(contexts), axis=1).astype(np.intp)
     means = policy.option_means(contexts)  # (n, n_options, action_dim)
@@ -194,8 +207,10 @@ def run_contextual_trial(job: ContextualJob) -> ContextualResult:
     rng = np.random.default_rng(job.seed)
     n = s.samples_per_iteration
     opt = job.method.build(task.action_dim, task.init_mean, task.init_cov, n, s.keep_samples, rng)
-    if not isinstance(opt, HiREPS):
-        raise ValueError(f"{job.method.name}: the contextual experiment needs HiREPS or REPS")
+    if not isinstance(opt, HiREPS | VersatileHiREPS):
+        raise ValueError(
+            f"{job.method.name}: the contextual experiment needs HiREPS, REPS or VersatileHiREPS"
+        )
     grid = task.context_grid(s.grid)
     mean_reward, greedy_reward = np.empty(s.iterations), np.empty(s.iterations)
     with warnings.catch_warnings(record=True) as caught:
@@ -249,31 +264,41 @@ def run_contextual(
 
 
 def summarise_contextual(results: Sequence[ContextualResult], settings: ContextualSettings) -> dict[str, Any]:
-    """Per method: expected greedy reward (all contexts and near the switch), mean ± std over trials, and
-    its relative gap to the exact optimum's average; plus the optimum itself."""
+    """Per method and context region (all contexts, near the switch |s − s*| ≤ ``near``, away from it):
+    the greedy policy's expected reward (mean ± std and median over trials), its relative gap to the exact
+    optimum's average, the trials within 5%, and the fraction of contexts whose chosen option is in the truly
+    best mode; plus the optimum itself."""
     task = settings.task()
     grid = task.context_grid(settings.grid)
     optimum, _, optimal_mode = task.optimum(grid)
     near = np.abs(grid[:, 0] - task.threshold()) <= settings.near
-    exact = {"all": float(optimum.mean()), "near_switch": float(optimum[near].mean())}
+    regions = {"all": np.ones(len(grid), dtype=bool), "near_switch": near, "away": ~near}
+    exact = {key: float(optimum[mask].mean()) for key, mask in regions.items()}
     summary: dict[str, Any] = {"exact_optimum": exact, "methods": {}}
     for method in dict.fromkeys(r.method for r in results):
         rs = [r for r in results if r.method == method]
         cells: dict[str, Any] = {}
-        for key, mask in (("all", np.ones(len(grid), dtype=bool)), ("near_switch", near)):
+        for key, mask in regions.items():
             values = np.array([r.final_reward[mask].mean() for r in rs])
             gaps = (exact[key] - values) / abs(exact[key])
+            modes = np.array([np.mean(r.final_mode[mask] == optimal_mode[mask]) for r in rs])
             cells[key] = {
                 "greedy_reward": {
                     "mean": float(values.mean()),
                     "std": float(values.std()),
                     "median": float(np.median(values)),
                 },
-                "gap": {"mean": float(gaps.mean()), "std": float(gaps.std())},
+                "gap": {
+                    "mean": float(gaps.mean()),
+                    "std": float(gaps.std()),
+                    "median": float(np.median(gaps)),
+                },
                 "within_5_percent": int(np.sum(gaps <= 0.05)),
+                "optimal_mode_fraction": {"mean": float(modes.mean()), "min": float(modes.min())},
             }
-        cells["optimal_mode_fraction"] = float(np.mean([np.mean(r.final_mode == optimal_mode) for r in rs]))
+        cells["optimal_mode_fraction"] = cells["all"]["optimal_mode_fraction"]["mean"]
         cells["options_used"] = float(np.mean([len(set(r.final_option.tolist())) for r in rs]))
+        cells["options_final"] = float(np.mean([r.n_options for r in rs]))
         cells["sampling_average_final"] = float(np.mean([r.mean_reward[-1] for r in rs]))
         cells["constraint_warnings"] = int(sum(r.constraint_warnings for r in rs))
         cells["trials"] = len(rs)
@@ -282,24 +307,28 @@ def summarise_contextual(results: Sequence[ContextualResult], settings: Contextu
 
 
 def format_contextual_table(summary: dict[str, Any]) -> str:
-    """Per method: greedy expected reward and gap to the optimum, over all contexts and near the switch."""
+    """Per method: the greedy policy's expected reward, its gap to the optimum (mean ± std over trials),
+    trials within 5%, and the fraction of contexts in the optimal mode — over all contexts, near the switch
+    and away from it."""
     exact = summary["exact_optimum"]
+    regions = (("all", "all contexts"), ("near_switch", "near the switch"), ("away", "away from it"))
     lines = [
-        f"{'method':<8} {'greedy E[R]':>16} {'gap':>14} {'≤5%':>5} {'near switch':>16} {'gap':>14} "
-        f"{'optimal mode':>12} {'options used':>12}",
-        f"{'optimum':<8} {exact['all']:>16.2f} {'':>14} {'':>5} {exact['near_switch']:>16.2f}",
+        f"{'':<10} {'':<16} {'greedy E[R]':>16} {'gap to optimum':>16} {'≤ 5%':>6} {'optimal mode':>13}",
     ]
+    for key, label in regions:
+        lines.append(f"{'optimum':<10} {label:<16} {exact[key]:>16.2f}")
     for method, c in summary["methods"].items():
-        a, b = c["all"], c["near_switch"]
 
         def pm(x: dict[str, float], fmt: str) -> str:
             return f"{x['mean']:{fmt}} ± {x['std']:{fmt}}"
 
-        lines.append(
-            f"{method:<8} {pm(a['greedy_reward'], '.2f'):>16} {pm(a['gap'], '.1%'):>14} "
-            f"{a['within_5_percent']:>2}/{c['trials']:<2} {pm(b['greedy_reward'], '.2f'):>16} "
-            f"{pm(b['gap'], '.1%'):>14} {c['optimal_mode_fraction']:>12.0%} {c['options_used']:>12.1f}"
-        )
+        for key, label in regions:
+            cell = c[key]
+            reward, gap = pm(cell["greedy_reward"], ".2f"), pm(cell["gap"], ".1%")
+            within, mode = cell["within_5_percent"], cell["optimal_mode_fraction"]["mean"]
+            lines.append(
+                f"{method:<10} {label:<16} {reward:>16} {gap:>16} {within:>3}/{c['trials']:<2} {mode:>13.1%}"
+            )
     return "\n".join(lines)
 
 
