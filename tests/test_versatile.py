@@ -291,3 +291,120 @@ def test_a_corrupted_file_is_refused(tmp_path):
     np.savez(tmp_path / "bad.npz", **broken)
     with pytest.raises(ValueError, match="shape"):
         hireps.load(tmp_path / "bad.npz")
+
+
+# ------------------------------------------------------------------------------------------------------
+# Contexts
+# ------------------------------------------------------------------------------------------------------
+
+SWITCH = 0.2
+
+
+def _two_linear_peaks(x, s):
+    """R(x; s) = max of two peaks whose optima move linearly with s: A (height −s) is the best below
+    s* = 0.2, B (height s − 0.4) above. The optimal policy is piecewise linear in s with a jump at s*."""
+    s = np.asarray(s)[:, 0]
+    pa = np.stack([1 + 0.5 * s, -np.ones_like(s)], axis=1)
+    pb = np.stack([-np.ones_like(s), 1 - 0.3 * s], axis=1)
+    ra = -s - 10 * np.sum((x - pa) ** 2, axis=1)
+    rb = (s - 0.4) - 10 * np.sum((x - pb) ** 2, axis=1)
+    return np.maximum(ra, rb)
+
+
+def _learn_contextual(seed, iterations=60, stop=None, path=None):
+    rng = np.random.default_rng(seed + 1000)
+    opt = VersatileHiREPS(2, np.zeros(2), 4 * np.eye(2), context_dim=1, rng=seed)
+    for i in range(iterations):
+        s = rng.uniform(-1, 1, (100, 1))
+        a = opt.ask(contexts=s)
+        if i == stop and path is not None:
+            opt.save(path)  # with the ask pending
+            opt = hireps.load(path)
+        opt.tell(a, _two_linear_peaks(a, s), contexts=s)
+    return opt
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_contextual_greedy_policy_switches_at_the_true_context_and_is_exact(seed):
+    opt = _learn_contextual(seed)
+    grid = np.linspace(-1, 1, 201)[:, None]
+    means, values, options = opt.solutions(grid)
+    greedy = means[:, 0]
+    optimum = np.maximum(-grid[:, 0], grid[:, 0] - 0.4)
+    assert np.max(optimum - _two_linear_peaks(greedy, grid)) < 1e-4  # the exact per-context optimum
+    pa = np.stack([1 + 0.5 * grid[:, 0], -np.ones(len(grid))], axis=1)
+    pb = np.stack([-np.ones(len(grid)), 1 - 0.3 * grid[:, 0]], axis=1)
+    expected = np.where(grid < SWITCH, pa, pb)
+    away = np.abs(grid[:, 0] - SWITCH) > 0.02
+    np.testing.assert_allclose(greedy[away], expected[away], atol=1e-3)
+    chose_b = greedy[:, 0] < 0
+    switch = grid[np.argmax(chose_b), 0]
+    assert np.all(chose_b[grid[:, 0] > switch]) and not np.any(chose_b[grid[:, 0] < switch])
+    assert abs(switch - SWITCH) <= 0.02
+    assert np.all(np.diff(values, axis=1) <= 0)  # best first
+    # Both options are kept: each is the best in part of the contexts.
+    assert len(opt.option_ids_) == 2
+    probs = opt.gating_probs(grid)
+    np.testing.assert_allclose(probs.sum(axis=1), 1.0)
+    np.testing.assert_array_equal(np.argmax(probs, axis=1), options[:, 0])
+    policy = opt.policy_
+    assert policy.context_dim == 1 and policy.n_options == 2
+    np.testing.assert_allclose(policy.option_means(grid)[np.arange(len(grid)), options[:, 0]], greedy)
+    np.testing.assert_allclose(np.exp(policy.gating.log_probs(grid)).sum(axis=1), 1.0)
+
+
+def test_contextual_runs_are_deterministic_and_resume_bit_identically(tmp_path):
+    a = _learn_contextual(3, iterations=12)
+    b = _learn_contextual(3, iterations=12)
+    c = _learn_contextual(3, iterations=12, stop=7, path=tmp_path / "ctx.npz")
+    grid = np.linspace(-1, 1, 11)[:, None]
+    for other in (b, c):
+        np.testing.assert_array_equal(a.solutions(grid)[0], other.solutions(grid)[0])
+        np.testing.assert_array_equal(a.values(grid), other.values(grid))
+        assert repr(a.history_) == repr(other.history_)  # (NaN != NaN)
+        assert a.rng_.bit_generator.state == other.rng_.bit_generator.state
+
+
+def test_contextual_bad_contexts_are_refused():
+    opt = VersatileHiREPS(2, context_dim=1)
+    with pytest.raises(ValueError, match="contexts"):
+        opt.ask(5)  # no contexts
+    for bad in (np.full((3, 2), 0.1), np.array([[0.1], [np.nan]]), np.zeros((0, 1))):
+        with pytest.raises(ValueError, match="contexts"):
+            opt.ask(contexts=bad)
+    with pytest.raises(ValueError, match="does not match"):
+        opt.ask(4, contexts=np.zeros((3, 1)))
+    s = np.linspace(-1, 1, 6)[:, None]
+    a = opt.ask(contexts=s)
+    with pytest.raises(ValueError, match="told contexts differ"):
+        opt.tell(a, np.zeros(6), contexts=s + 1)
+    with pytest.raises(ValueError, match="contexts"):
+        opt.solutions(np.array([[np.inf]]))
+    with pytest.raises(ValueError, match="no contexts"):
+        VersatileHiREPS(2).ask(3, contexts=np.zeros((3, 1)))
+    with pytest.raises(ValueError, match="context_dim"):
+        VersatileHiREPS(2, context_dim=-1)
+    with pytest.raises(ValueError, match="popsize"):
+        VersatileHiREPS(2, context_dim=2, popsize=6)
+
+
+def test_contextual_probes_of_one_test_share_neighbouring_contexts():
+    opt = VersatileHiREPS(2, np.zeros(2), 4 * np.eye(2), context_dim=1, rng=0)
+    rng = np.random.default_rng(0)
+    s = rng.uniform(-1, 1, (200, 1))
+    a = opt.ask(contexts=s)
+    opt.tell(a, _two_linear_peaks(a, s), contexts=s)  # the exploration: the seeding tests start
+    s = rng.uniform(-1, 1, (200, 1))
+    opt.ask(contexts=s)
+    stage = opt._stage
+    assert stage is not None and opt.last_probes_.any()
+    rank = np.empty(200, dtype=int)
+    rank[np.argsort(s[:, 0], kind="stable")] = np.arange(200)
+    rows = np.flatnonzero(opt.last_probes_)
+    point_row = {int(p): r for r, p in zip(rows, opt._pending[3][rows], strict=True)}
+    groups: dict[int, list[int]] = {}
+    for p, r in point_row.items():
+        groups.setdefault(stage.groups[p], []).append(rank[r])
+    assert len(groups) > 1
+    for ranks in groups.values():  # each group on consecutive context ranks
+        assert max(ranks) - min(ranks) == len(ranks) - 1
