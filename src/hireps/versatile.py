@@ -628,7 +628,11 @@ class VersatileHiREPS:
 
     def _ask_contextual(self, s: Array) -> Array:
         """`ask` with contexts: whole probe groups first, each on rows of neighbouring contexts (spread over
-        the contexts' range), then draws of the initial distribution, then the options' draws per context."""
+        the contexts' range), then draws of the initial distribution, then the options' draws per context.
+
+        A group larger than the batch (e.g. one episode at a time) is asked in parts, in unrelated contexts:
+        its test then mixes contexts and is only as good as the reward's dependence on the context allows.
+        """
         n, d = len(s), self.action_dim
         actions = np.empty((n, d))
         owner = np.full(n, -1, dtype=np.intp)
