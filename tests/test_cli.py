@@ -91,3 +91,19 @@ def test_an_unwritable_output_directory_fails_before_any_work(tmp_path):
     )
     assert result.returncode == 2
     assert "hireps: error" in result.stderr and "trials" not in result.stdout
+
+
+def test_version_and_python_m_hireps():
+    import subprocess
+    import sys
+
+    import hireps
+
+    out = subprocess.run(
+        [sys.executable, "-m", "hireps", "--version"], capture_output=True, text=True, check=True
+    ).stdout
+    assert out.strip() == f"hireps {hireps.__version__}"
+    failed = subprocess.run(
+        [sys.executable, "-m", "hireps", "no-such-command"], capture_output=True, text=True
+    )
+    assert failed.returncode == 2 and "invalid choice" in failed.stderr

@@ -101,6 +101,9 @@ def _parser() -> argparse.ArgumentParser:
         description="HiREPS (Daniel, Neumann & Peters, IROS 2012): via-point and tetherball experiments and "
         "figures.",
     )
+    from . import __version__
+
+    parser.add_argument("--version", action="version", version=f"hireps {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     vp = sub.add_parser(

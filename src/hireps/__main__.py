@@ -1,0 +1,7 @@
+"""``python -m hireps``: the ``hireps`` command."""
+
+import sys
+
+from .cli import main
+
+sys.exit(main())
