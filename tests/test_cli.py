@@ -107,3 +107,14 @@ def test_version_and_python_m_hireps():
         [sys.executable, "-m", "hireps", "no-such-command"], capture_output=True, text=True
     )
     assert failed.returncode == 2 and "invalid choice" in failed.stderr
+
+
+def test_plot_of_a_run_it_cannot_redraw_is_a_clear_usage_error(tmp_path, capsys):
+    out = tmp_path / "tb"
+    out.mkdir()
+    (out / "config.json").write_text(json.dumps({"command": "tetherball"}))
+    (out / "curves.csv").write_text("method,trial,iteration,samples,mean_reward\n")
+    assert main(["plot", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "hireps tetherball" in err and "Traceback" not in err
+    assert not (out / "curves.png").exists()

@@ -440,9 +440,20 @@ def _fig5(args: argparse.Namespace) -> None:
     print(format_table(summary, args.trials))
 
 
+_PLOTTABLE = ("viapoint", "reproduce fig2", "reproduce fig3", "reproduce fig5")
+
+
 def _plot(args: argparse.Namespace) -> None:
     from .experiments.plotting import plot_curves
 
+    config_path = args.dir / "config.json"
+    if config_path.is_file():
+        command = json.loads(config_path.read_text()).get("command")
+        if command not in _PLOTTABLE:
+            raise ValueError(
+                f"{args.dir} holds a `hireps {command}` run: `hireps plot` redraws the via-point curves of "
+                f"{', '.join(f'`hireps {c}`' for c in _PLOTTABLE)}; that run wrote its own figures"
+            )
     task = ViaPoint(init_std=args.init_std)
     optima = {m: o.reward for m, o in task.mode_optima().items()}
     plot_curves(read_curves(args.dir / "curves.csv"), optima, args.dir / "curves.png", str(args.dir))
