@@ -26,11 +26,13 @@ were for importance sampling.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg.lapack import dtrtri
 
+from ._format import float_array
 from ._numerics import logsumexp
 
 Array = NDArray[np.float64]
@@ -280,6 +282,49 @@ class HierarchicalPolicy:
     def select(self, keep: IntArray) -> HierarchicalPolicy:
         """The policy restricted to the options ``keep`` (priors renormalised)."""
         return HierarchicalPolicy(self.gating.select(keep), self.options.select(keep))
+
+    def to_state(self) -> tuple[dict[str, Any], dict[str, Array]]:
+        """(JSON-able metadata, named arrays) of the policy: `from_state` rebuilds it exactly.
+
+        The arrays are ``gating/priors``, ``gating/context_means``, ``gating/context_covs``,
+        ``options/gains``, ``options/offsets`` and ``options/covs`` (float64); the metadata is empty.
+        """
+        g, o = self.gating, self.options
+        arrays = {
+            "gating/priors": g.priors,
+            "gating/context_means": g.context_means,
+            "gating/context_covs": g.context_covs,
+            "options/gains": o.gains,
+            "options/offsets": o.offsets,
+            "options/covs": o.covs,
+        }
+        return {}, {key: np.asarray(value, dtype=np.float64) for key, value in arrays.items()}
+
+    @classmethod
+    def from_state(cls, meta: dict[str, Any], arrays: dict[str, Array]) -> HierarchicalPolicy:
+        """Rebuild what `to_state` described; ``ValueError`` (or ``KeyError``) for anything inconsistent:
+        dtypes, dimensions, shapes, non-finite values, priors that are not a distribution, covariances that
+        are not positive definite."""
+        priors = float_array(arrays, "gating/priors", 1)
+        gains = float_array(arrays, "options/gains", 3)
+        offsets = float_array(arrays, "options/offsets", 2)
+        covs = float_array(arrays, "options/covs", 3)
+        means = float_array(arrays, "gating/context_means", 2)
+        ccovs = float_array(arrays, "gating/context_covs", 3)
+        o, d, c = gains.shape
+        expected = {
+            "priors": ((o,), priors.shape),
+            "offsets": ((o, d), offsets.shape),
+            "covs": ((o, d, d), covs.shape),
+            "context_means": ((o, c), means.shape),
+            "context_covs": ((o, c, c), ccovs.shape),
+        }
+        for name, (want, got) in expected.items():
+            if want != got:
+                raise ValueError(f"{name} has shape {got}, expected {want}")
+        if np.any(priors < 0) or not np.isclose(priors.sum(), 1.0):
+            raise ValueError("priors must be non-negative and sum to one")
+        return cls(GaussianGating(priors, means, ccovs), LinearGaussian(gains, offsets, covs))
 
 
 def stratified_choice(probs: Array, rng: np.random.Generator) -> IntArray:

@@ -6,14 +6,16 @@ of the table to the code below.
 
 from __future__ import annotations
 
+import inspect
 import os
 import warnings
-from dataclasses import dataclass
-from typing import Literal
+from dataclasses import dataclass, fields
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from . import _format
 from ._dual import Diagnostics, diagnostics, expected_entropy, solve_dual
 from ._numerics import exp_nonpositive
 from .distributions import (
@@ -83,6 +85,10 @@ class UpdateInfo:
     mean_reward: float
     dual_success: bool
     deleted: int
+
+
+_HISTORY_FIELDS = tuple(f.name for f in fields(UpdateInfo))
+_HISTORY_TYPES = tuple({"int": int, "bool": bool}.get(str(f.type), float) for f in fields(UpdateInfo))
 
 
 def context_features(contexts: Array, kind: Features) -> Array:
@@ -295,11 +301,127 @@ class HiREPS:
         gating = GaussianGating(np.full(o, 1.0 / o), np.zeros((o, c)), np.repeat(np.eye(c)[None], o, 0))
         return HierarchicalPolicy(gating, options)
 
+    # ----------------------------------------------------------------------------------------------
+    # Parameters and state (the file format is hireps._format's; hireps.io dispatches by kind)
+    # ----------------------------------------------------------------------------------------------
+
+    _KIND: ClassVar[str] = "HiREPS"  # the ``kind`` of its files
+    _NOT_IN_STATE_PARAMS: ClassVar[tuple[str, ...]] = ("action_dim", "init_mean", "init_cov")
+
+    @classmethod
+    def _param_names(cls) -> list[str]:
+        """The constructor's parameters but ``rng`` (the source of randomness, not a hyper-parameter)."""
+        signature = inspect.signature(cls.__init__)
+        return [
+            name
+            for name, p in signature.parameters.items()
+            if name not in ("self", "rng") and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)
+        ]
+
+    def get_params(self) -> dict[str, Any]:
+        """The constructor's arguments as this optimiser holds them (JSON-able: arrays as lists), every one
+        but ``rng``, as scikit-learn's ``get_params`` reads them from the signature:
+        ``type(opt)(**opt.get_params(), rng=...)`` builds an optimiser of the same configuration."""
+        params = {name: getattr(self, name) for name in self._param_names()}
+        return {k: v.tolist() if isinstance(v, np.ndarray) else v for k, v in params.items()}
+
+    def to_state(self) -> tuple[dict[str, Any], dict[str, NDArray[Any]]]:
+        """(JSON-able metadata, named arrays): everything the optimiser's future depends on — parameters,
+        policy (``policy/``), sample buffer (``buffer/``), pending ask (``pending/``), history, warm start,
+        dual variables and the generator's state. `from_state` rebuilds an optimiser that continues exactly
+        as this one would (``docs/formats.md`` lists the keys)."""
+        arrays: dict[str, NDArray[Any]] = {}
+        # The history as one float matrix (every UpdateInfo field is a number; ints and bools are exact in
+        # float64): JSON records of a long history made each checkpoint O(history) in slow Python.
+        history = np.array([[float(getattr(h, name)) for name in _HISTORY_FIELDS] for h in self.history_])
+        arrays["history"] = history.reshape(len(self.history_), len(_HISTORY_FIELDS))
+        arrays["init_mean"], arrays["init_cov"] = self.init_mean, self.init_cov
+        arrays.update(_format.prefixed("policy/", self.policy_.to_state()[1]))
+        arrays["last_options"] = np.asarray(self.last_options_, dtype=np.int64)
+        arrays["theta"] = np.zeros(0) if self.theta_ is None else np.asarray(self.theta_, dtype=np.float64)
+        buffer_meta, buffer_arrays = self.buffer_.to_state()
+        arrays.update(_format.prefixed("buffer/", buffer_arrays))
+        pending = None
+        if self._pending is not None:
+            batch_id, actions, contexts, options, q = self._pending
+            arrays["pending/actions"], arrays["pending/contexts"] = actions, contexts
+            arrays["pending/options"] = np.asarray(options, dtype=np.int64)
+            pending = {"id": int(batch_id), "floor": q.floor}
+        params = self.get_params()
+        meta = {
+            "action_dim": params.pop("action_dim"),
+            "params": {k: v for k, v in params.items() if k not in self._NOT_IN_STATE_PARAMS},
+            "rng": _format.generator_state(self.rng_),
+            "history_fields": list(_HISTORY_FIELDS),
+            "eta": self.eta_,
+            "xi": self.xi_,
+            "asks": self._asks,
+            "dual_start": self._dual_start,
+            "pending": pending,
+            "buffer": buffer_meta,
+        }
+        return meta, arrays
+
+    @classmethod
+    def from_state(cls, meta: dict[str, Any], arrays: dict[str, NDArray[Any]]) -> HiREPS:
+        """Rebuild what `to_state` described; ``ValueError`` (or ``KeyError``, ``TypeError``) for anything
+        inconsistent. ``arrays`` is not modified."""
+        params = dict(meta["params"])
+        params.setdefault("max_entropy_loss", None)  # files written before the parameter existed: no bound
+        allowed = [name for name in cls._param_names() if name not in cls._NOT_IN_STATE_PARAMS]
+        if set(params) != set(allowed):
+            raise ValueError(f"parameters {sorted(params)} do not match {cls.__name__}")
+        rng = _format.restore_generator(meta["rng"])
+        opt = cls(
+            int(meta["action_dim"]),
+            init_mean=_format.float_array(arrays, "init_mean", 1),
+            init_cov=_format.float_array(arrays, "init_cov", 2),
+            **params,
+        )
+        opt.rng_ = rng  # after construction, which draws the initial means
+        with _format.within("policy"):
+            opt.policy_ = HierarchicalPolicy.from_state({}, _format.sub(arrays, "policy/"))
+        if (opt.policy_.action_dim, opt.policy_.context_dim) != (opt.action_dim, opt.context_dim):
+            raise ValueError("policy does not match action_dim and context_dim")
+        opt.last_options_ = np.asarray(arrays["last_options"], dtype=np.intp)
+        theta = _format.float_array(arrays, "theta", 1)
+        opt.theta_ = theta if meta["eta"] is not None else None
+        opt.eta_ = None if meta["eta"] is None else float(meta["eta"])
+        opt.xi_ = None if meta["xi"] is None else float(meta["xi"])
+        opt._asks = int(meta["asks"])
+        start = meta["dual_start"]
+        opt._dual_start = None if start is None else (float(start[0]), float(start[1]))
+        if list(meta["history_fields"]) != list(_HISTORY_FIELDS):
+            raise ValueError(f"history fields {meta['history_fields']} do not match {list(_HISTORY_FIELDS)}")
+        history = arrays["history"]
+        if history.dtype != np.float64 or history.ndim != 2 or history.shape[1] != len(_HISTORY_FIELDS):
+            want = f"(n, {len(_HISTORY_FIELDS)})"
+            raise ValueError(f"history must be a float64 array {want}, got {history.dtype} {history.shape}")
+        opt.history_ = [
+            UpdateInfo(*(kind(value) for kind, value in zip(_HISTORY_TYPES, row, strict=True)))
+            for row in history
+        ]
+        with _format.within("buffer"):
+            opt.buffer_ = SampleBuffer.from_state(meta["buffer"], _format.sub(arrays, "buffer/"))
+        if len(opt.buffer_) and (opt.buffer_.actions.shape[1], opt.buffer_.contexts.shape[1]) != (
+            opt.action_dim,
+            opt.context_dim,
+        ):
+            raise ValueError("sample buffer arrays have inconsistent shapes")
+        pending = meta["pending"]
+        if pending is not None:
+            actions = _format.float_array(arrays, "pending/actions", 2)
+            contexts = _format.float_array(arrays, "pending/contexts", 2)
+            options = np.asarray(arrays["pending/options"], dtype=np.intp)
+            if actions.shape[1] != opt.action_dim or not (len(contexts) == len(actions) == len(options)):
+                raise ValueError("pending ask has inconsistent shapes")
+            q = SamplingDistribution(opt.policy_, float(pending["floor"]))
+            opt._pending = (int(pending["id"]), actions, contexts, options, q)
+        return opt
+
     def save(self, path: str | os.PathLike[str]) -> None:
         """Write the whole optimiser state to an ``.npz`` file (no pickle); :func:`hireps.load` reads it."""
-        from .io import save  # io imports this module
-
-        save(self, path)
+        _format.save(path, self._KIND, self.to_state())
 
     # ----------------------------------------------------------------------------------------------
     # ask / tell

@@ -7,6 +7,8 @@ policy by weighted maximum likelihood. The paper: "our approach reduces to REPS 
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -19,6 +21,8 @@ class REPS(HiREPS):
     Parameters are those of :class:`~hireps.HiREPS` that apply to one option; the search distribution starts
     at ``N(init_mean, init_cov)``.
     """
+
+    _KIND: ClassVar[str] = "REPS"
 
     def __init__(
         self,

@@ -18,10 +18,12 @@ the densities of the new samples under the kept distributions and of the new dis
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from ._format import float_array, prefixed, sub, within
 from ._numerics import logsumexp
 from .distributions import HierarchicalPolicy
 
@@ -115,6 +117,57 @@ class SampleBuffer:
         alive = np.array([h in kept for h in self.distributions], dtype=bool)
         self.distributions = {h: q for h, q in self.distributions.items() if h in kept}
         self._log_q = self._log_q[:, alive]
+
+    def to_state(self) -> tuple[dict[str, Any], dict[str, NDArray[Any]]]:
+        """(JSON-able metadata, named arrays): the kept samples, the batch of each, the cached log densities
+        and, under ``dist{id}/``, the policy of every kept sampling distribution (its floor in the
+        metadata). `from_state` rebuilds the buffer exactly."""
+        arrays: dict[str, NDArray[Any]] = {
+            name: np.asarray(value, dtype=np.float64)
+            for name, value in (
+                ("actions", self.actions),
+                ("contexts", self.contexts),
+                ("rewards", self.rewards),
+                ("_log_q", self._log_q),
+                ("newest_log_options", self.newest_log_options),
+            )
+        }
+        arrays["batch"] = np.asarray(self.batch, dtype=np.int64)
+        distributions = []
+        for h, q in self.distributions.items():
+            arrays.update(prefixed(f"dist{h}/", q.policy.to_state()[1]))
+            distributions.append({"id": int(h), "floor": q.floor})
+        return {"capacity": self.capacity, "distributions": distributions}, arrays
+
+    @classmethod
+    def from_state(cls, meta: dict[str, Any], arrays: dict[str, NDArray[Any]]) -> SampleBuffer:
+        """Rebuild what `to_state` described; ``ValueError`` (or ``KeyError``) for anything inconsistent."""
+        capacity = meta["capacity"]
+        if capacity is not None and (not isinstance(capacity, int) or capacity < 0):
+            raise ValueError(f"capacity must be None or an integer >= 0, got {capacity!r}")
+        buf = cls(capacity)
+        actions, contexts = float_array(arrays, "actions", 2), float_array(arrays, "contexts", 2)
+        log_q = float_array(arrays, "_log_q", 2)
+        rewards = float_array(arrays, "rewards", 1)
+        batch = np.asarray(arrays["batch"], dtype=np.intp)
+        n = len(rewards)
+        if n and (actions.shape[0] != n or contexts.shape[0] != n or batch.shape != (n,)):
+            raise ValueError("sample buffer arrays have inconsistent shapes")
+        distributions = {}
+        for item in meta["distributions"]:
+            h = int(item["id"])
+            with within(f"dist{h}"):
+                policy = HierarchicalPolicy.from_state({}, sub(arrays, f"dist{h}/"))
+            if n and (policy.action_dim, policy.context_dim) != (actions.shape[1], contexts.shape[1]):
+                raise ValueError(f"dist{h} does not match the samples' dimensions")
+            distributions[h] = SamplingDistribution(policy, float(item["floor"]))
+        if log_q.shape != (n, len(distributions)) or set(batch.tolist()) != set(distributions):
+            raise ValueError("sample buffer does not match its distributions")
+        buf.actions, buf.contexts, buf.rewards, buf.batch = actions, contexts, rewards, batch
+        buf._log_q = log_q
+        buf.newest_log_options = np.asarray(arrays["newest_log_options"], dtype=np.float64)
+        buf.distributions = distributions
+        return buf
 
     def log_importance_weights(self) -> Array:
         """:math:`\\log v_i^k` of every kept sample, shape (n,); all zero when one distribution is kept."""

@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from . import _format
 from ._cma import CMAParams, CMAState, generation
 from .distributions import GaussianGating, HierarchicalPolicy, LinearGaussian, stratified_choice
 from .hireps import _as_rng, _covariance, _finite, told_rows
@@ -557,9 +558,7 @@ class VersatileHiREPS:
 
     def save(self, path: str | os.PathLike[str]) -> None:
         """Write the whole optimiser state to an ``.npz`` file (no pickle); :func:`hireps.load` reads it."""
-        from .io import save  # io imports this module
-
-        save(self, path)
+        _format.save(path, "VersatileHiREPS", self.to_state(), prefix="state/")
 
     # ----------------------------------------------------------------------------------------------
     # ask / tell
