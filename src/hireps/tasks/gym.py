@@ -100,11 +100,15 @@ class EpisodicTaskEnv(gymnasium.Env[Array, Array]):
         2000.0})``.
     action_bound : float
         Half-width of the action box in initial standard deviations (see the module docstring).
-    render_mode : None
-        No rendering.
+    render_mode : None or "rgb_array"
+        ``"rgb_array"`` (tetherball only: tasks with a MuJoCo ``model``): `render` returns an image of the
+        last episode, the moment the ball wound round the pole (or the episode's end), shape (240, 320, 3).
+
+    A task with ``simulate`` (tetherball) also reports in ``info`` of each step: ``wound``, ``direction``
+    (+1 left, −1 right, 0), ``speed`` (m/s when winding) and ``diverged``.
     """
 
-    metadata: dict[str, Any] = {"render_modes": []}  # noqa: RUF012  (an instance variable of gymnasium.Env)
+    metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 15}  # noqa: RUF012
 
     def __init__(
         self,
@@ -113,11 +117,18 @@ class EpisodicTaskEnv(gymnasium.Env[Array, Array]):
         action_bound: float = 10.0,
         render_mode: str | None = None,
     ) -> None:
-        if render_mode is not None:
-            raise ValueError(f"render_mode {render_mode!r}: these environments do not render")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode {render_mode!r}: None or 'rgb_array'")
         if not (np.isfinite(action_bound) and action_bound > 0):
             raise ValueError(f"action_bound must be a positive number, got {action_bound!r}")
         self.task: Task = _load_task(task, task_kwargs or {}) if isinstance(task, str) else task
+        renders = hasattr(self.task, "model")  # a MuJoCo task
+        if render_mode is not None and not renders:
+            raise ValueError(f"render_mode {render_mode!r}: {type(self.task).__name__} does not render")
+        self.metadata = {"render_modes": ["rgb_array"] if renders else [], "render_fps": 15}
+        self._last_action: Array | None = None
+        self._last_time = 0.0
+        self._renderer: Any = None
         self.render_mode = render_mode
         mean = np.asarray(self.task.init_mean, dtype=np.float64)
         std = np.sqrt(np.diag(np.asarray(self.task.init_cov, dtype=np.float64)))
@@ -149,12 +160,52 @@ class EpisodicTaskEnv(gymnasium.Env[Array, Array]):
         a = np.asarray(action, dtype=np.float64)
         if a.shape != self.action_space.shape:
             raise ValueError(f"action must have shape {self.action_space.shape}, got {a.shape}")
+        info: dict[str, Any] = {}
         if self.context_dim > 0:
             rewards = self.task.evaluate(a[None], self._context[None])  # type: ignore[call-arg]
+        elif hasattr(self.task, "simulate"):
+            ep = self.task.simulate(a[None], keep_paths=self.render_mode is not None)
+            rewards = ep.reward
+            info = {
+                "wound": bool(ep.wound[0]),
+                "direction": int(ep.direction[0]),
+                "speed": float(ep.speed[0]),
+                "diverged": bool(ep.diverged[0]),
+            }
+            if self.render_mode is not None:
+                self._last_action, self._last_time = a.copy(), self._moment(ep)
         else:
             rewards = self.task.evaluate(a[None])
         self._episode_open = False
-        return self._context.copy(), float(np.asarray(rewards)[0]), True, False, {}
+        return self._context.copy(), float(np.asarray(rewards)[0]), True, False, info
+
+    def _moment(self, ep: Any) -> float:
+        """When the ball wound in the episode ``ep`` (its end if it did not)."""
+        task: Any = self.task
+        if not ep.wound[0] or ep.ball_path is None:
+            return float(task.episode_duration)
+        p, pole = ep.ball_path[0], np.asarray(task.scene.pole_xy)
+        theta = np.unwrap(np.arctan2(p[:, 1] - pole[1], p[:, 0] - pole[0]))
+        return float(np.argmax(np.abs(theta - theta[0]) >= np.pi) * task.dt)
+
+    def render(self) -> Any:
+        """The last episode at the moment the ball wound (``render_mode="rgb_array"``); None before one."""
+        if self.render_mode is None or self._last_action is None:
+            return None
+        from .tetherball.render import episode_frames, renderer_or_reason
+
+        if self._renderer is None:
+            self._renderer, why = renderer_or_reason(self.task, 240, 320)  # type: ignore[arg-type]
+            if self._renderer is None:
+                raise RuntimeError(why)
+        task: Any = self.task
+        return episode_frames(task, self._last_action, [self._last_time], self._renderer)[0]
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        super().close()
 
 
 def register_envs() -> None:

@@ -69,6 +69,10 @@ MAX_WAITING_TIME = 2.0
 ACTION_PENALTY = 1.0
 FAILURE_REWARD = -2 * np.pi
 MAX_BALL_SPEED = 30.0
+REFERENCE_TIMESTEP = 0.0000625
+"""Step [s] of the converged reference (`Tetherball.reference`): halving it from 0.5 ms, successive steps
+give the same wound/direction verdict in 96.7%, 97.1% and 99.5% of 420 episodes (0.125 ms vs 0.0625 ms;
+``benchmarks/tetherball_convergence.py``)."""
 N_BASIS = 10
 BRAKE_TIME = 0.1
 INIT_STD = (0.3, 0.03, 0.3, 0.5)
@@ -335,3 +339,47 @@ class Tetherball:
     def evaluate(self, actions: ArrayLike) -> Array:
         """Rewards (n,) of one episode per action (deterministic)."""
         return self.simulate(actions).reward
+
+    def reference(self) -> Tetherball:
+        """The same scene simulated at the converged reference step (`REFERENCE_TIMESTEP`, implicitfast):
+        to check that a learned solution winds in the physics, not only in this task's integration."""
+        import dataclasses
+
+        return Tetherball(
+            dataclasses.replace(self.scene, timestep=REFERENCE_TIMESTEP),
+            self.episode_duration,
+            self.threads,
+            demonstration=self.demonstration,
+        )
+
+    def paddle_speed(self, actions: ArrayLike) -> Array:
+        """Peak speed [m/s] of the paddle's centre in each action's episode (forward kinematics of the
+        simulated arm at every step; for a handful of actions, e.g. learned solutions)."""
+        clipped, _ = self.clip(actions)
+        state = self.rollout(self.controls(clipped))
+        data = mujoco.MjData(self.model)
+        paddle = self.model.geom("paddle").id
+        nq = self.model.nq
+        peak = np.zeros(len(clipped))
+        for i in range(len(clipped)):
+            previous = None
+            for k in range(state.shape[1]):
+                data.qpos[:] = state[i, k, 1 : 1 + nq]
+                mujoco.mj_kinematics(self.model, data)
+                here = data.geom_xpos[paddle].copy()
+                if previous is not None:
+                    peak[i] = max(peak[i], float(np.linalg.norm(here - previous)) / self.dt)
+                previous = here
+        return peak
+
+    def speed_bound(self, actions: ArrayLike) -> Array:
+        """The fastest the ball can physically wind in each action's episode [m/s].
+
+        The ball gains energy only from the paddle and from falling: an elastic hit by a paddle moving at v
+        sends the ball off at most at 2v plus its incoming speed, the movement hits twice, and a fall from the
+        ceiling to the floor (height H) adds at most √(2gH) each time, so the ball never exceeds
+        4 v_peak + 2 √(2gH) (the string and the contacts only take energy away). A simulated speed above this
+        is an integration artefact (treated as divergence by the experiments' checks).
+        """
+        height = float(self.scene.pivot[2])  # the ceiling is at the pivot; the floor at 0
+        return 4 * self.paddle_speed(actions) + 2 * np.sqrt(2 * 9.81 * height)
