@@ -1,8 +1,9 @@
 """Do a tetherball run's learned solutions survive a finer integration?
 
 Run ``python benchmarks/tetherball_fine_check.py DIR [--timestep 0.0005]`` on the output directory of
-``hireps tetherball`` / ``hireps reproduce fig8|fig9``. Every saved optimiser's option means
-(``DIR/trials/{method}-{trial}.npz``) are simulated once at the scene's time step (2 ms, what the
+``hireps tetherball`` / ``hireps reproduce fig8|fig9`` (the runs do this check themselves now, at the
+converged reference step; this script repeats it for older runs or other steps). Every saved optimiser's
+option means (``DIR/trials/{method}-{trial}.npz``) are simulated once at the scene's time step (what the
 optimiser was told) and once at ``--timestep``; the table says how many winding option means still wind
 the same way, and each trial's best option reward at both steps. A solution that winds only at 2 ms
 exploits the integration error rather than the physics.
@@ -19,12 +20,18 @@ import numpy as np
 import hireps
 from hireps.tasks.tetherball import Tetherball
 from hireps.tasks.tetherball.model import Scene
+from hireps.tasks.tetherball.task import REFERENCE_TIMESTEP
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("dir", type=Path, help="output directory of a tetherball run")
-    parser.add_argument("--timestep", type=float, default=0.0005, help="finer time step (default: 0.5 ms)")
+    parser.add_argument(
+        "--timestep",
+        type=float,
+        default=REFERENCE_TIMESTEP,
+        help=f"finer time step (default: the converged reference, {REFERENCE_TIMESTEP * 1e3:g} ms)",
+    )
     args = parser.parse_args()
     coarse = Tetherball()
     fine = Tetherball(scene=dataclasses.replace(Scene(), timestep=args.timestep))
@@ -35,7 +42,7 @@ def main() -> None:
     for path in files:
         method = path.stem.rpartition("-")[0]
         opt = hireps.load(path)
-        if not isinstance(opt, hireps.HiREPS):
+        if not isinstance(opt, hireps.HiREPS | hireps.VersatileHiREPS):
             raise SystemExit(f"{path}: not a saved optimiser")
         means = opt.policy_.means_
         a, b = coarse.simulate(means), fine.simulate(means)

@@ -1,0 +1,221 @@
+"""Convergence study of the tetherball simulation: integrator, step and model against a converged reference.
+
+For a fixed set of actions (draws from the initial search distribution, half of them winding at the default
+step, and optionally the option means of a learned run, ``--learned DIR``), every candidate configuration is
+compared with a *converged* reference of the same model: the reference step is halved until two successive
+references give the same wound/direction verdict in at least ``--converged`` (99%) of the episodes. Per
+candidate: verdict agreement with a 95% Wilson interval, winding-angle and speed errors, episodes/s (same
+run, ``--threads`` threads), and why the verdicts that flip flip (the first event before the ball paths
+part by more than 1 cm: a paddle contact, a pole contact, the string going taut or slack, or free flight).
+
+    python benchmarks/tetherball_convergence.py [--actions 300] [--seed 3] [--learned DIR]
+    python benchmarks/tetherball_convergence.py --models default,soft   # which model variants
+
+Model variants (``MODELS``) change the physics itself (contact softness, string damping, solver), so each
+has its own reference.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import time
+from collections import Counter
+from pathlib import Path
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+import hireps
+from hireps.tasks.tetherball import Scene, Tetherball
+from hireps.tasks.tetherball.task import Episodes
+
+Array = NDArray[np.float64]
+
+# name -> (Scene changes, MjOption changes)
+MODELS: dict[str, tuple[dict[str, float], dict[str, float]]] = {
+    "default": ({}, {}),
+    "soft": ({"contact_timeconst": 0.02}, {}),
+    "damped": ({"string_damping": 10.0}, {}),
+    "soft+damped": ({"contact_timeconst": 0.02, "string_damping": 10.0}, {}),
+    "softer": ({"contact_timeconst": 0.03}, {}),
+    "soft+elastic": ({"contact_timeconst": 0.02, "string_stiffness": 1000.0}, {}),
+    "solver": ({}, {"iterations": 200, "tolerance": 1e-12}),
+}
+CANDIDATES = [(i, dt) for i in ("implicitfast", "rk4", "euler") for dt in (0.001, 0.002, 0.004)]
+
+
+def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95% Wilson score interval of a proportion k / n."""
+    p = k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return centre - half, centre + half
+
+
+def make_task(model: str, integrator: str, dt: float, demo: object, threads: int | None) -> Tetherball:
+    scene_changes, option_changes = MODELS[model]
+    scene = dataclasses.replace(Scene(), timestep=dt, **scene_changes)
+    task = Tetherball(scene, demonstration=demo, threads=threads)  # type: ignore[arg-type]
+    task.model.opt.integrator = getattr(mujoco.mjtIntegrator, f"mjINT_{integrator.upper()}")
+    for name, value in option_changes.items():
+        setattr(task.model.opt, name, value)
+    return task
+
+
+def verdict(ep: Episodes) -> NDArray[np.int_]:
+    """0 not wound, ±1 the direction (a diverged episode counts as not wound)."""
+    return np.where(ep.wound, ep.direction, 0)
+
+
+def paddle_positions(task: Tetherball, actions: Array) -> Array:
+    """Paddle centre per step (n, steps + 1, 3), by forward kinematics of the simulated arm."""
+    state = task.rollout(task.controls(actions))
+    data = mujoco.MjData(task.model)
+    gid = task.model.geom("paddle").id
+    out = np.empty((len(actions), state.shape[1] + 1, 3))
+    nq = task.model.nq
+    for i in range(len(actions)):
+        data.qpos[:] = task.initial_state[1 : 1 + nq]
+        mujoco.mj_kinematics(task.model, data)
+        out[i, 0] = data.geom_xpos[gid]
+        for k in range(state.shape[1]):
+            data.qpos[:] = state[i, k, 1 : 1 + nq]
+            mujoco.mj_kinematics(task.model, data)
+            out[i, k + 1] = data.geom_xpos[gid]
+    return out
+
+
+def why(task: Tetherball, ep: Episodes, ref: Episodes, ref_dt: float, actions: Array) -> list[str]:
+    """For each episode: the first event in the 30 ms before the candidate's and the reference's ball paths
+    part by more than 1 cm ("paddle", "pole", "string" or "free flight")."""
+    assert ep.ball_path is not None and ref.ball_path is not None
+    stride = round(task.dt / ref_dt)
+    fine = ref.ball_path[:, ::stride][:, : ep.ball_path.shape[1]]
+    gap = np.linalg.norm(ep.ball_path - fine, axis=-1)
+    paddles = paddle_positions(task, actions)
+    s = task.scene
+    window = max(1, round(0.03 / task.dt))
+    labels = []
+    for i in range(len(actions)):
+        apart = np.flatnonzero(gap[i] > 0.01)
+        if not len(apart):
+            labels.append("never apart")
+            continue
+        k = int(apart[0])
+        lo = max(0, k - window)
+        path = ep.ball_path[i, lo : k + 1]
+        to_paddle = np.linalg.norm(path - paddles[i, lo : k + 1], axis=-1)
+        to_pole = np.linalg.norm(path[:, :2] - np.asarray(s.pole_xy), axis=-1)
+        length = np.linalg.norm(path - np.asarray(s.pivot), axis=-1)
+        taut = length > s.string_length
+        if np.any(to_paddle < s.paddle_radius + s.ball_radius + 0.02):
+            labels.append("paddle")
+        elif np.any(to_pole < s.pole_radius + s.ball_radius + 0.01):
+            labels.append("pole")
+        elif taut.any() and not taut.all():
+            labels.append("string")
+        else:
+            labels.append("free flight")
+    return labels
+
+
+def pick_actions(n: int, seed: int, learned: Path | None, threads: int | None) -> tuple[Array, str]:
+    base = Tetherball(threads=threads)
+    rng = np.random.default_rng(seed)
+    pool = rng.multivariate_normal(base.init_mean, base.init_cov, size=40 * n)
+    outcome = base.simulate(pool)
+    wound = np.flatnonzero(outcome.wound)[: n // 2]
+    rest = np.flatnonzero(~outcome.wound)[: n - wound.size]
+    actions = pool[np.concatenate([wound, rest])]
+    what = f"{len(actions)} draws of the initial distribution (seed {seed}; {wound.size} wind at 2 ms)"
+    if learned is not None:
+        means = []
+        for path in sorted((learned / "trials").glob("*.npz")):
+            if path.name.endswith(".ckpt.npz"):
+                continue
+            means.append(np.asarray(hireps.load(path).policy_.means_))  # type: ignore[union-attr]
+        if means:
+            learned_means = np.concatenate(means)
+            actions = np.vstack([actions, learned_means])
+            what += f" + {len(learned_means)} option means learned in {learned}"
+    return actions, what
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--actions", type=int, default=300)
+    parser.add_argument("--seed", type=int, default=3)
+    parser.add_argument("--learned", type=Path, default=None, help="also the option means of this run")
+    parser.add_argument("--models", default="default", help=f"comma-separated, of {', '.join(MODELS)}")
+    parser.add_argument("--reference", default="implicitfast", help="integrator of the references")
+    parser.add_argument("--converged", type=float, default=0.99)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--why", action="store_true", help="classify the flipped verdicts (slower)")
+    parser.add_argument(
+        "--candidates",
+        default=None,
+        help="integrator:ms pairs, e.g. implicitfast:2,rk4:2 (default: all for 'default', "
+        "implicitfast:2 and rk4:2 for the other models)",
+    )
+    args = parser.parse_args()
+
+    actions, what = pick_actions(args.actions, args.seed, args.learned, args.threads)
+    demo = Tetherball().demonstration
+    n = len(actions)
+    print(f"{what}: {n} actions")
+    for model in args.models.split(","):
+        # Reference: halve the step until two successive references agree on >= `converged` of the verdicts.
+        dt, prev, ref_dt = 0.0005, None, None
+        ref: Episodes | None = None
+        while True:
+            task = make_task(model, args.reference, dt, demo, args.threads)
+            ep = task.simulate(actions, keep_paths=args.why)
+            if prev is not None:
+                agree = float(np.mean(verdict(ep) == verdict(prev)))
+                print(f"[{model}] reference {args.reference} {dt * 2e3:g} ms vs {dt * 1e3:g} ms: {agree:.1%}")
+                if agree >= args.converged or dt < 3e-5:
+                    ref, ref_dt = ep, dt
+                    break
+            prev, dt = ep, dt / 2
+        assert ref is not None and ref_dt is not None
+        print(
+            f"model {model!r} {MODELS[model]}: reference {args.reference} {ref_dt * 1e3:g} ms "
+            f"({np.mean(ref.wound):.0%} wind)"
+        )
+        print(
+            f"{'integrator':<13}{'dt [ms]':>8}{'verdict agrees':>16}{'95% interval':>16}{'|Δangle|':>10}"
+            f"{'|Δspeed|':>10}{'eps/s':>8}   flips: why"
+        )
+        if args.candidates:
+            chosen = [(c.split(":")[0], float(c.split(":")[1]) / 1e3) for c in args.candidates.split(",")]
+        elif model == "default":
+            chosen = CANDIDATES
+        else:
+            chosen = [("implicitfast", 0.002), ("rk4", 0.002)]
+        for integrator, cdt in chosen:
+            task = make_task(model, integrator, cdt, demo, args.threads)
+            start = time.perf_counter()
+            ep = task.simulate(actions, keep_paths=args.why)
+            rate = n / (time.perf_counter() - start)
+            same = verdict(ep) == verdict(ref)
+            lo, hi = wilson(int(same.sum()), n)
+            both = ep.wound & ref.wound
+            d_angle = float(np.mean(np.abs(ep.max_angle - ref.max_angle)))
+            d_speed = float(np.mean(np.abs(ep.speed - ref.speed)[both])) if both.any() else float("nan")
+            reasons = ""
+            if args.why and (~same).any():
+                flipped = np.flatnonzero(~same)
+                sub = dataclasses.replace(ep, ball_path=ep.ball_path[flipped])  # type: ignore[index]
+                sub_ref = dataclasses.replace(ref, ball_path=ref.ball_path[flipped])  # type: ignore[index]
+                counts = Counter(why(task, sub, sub_ref, ref_dt, actions[flipped]))
+                reasons = ", ".join(f"{k} {v}" for k, v in counts.most_common())
+            print(
+                f"{integrator:<13}{cdt * 1e3:>8.1f}{same.mean():>16.1%}{f'[{lo:.1%}, {hi:.1%}]':>16}"
+                f"{d_angle:>10.3f}{d_speed:>10.3f}{rate:>8.0f}   {int((~same).sum())}: {reasons}"
+            )
+
+
+if __name__ == "__main__":
+    main()
