@@ -265,6 +265,6 @@ def test_contextual_runs_the_methods_asked_for_in_their_order(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert list(summary["methods"]) == ["reps", "hireps"]
     assert list(summary["config"]["methods"]) == ["reps", "hireps"]
-    assert _ctx("--out", out, *CTX_FLAGS, "--methods", "reps") == 0  # a fresh run: the old trials go
+    assert _ctx("--out", out, *CTX_FLAGS, "--methods", "reps", "--overwrite") == 0  # the old trials go
     assert sorted(p.name for p in (out / "trials").glob("*.npz")) == ["reps-0.npz", "reps-1.npz"]
     assert list(json.loads((out / "summary.json").read_text())["methods"]) == ["reps"]

@@ -262,8 +262,7 @@ def test_an_interrupted_degeneration_run_resumes_to_the_uninterrupted_files(tmp_
         return real(job)
 
     monkeypatch.setattr(deg, "run_degeneration_trial", trial)
-    with pytest.raises(KeyboardInterrupt):
-        _deg("--out", out, *DEG_FLAGS, *methods)
+    assert _deg("--out", out, *DEG_FLAGS, *methods) == 130  # interrupted: exit status 130
     assert not (out / "summary.json").exists()
     stored = sorted(p.name for p in (out / "trials").glob("*.npz"))
     assert stored == ["hireps-0.npz", "versatile-0.npz", "versatile-1.npz"]
@@ -288,8 +287,10 @@ def test_degeneration_refuses_a_stored_result_of_another_job(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "reps-1.npz" in err and "different job" in err
     assert {k: v[0] for k, v in _snapshot(out).items()} == before  # nothing written but the same config.json
-    # A fresh run (no --resume) into the directory starts over, as hireps viapoint does.
-    assert _deg("--out", out, *DEG_FLAGS, "--methods", "reps") == 0
+    # A fresh run into the directory is refused; with --overwrite it starts over.
+    assert _deg("--out", out, *DEG_FLAGS, "--methods", "reps") == 2
+    assert f"{out} holds a reproduce degeneration run" in capsys.readouterr().err
+    assert _deg("--out", out, *DEG_FLAGS, "--methods", "reps", "--overwrite") == 0
     assert (out / "summary.json").exists()
 
 

@@ -143,3 +143,29 @@ def test_a_silent_endpoint_times_out_with_an_error():
         assert time.perf_counter() - start < 10.0
         for conn, _ in accepted:
             conn.close()
+
+
+def test_a_relative_out_is_where_the_command_runs_not_in_the_workers_folder(address, tmp_path, monkeypatch):
+    """The workers' working directory is their own: a relative --out reaches them absolute, so their
+    checkpoints land in the run's directory and --resume (relative too) finds them."""
+    from distributed import Client
+
+    here, elsewhere = tmp_path / "here", tmp_path / "workers"
+    here.mkdir()
+    elsewhere.mkdir()
+    monkeypatch.chdir(here)
+    dask = ["--executor", "dask", "--address", address]
+    with Client(address, set_as_default=False) as client:
+        before = client.run(os.getcwd)
+        client.run(os.chdir, str(elsewhere))
+        try:
+            assert main([*FIG3, "--out", "rel", *dask]) == 0
+            assert len(list((here / "rel" / "checkpoints").glob("*.npz"))) == 8  # 4 methods × 2 trials
+            summary = (here / "rel" / "summary.json").read_bytes()
+            (here / "rel" / "summary.json").unlink()
+            assert main(["reproduce", "fig3", "--resume", "rel", *dask, "--quiet"]) == 0
+        finally:
+            for worker, cwd in before.items():
+                client.run(os.chdir, cwd, workers=[worker])
+    assert (here / "rel" / "summary.json").read_bytes() == summary
+    assert not (elsewhere / "rel").exists()

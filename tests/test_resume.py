@@ -122,3 +122,127 @@ def test_resume_refuses_a_missing_or_conflicting_config(tmp_path):
     assert main(["viapoint", "--resume", str(out), "--trials", "2"]) == 2
     assert main(["reproduce", "fig2", "--resume", str(out)]) == 2
     assert main(["viapoint", "--resume", str(out), "--trials", "1", "--quiet"]) == 0  # agreeing flag: fine
+
+
+# ------------------------------------------------------------------------------------------------------
+# Checkpoints every few seconds: a checkpoint older than the last iteration done, and stops
+# ------------------------------------------------------------------------------------------------------
+
+
+class _Crash(Exception):
+    """A kill -9 in the middle of a trial (nothing after it runs; the files stay as they are)."""
+
+
+def _fake_clock(monkeypatch, crash_at=None, on_call=None):
+    """Replace the checkpoint clock by one that advances 1 s per call and raises `_Crash` at call
+    ``crash_at`` (or calls ``on_call(n)``); with CHECKPOINT_SECONDS = 3 a trial checkpoints every third
+    iteration."""
+    from hireps.experiments import runner
+
+    calls = [0]
+
+    def clock():
+        calls[0] += 1
+        if calls[0] == crash_at:
+            raise _Crash
+        if on_call is not None:
+            on_call(calls[0])
+        return float(calls[0])
+
+    monkeypatch.setattr(runner, "_clock", clock)
+    monkeypatch.setattr(runner, "CHECKPOINT_SECONDS", 3.0)
+    return calls
+
+
+def _checkpointed(npz):
+    with np.load(npz) as data:
+        return json.loads(str(data["ckpt/meta"][()]))["iteration"]
+
+
+@pytest.mark.parametrize("name", ["hireps", "reps", "versatile", "cmaes"])
+def test_a_checkpoint_older_than_the_last_iteration_resumes_exactly(name, tmp_path, monkeypatch):
+    settings = RunSettings(samples_per_iteration=20, total_samples=300, keep_samples=40)  # 15 iterations
+    job = TrialJob(get_config(name), settings, 0, np.random.SeedSequence(8).spawn(1)[0])
+    plain = run_trial(job, tmp_path / "a")
+    # clock calls: 1 when the trial starts, then one per iteration; checkpoints at iterations 3, 6, 9; the
+    # crash in the 11th iteration's bookkeeping, after 10 CSV rows.
+    _fake_clock(monkeypatch, crash_at=12)
+    with pytest.raises(_Crash):
+        run_trial(job, tmp_path / "b")
+    npz, csv = checkpoint_paths(tmp_path / "b", name, 0)
+    assert _checkpointed(npz) == 9 and len(csv.read_text().splitlines()) == 1 + 10
+    monkeypatch.undo()
+    resumed = run_trial(job, tmp_path / "b")  # re-runs iterations 10..15 from the checkpoint of 9
+    _same(plain, resumed)
+    assert csv.read_text() == checkpoint_paths(tmp_path / "a", name, 0)[1].read_text()
+    assert _checkpointed(npz) == 15  # the last iteration always writes one
+
+
+def test_a_first_ctrl_c_in_process_checkpoints_and_stops_the_trial(tmp_path, monkeypatch):
+    """--workers 1: a real SIGINT during the trial; it ends its iteration, checkpoints, raises
+    KeyboardInterrupt; a second run continues to the uninterrupted result."""
+    settings = RunSettings(samples_per_iteration=20, total_samples=300, keep_samples=40)
+    job = TrialJob(get_config("reps"), settings, 0, np.random.SeedSequence(8).spawn(1)[0])
+    plain = run_trial(job)
+    _fake_clock(monkeypatch, on_call=lambda n: os.kill(os.getpid(), signal.SIGINT) if n == 6 else None)
+    with pytest.raises(KeyboardInterrupt):
+        run_trial(job, tmp_path)
+    npz, csv = checkpoint_paths(tmp_path, "reps", 0)
+    rows = len(csv.read_text().splitlines()) - 1
+    assert 5 <= rows < 15 and _checkpointed(npz) == rows  # checkpointed at the stop, not 3 iterations back
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handler restored
+    monkeypatch.undo()
+    _same(plain, run_trial(job, tmp_path))
+
+
+def test_a_worker_asked_to_stop_checkpoints_and_starts_nothing_new(tmp_path, monkeypatch):
+    """As in a pool worker (SIGINT ignored): the stop request (SIGUSR1's handler) makes the trial
+    checkpoint at the end of its iteration and raise, and no later trial starts."""
+    from hireps.experiments import executors
+
+    monkeypatch.setattr(executors, "_stop", False)  # restored afterwards
+    settings = RunSettings(samples_per_iteration=20, total_samples=300, keep_samples=40)
+    job = TrialJob(get_config("cmaes"), settings, 0, np.random.SeedSequence(8).spawn(1)[0])
+    plain = run_trial(job)
+    _fake_clock(monkeypatch, on_call=lambda n: executors._ask_stop(signal.SIGUSR1, None) if n == 5 else None)
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)  # what a worker's initializer does
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            run_trial(job, tmp_path)
+        npz, csv = checkpoint_paths(tmp_path, "cmaes", 0)
+        assert _checkpointed(npz) == 5 == len(csv.read_text().splitlines()) - 1
+        other = TrialJob(job.method, settings, 1, job.seed)
+        with pytest.raises(KeyboardInterrupt):  # the stop holds: a next trial does not start
+            run_trial(other, tmp_path)
+        assert not checkpoint_paths(tmp_path, "cmaes", 1)[1].exists()
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    monkeypatch.undo()
+    _same(plain, run_trial(job, tmp_path))
+
+
+def test_a_tetherball_checkpoint_older_than_the_last_iteration_resumes_exactly(tmp_path, monkeypatch):
+    from hireps.experiments.tetherball import (
+        TETHERBALL_CONFIGS,
+        TetherballSettings,
+        checkpoint_path,
+        run_tetherball_trial,
+    )
+
+    method = TETHERBALL_CONFIGS["hireps"].with_params(n_options=3, min_options=2)
+    settings = TetherballSettings(
+        iterations=7, samples_per_iteration=6, keep_samples=12, eval_every=2, reward_noise=0.2
+    )
+    seed = np.random.SeedSequence(11)
+    plain = run_tetherball_trial(method, settings, 0, seed, tmp_path / "a")
+    _fake_clock(monkeypatch, crash_at=6)  # checkpoint at iteration 3; crash in the 5th, after its CSV row
+    with pytest.raises(_Crash):
+        run_tetherball_trial(method, settings, 0, seed, tmp_path / "b")
+    csv = tmp_path / "b" / "trials" / "hireps-0.csv"
+    assert _checkpointed(checkpoint_path(tmp_path / "b", "hireps", 0)) == 3
+    assert len(csv.read_text().splitlines()) == 1 + 5
+    monkeypatch.undo()
+    resumed = run_tetherball_trial(method, settings, 0, seed, tmp_path / "b")
+    assert csv.read_text() == (tmp_path / "a" / "trials" / "hireps-0.csv").read_text()
+    for field in ("mean_reward", "wound", "n_options", "options_left", "option_means", "option_prior"):
+        np.testing.assert_array_equal(getattr(plain, field), getattr(resumed, field), err_msg=field)

@@ -103,8 +103,7 @@ def test_cli_smoke(tmp_path: Path, command: list[str], capsys: pytest.CaptureFix
 
 
 def test_cli_rejects_unknown_method(tmp_path: Path) -> None:
-    with pytest.raises(SystemExit):
-        main(["tetherball", "--out", str(tmp_path), "--methods", "nope", "--iterations", "1"])
+    assert main(["tetherball", "--out", str(tmp_path), "--methods", "nope", "--iterations", "1"]) == 2
 
 
 def test_degeneration_cli_smoke(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -205,10 +204,10 @@ def test_cli_resume_continues_and_refuses_conflicts(
     assert main(["tetherball", "--resume", str(out), "--iterations", "4"]) == 2  # conflicts with the run
     assert main(["reproduce", "fig8", "--resume", str(out)]) == 2  # another command
     assert "conflicts" in capsys.readouterr().err
-    # A fresh run into the same directory starts over (its old checkpoints are removed first).
-    assert (
-        main(["tetherball", "--out", str(out), *flags, "--min-options", "2", "--seed", "1", "--quiet"]) == 0
-    )
+    # A fresh run into the same directory is refused; with --overwrite it starts over (old files removed).
+    fresh = ["tetherball", "--out", str(out), *flags, "--min-options", "2", "--seed", "1", "--quiet"]
+    assert main(fresh) == 2
+    assert main([*fresh, "--overwrite"]) == 0
     assert json.loads((out / "config.json").read_text())["seed"] == 1
 
 

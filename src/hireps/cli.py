@@ -10,20 +10,33 @@ Every command writes into ``--out DIR``: ``curves.csv`` (one row per method, tri
 option's reward and the fraction of trials that found the mode), ``config.json`` (the settings) and PNG
 figures.
 
-Runs are resumable: every trial checkpoints itself after each iteration in ``DIR/checkpoints/`` (and appends
-its learning-curve row to ``DIR/checkpoints/{method}-{trial}.csv``); ``config.json`` is written when the run
-starts, and ``--resume DIR`` rebuilds the run from it and continues every trial from its checkpoint. The
-final files are bit-identical to those of an uninterrupted run.
+Runs are resumable: every trial appends its learning-curve row to ``DIR/checkpoints/{method}-{trial}.csv``
+after each iteration and checkpoints itself in ``DIR/checkpoints/`` every few seconds, at its end and when
+interrupted; ``config.json`` is written when the run starts, and ``--resume DIR`` rebuilds the run from it
+and continues every trial from its checkpoint. The final files are bit-identical to those of an
+uninterrupted run.
+
+Every command that writes a results directory (all but ``plot``) follows one policy:
+
+* every flag is checked before anything touches the disk (a usage error: exit status 2, one line);
+* an ``--out DIR`` that already holds a run (a ``config.json``, results, checkpoints or stored trials) is
+  refused with exit status 2 unless ``--resume DIR`` continues it or ``--overwrite`` replaces it (the old
+  run's files are removed first; files hireps does not write are left alone);
+* ``--out`` is made absolute before it reaches any worker;
+* Ctrl-C stops the run within a second or two (running trials checkpoint first), prints
+  ``interrupted — continue with: hireps … --resume DIR`` and exits with status 130.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
+import shlex
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -41,9 +54,9 @@ from .experiments import (
 from .experiments import contextual as contextual_experiment
 from .experiments import degeneration as degeneration_experiment
 from .experiments import tetherball as tetherball_experiment
-from .experiments.executors import add_executor_arguments, executor_from_args, positive_int
+from .experiments.executors import add_executor_arguments, executor_from_args, method_names, positive_int
 from .experiments.figures import fig2_experiment, fig3_experiment, kappa_label
-from .experiments.methods import MethodConfig
+from .experiments.methods import MethodConfig, check_methods
 from .experiments.results import format_table, write_curves, write_json
 from .tasks.viapoint import ViaPoint
 
@@ -61,6 +74,16 @@ def _non_negative_int(text: str) -> int:
 
 def _kappa(text: str) -> float | None:
     return None if text.lower() in ("none", "inf") else float(text)
+
+
+def _add_overwrite(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace the run that --out DIR already holds (its files are removed first); without it, "
+        "such a DIR is refused: continue its run with --resume DIR instead",
+    )
+    return p
 
 
 def _common(p: argparse.ArgumentParser, out: str, trials: int) -> None:
@@ -93,6 +116,7 @@ def _common(p: argparse.ArgumentParser, out: str, trials: int) -> None:
         help="continue the interrupted run in DIR (its settings come from DIR/config.json; "
         "only --workers, --quiet, --executor and --address may be given besides)",
     )
+    _add_overwrite(p)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -145,22 +169,20 @@ def _parser() -> argparse.ArgumentParser:
         help="also run hireps (improved), hireps-faithful and reps-faithful",
     )
 
-    tetherball_experiment.add_arguments(
-        sub.add_parser(
-            "tetherball",
-            help="learn robot tetherball (MuJoCo WAM) with the versatile optimiser (about a minute)",
-            description="Learn the 29 meta-parameters of the two chained hitting DMPs with the versatile "
-            "optimiser (--methods hireps: the paper's HiREPS, 30 options, reusing the last 400), 50 episodes "
-            "per iteration; prints per iteration the "
-            "reward, the winding episodes and their directions, at the end a table (trials whose "
-            "options wind, in both directions, best speeds) and writes CSV, JSON, the learning curves, "
-            "a top view with the best left and right option's ball paths and their swings.",
-        ),
-        "results/tetherball",
-        trials=1,
-        iterations=60,
-        methods="versatile",
+    tb = sub.add_parser(
+        "tetherball",
+        help="learn robot tetherball (MuJoCo WAM) with the versatile optimiser (about a minute)",
+        description="Learn the 29 meta-parameters of the two chained hitting DMPs with the versatile "
+        "optimiser (--methods hireps: the paper's HiREPS, 30 options, reusing the last 400), 50 episodes "
+        "per iteration; prints per iteration the "
+        "reward, the winding episodes and their directions, at the end a table (trials whose "
+        "options wind, in both directions, best speeds) and writes CSV, JSON, the learning curves, "
+        "a top view with the best left and right option's ball paths and their swings.",
     )
+    tetherball_experiment.add_arguments(
+        tb, "results/tetherball", trials=1, iterations=60, methods="versatile"
+    )
+    _add_overwrite(tb)
 
     rep = sub.add_parser(
         "reproduce",
@@ -244,6 +266,7 @@ def _parser() -> argparse.ArgumentParser:
             "evaluated once), then learn on and count the samples to get within 2.0 of the new optimum.",
         )
     )
+    _add_overwrite(figs.choices["degeneration"])
     contextual_experiment.add_arguments(
         figs.add_parser(
             "contextual",
@@ -252,6 +275,7 @@ def _parser() -> argparse.ArgumentParser:
             "policies' expected reward over the contexts with the exact per-context optimum.",
         )
     )
+    _add_overwrite(figs.choices["contextual"])
 
     tetherball_experiment.add_arguments(
         figs.add_parser(
@@ -267,6 +291,7 @@ def _parser() -> argparse.ArgumentParser:
         iterations=200,
         methods="versatile,reps",
     )
+    _add_overwrite(figs.choices["fig8"])
     tetherball_degeneration.add_arguments(
         figs.add_parser(
             "tetherball-degeneration",
@@ -276,6 +301,7 @@ def _parser() -> argparse.ArgumentParser:
             "learning (HiREPS picks its best option), then learn on until an option winds again.",
         )
     )
+    _add_overwrite(figs.choices["tetherball-degeneration"])
     tetherball_experiment.add_arguments(
         figs.add_parser(
             "fig9",
@@ -293,6 +319,7 @@ def _parser() -> argparse.ArgumentParser:
         noise=tetherball_experiment.FIG9_NOISE,
         methods="versatile",
     )
+    _add_overwrite(figs.choices["fig9"])
 
     pl = sub.add_parser(
         "plot",
@@ -332,7 +359,7 @@ def _run(
     methods: Sequence[MethodConfig],
     settings: RunSettings | Sequence[RunSettings],
 ) -> list[TrialResult]:
-    """Start (or resume) the run in ``args.out`` and run every trial, checkpointing each iteration."""
+    """Start (or resume) the run in ``args.out`` and run every trial, checkpointing as it goes."""
     with executor_from_args(args) as executor:
         checkpoints = _start(args, config)
         return run_trials(
@@ -347,12 +374,29 @@ def _run(
         )
 
 
-def _viapoint(args: argparse.Namespace) -> None:
-    names = [n for n in args.methods.split(",") if n]
+Command = Callable[[], None]
+"""A command whose flags have all been checked: calling it runs it (and only then writes)."""
+
+
+def _check_runs(methods: Sequence[MethodConfig], settings: Sequence[RunSettings]) -> None:
+    """ValueError unless `run_trials` can run ``methods`` (at least one, distinct names), each building on
+    its settings' task (``settings``: one for all methods, or one each)."""
+    first = settings[0]
+    if not (math.isfinite(first.init_std) and first.init_std > 0):
+        raise ValueError(f"--init-std must be a positive number, got {first.init_std}")
+    check_methods(methods, first.task(), first.samples_per_iteration, first.keep_samples)
+    if len(settings) > 1:
+        for m, s in zip(methods, settings, strict=True):
+            check_methods([m], s.task(), s.samples_per_iteration, s.keep_samples)
+
+
+def _viapoint(args: argparse.Namespace) -> Command:
+    names = [] if args.faithful and not args.methods.strip() else method_names(args.methods, CONFIGS)
     if args.faithful:
         names += [n for n in ("hireps", "hireps-faithful", "reps-faithful") if n not in names]
     methods = [get_config(n) for n in names]
     settings = RunSettings(args.samples_per_iteration, args.total_samples, args.keep_samples, args.init_std)
+    _check_runs(methods, [settings])
     config = {
         "command": "viapoint",
         "seed": args.seed,
@@ -360,44 +404,63 @@ def _viapoint(args: argparse.Namespace) -> None:
         **vars(settings),
         "methods": names,
     }
-    start = time.perf_counter()
-    results = _run(args, config, methods, settings)
-    wall = time.perf_counter() - start
-    summary = _write(args.out, results, settings.task(), config, "via-point task")
-    used = settings.iterations * settings.samples_per_iteration
-    print(
-        f"via-point task: {args.trials} trials, {settings.iterations} iterations of N = "
-        f"{settings.samples_per_iteration} ({used} samples), reuse of the last {settings.keep_samples}"
-    )
-    print(format_table(summary, args.trials, _seconds(results)))
-    print("'found': an option mean within 2.0 of the mode's exact optimum; time: CPU s summed over trials.")
-    print(f"{wall:.1f} s wall clock; results in {args.out}/")
+
+    def run() -> None:
+        start = time.perf_counter()
+        results = _run(args, config, methods, settings)
+        wall = time.perf_counter() - start
+        summary = _write(args.out, results, settings.task(), config, "via-point task")
+        used = settings.iterations * settings.samples_per_iteration
+        print(
+            f"via-point task: {args.trials} trials, {settings.iterations} iterations of N = "
+            f"{settings.samples_per_iteration} ({used} samples), reuse of the last {settings.keep_samples}"
+        )
+        print(format_table(summary, args.trials, _seconds(results)))
+        print(
+            "'found': an option mean within 2.0 of the mode's exact optimum; time: CPU s summed over trials."
+        )
+        print(f"{wall:.1f} s wall clock; results in {args.out}/")
+
+    return run
 
 
-def _fig3(args: argparse.Namespace) -> None:
-    extra = [n for n in args.extra.split(",") if n]
+def _fig3(args: argparse.Namespace) -> Command:
+    extra = method_names(args.extra, CONFIGS) if args.extra.strip() else []
+    labels = [kappa_label(k) for k in args.kappas]
+    twice = sorted({k for k in labels if labels.count(k) > 1})
+    if twice:
+        raise ValueError(f"--kappas: {twice[0].removeprefix('kappa=')} given twice")
     methods = fig3_experiment(args.kappas, args.method, args.baseline, extra)
     total = args.iterations * args.samples_per_iteration
     settings = RunSettings(args.samples_per_iteration, total, 0, args.init_std)
+    _check_runs(methods, [settings])
     config = {
         "command": "reproduce fig3",
         "seed": args.seed,
         "trials": args.trials,
         **vars(settings),
-        "kappas": [kappa_label(k) for k in args.kappas],
+        "kappas": labels,
         "method": args.method,
         "baseline": args.baseline,
         "extra": extra,
     }
-    results = _run(args, config, methods, settings)
-    summary = _write(args.out, results, settings.task(), config, "Fig 3: entropy bound κ, N = 200, no IS")
-    print(format_table(summary, args.trials, _seconds(results)))
-    print(f"results in {args.out}/")
+
+    def run() -> None:
+        results = _run(args, config, methods, settings)
+        summary = _write(args.out, results, settings.task(), config, "Fig 3: entropy bound κ, N = 200, no IS")
+        print(format_table(summary, args.trials, _seconds(results)))
+        print(f"results in {args.out}/")
+
+    return run
 
 
-def _fig2(args: argparse.Namespace) -> None:
+def _fig2(args: argparse.Namespace) -> Command:
+    twice = sorted({n for n in args.sizes if args.sizes.count(n) > 1})
+    if twice:
+        raise ValueError(f"--sizes: {twice[0]} given twice")
     runs = fig2_experiment(args.sizes, args.keep_samples, args.total_samples, args.method, args.init_std)
     methods, settings = [m for m, _ in runs], [s for _, s in runs]
+    _check_runs(methods, settings)
     config = {
         "command": "reproduce fig2",
         "seed": args.seed,
@@ -408,17 +471,20 @@ def _fig2(args: argparse.Namespace) -> None:
         "method": args.method,
         "init_std": args.init_std,
     }
-    results = _run(args, config, methods, settings)
-    summary = _write(args.out, results, settings[0].task(), config, "Fig 2: samples per iteration, ± IS")
-    print(format_table(summary, args.trials, _seconds(results)))
-    print(f"results in {args.out}/")
+
+    def run() -> None:
+        results = _run(args, config, methods, settings)
+        summary = _write(args.out, results, settings[0].task(), config, "Fig 2: samples per iteration, ± IS")
+        print(format_table(summary, args.trials, _seconds(results)))
+        print(f"results in {args.out}/")
+
+    return run
 
 
-def _fig5(args: argparse.Namespace) -> None:
-    from .experiments.plotting import plot_trajectories
-
+def _fig5(args: argparse.Namespace) -> Command:
     settings = RunSettings(args.samples_per_iteration, args.total_samples, args.keep_samples, args.init_std)
     method: MethodConfig = get_config(args.method)
+    _check_runs([method], [settings])
     task = settings.task()
     config = {
         "command": "reproduce fig5",
@@ -427,17 +493,92 @@ def _fig5(args: argparse.Namespace) -> None:
         **vars(settings),
         "method": args.method,
     }
-    results = _run(args, config, [method], settings)
-    summary = _write(args.out, results, task, config, "Fig 5 run")
-    for r in results:
-        path = args.out / f"trajectories_trial{r.trial}.png"
-        plot_trajectories(task, r.final_means, r.final_priors, path, f"{method.name}, trial {r.trial}")
-        modes = ", ".join(
-            f"{m} (reward {task.evaluate(w)[0]:.1f}, prior {p:.2f})"
-            for m, w, p in zip(task.mode_of(r.final_means), r.final_means, r.final_priors, strict=True)
-        )
-        print(f"trial {r.trial}: options {modes} -> {path}")
-    print(format_table(summary, args.trials))
+
+    def run() -> None:
+        from .experiments.plotting import plot_trajectories
+
+        results = _run(args, config, [method], settings)
+        summary = _write(args.out, results, task, config, "Fig 5 run")
+        for r in results:
+            path = args.out / f"trajectories_trial{r.trial}.png"
+            plot_trajectories(task, r.final_means, r.final_priors, path, f"{method.name}, trial {r.trial}")
+            modes = ", ".join(
+                f"{m} (reward {task.evaluate(w)[0]:.1f}, prior {p:.2f})"
+                for m, w, p in zip(task.mode_of(r.final_means), r.final_means, r.final_priors, strict=True)
+            )
+            print(f"trial {r.trial}: options {modes} -> {path}")
+        print(format_table(summary, args.trials))
+
+    return run
+
+
+def _tetherball(args: argparse.Namespace, command: str) -> Command:
+    """Check the flags of ``tetherball`` / ``reproduce fig8|fig9`` (`tetherball_experiment.run_command`
+    builds the run from them once they hold)."""
+    method_names(args.methods, tetherball_experiment.TETHERBALL_CONFIGS)
+    tetherball_experiment.TetherballSettings(
+        iterations=args.iterations,
+        samples_per_iteration=args.samples_per_iteration,
+        keep_samples=args.keep_samples,
+        reward_noise=args.reward_noise,
+    )
+    for flag, value, least in (
+        ("--trials", args.trials, 1),
+        ("--options", args.options, 1),
+        ("--min-options", args.min_options, 1),
+        ("--workers", 1 if args.workers is None else args.workers, 1),
+    ):
+        if value < least:
+            raise ValueError(f"{flag} must be >= {least}, got {value}")
+    if not (math.isfinite(args.epsilon) and args.epsilon > 0):
+        raise ValueError(f"--epsilon must be a positive number, got {args.epsilon}")
+    if not (math.isfinite(args.cov_shrinkage) and args.cov_shrinkage >= 0):
+        raise ValueError(f"--cov-shrinkage must be >= 0, got {args.cov_shrinkage}")
+    loss = args.max_entropy_loss
+    if loss is not None and not (math.isfinite(loss) and loss > 0):
+        raise ValueError(f"--max-entropy-loss must be a positive number, got {loss}")
+    run_args = _run_args(args)
+
+    def run() -> None:
+        tetherball_experiment.run_command(args, command, run_args)
+
+    return run
+
+
+def _tetherball_degeneration(args: argparse.Namespace) -> Command:
+    learned = Path(os.path.abspath(args.learned))
+    if learned == args.out:
+        raise ValueError(f"--out {args.out} is the --learned directory: give another --out")
+    saved = [p for p in (learned / "trials").glob("*.npz") if not p.name.endswith(".ckpt.npz")]
+    if not saved:
+        raise ValueError(f"{args.learned}/trials holds no saved optimisers (run hireps reproduce fig8 first)")
+    for flag, value, least in (
+        ("--iterations", args.iterations, 1),
+        ("--samples-per-iteration", args.samples_per_iteration, 2),
+        ("--eval-every", args.eval_every, 1),
+    ):
+        if value < least:
+            raise ValueError(f"{flag} must be >= {least}, got {value}")
+    return lambda: tetherball_degeneration.run_from_args(args)
+
+
+def _command(args: argparse.Namespace) -> Command:
+    """The command of ``args``, every flag checked (ValueError otherwise); nothing written yet."""
+    if args.command == "viapoint":
+        return _viapoint(args)
+    if args.command == "tetherball":
+        return _tetherball(args, "tetherball")
+    figure = args.figure
+    if figure in ("fig8", "fig9"):
+        return _tetherball(args, f"reproduce {figure}")
+    if figure == "tetherball-degeneration":
+        return _tetherball_degeneration(args)
+    if figure in ("degeneration", "contextual"):
+        module = degeneration_experiment if figure == "degeneration" else contextual_experiment
+        module.check_args(args)
+        run_args = _run_args(args)
+        return lambda: module.run_from_args(args, run_args)
+    return {"fig3": _fig3, "fig2": _fig2, "fig5": _fig5}[figure](args)
 
 
 _PLOTTABLE = ("viapoint", "reproduce fig2", "reproduce fig3", "reproduce fig5")
@@ -461,7 +602,7 @@ def _plot(args: argparse.Namespace) -> None:
 
 
 # Arguments that do not change any result: they may differ between a run and its resumption.
-_FREE_ARGS = ("command", "figure", "out", "resume", "workers", "quiet", "executor", "address")
+_FREE_ARGS = ("command", "figure", "out", "resume", "overwrite", "workers", "quiet", "executor", "address")
 
 
 def _json(value: Any) -> Any:
@@ -483,16 +624,11 @@ def _write_config(out: Path, config: dict[str, Any]) -> None:
 def _start(args: argparse.Namespace, config: dict[str, Any]) -> Path:
     """Write ``OUT/config.json`` now (not at the end) and return the checkpoint directory.
 
-    A fresh run (no ``--resume``) first removes the checkpoints a previous run may have left in OUT.
+    `main` has made sure that OUT holds no other run (refused, or removed with ``--overwrite``).
     """
     config["args"] = _run_args(args)
     _write_config(args.out, config)
-    checkpoints = args.out / "checkpoints"
-    if args.resume is None and checkpoints.is_dir():
-        for path in checkpoints.iterdir():
-            if path.suffix in (".npz", ".csv", ".tmp") and path.is_file():
-                path.unlink()
-    return checkpoints
+    return args.out / "checkpoints"
 
 
 def _explicit_args(argv: Sequence[str]) -> dict[str, Any]:
@@ -553,33 +689,116 @@ def _check_writable(out: Path) -> None:
     probe.unlink()
 
 
+# What a run leaves in its --out (every command's files): a directory holding any of the data files, or a
+# checkpoint or stored trial, holds a run; --overwrite removes these files (and the figures), nothing else.
+_RUN_DATA = ("config.json", "summary.json", "curves.csv", "trials.csv", "contexts.csv", "degeneration.csv")
+_RUN_OTHER = (
+    "config.json.tmp",
+    "curves.png",
+    "topview.png",
+    "swings.png",
+    "degeneration.png",
+    "contextual.png",
+)
+_RUN_DIRS = ("checkpoints", "trials")  # their .npz, .csv and .tmp files; the empty .lock files stay
+
+
+def _command_name(args: argparse.Namespace) -> str:
+    return args.command if args.command in ("viapoint", "tetherball") else f"reproduce {args.figure}"
+
+
+def _run_files(out: Path) -> tuple[list[Path], list[Path]]:
+    """(data, all): the files of a hireps run in ``out`` that make it a run, and every file of it."""
+    if not out.is_dir():
+        return [], []
+    data = [out / name for name in _RUN_DATA if (out / name).is_file()]
+    for name in _RUN_DIRS:
+        if (out / name).is_dir():
+            data += sorted(
+                p for p in (out / name).iterdir() if p.is_file() and p.name.endswith((".npz", ".csv", ".tmp"))
+            )
+    other = [out / name for name in _RUN_OTHER if (out / name).is_file()]
+    return data, data + other + sorted(out.glob("trajectories_trial*.png"))
+
+
+def _claim(args: argparse.Namespace) -> Callable[[], None]:
+    """Refuse (ValueError) an ``--out`` that holds a run, unless ``--overwrite``; returns what removes the
+    old run's files then (called once the directory is known to be writable)."""
+    out: Path = args.out
+    data, files = _run_files(out)
+    if not data:
+        return lambda: None
+    if not args.overwrite:
+        command, resumable = _command_name(args), hasattr(args, "resume")
+        try:
+            previous = json.loads((out / "config.json").read_text()).get("command")
+        except (OSError, ValueError, AttributeError):
+            previous = None
+        if previous == command and resumable:
+            advice = f"continue it with --resume {out}, or pass --overwrite"
+        else:
+            advice = "choose another --out, or pass --overwrite to replace it"
+        what = f"a {previous} run" if isinstance(previous, str) else "the results of an earlier run"
+        raise ValueError(f"{out} holds {what}: {advice}")
+
+    def remove() -> None:
+        for path in files:
+            path.unlink(missing_ok=True)
+
+    return remove
+
+
+def _resume_hint(args: argparse.Namespace, argv: Sequence[str]) -> str:
+    """The one line printed when a run is interrupted."""
+    out = getattr(args, "out", None)
+    if not isinstance(out, Path) or not out.is_absolute():
+        return "interrupted"
+    if not hasattr(args, "resume"):  # tetherball-degeneration: no --resume
+        kept = [a for a in argv if a != "--overwrite"]
+        return f"interrupted — start again with: hireps {shlex.join([*kept, '--overwrite'])}"
+    if not (out / "config.json").is_file():
+        return "interrupted before the run started (nothing to resume)"
+    kept, skip = [], False
+    for a in argv:  # the same command line, but for what --resume DIR replaces
+        if skip:
+            skip = False
+        elif a in ("--out", "--resume"):
+            skip = True
+        elif a != "--overwrite" and not a.startswith(("--out=", "--resume=")):
+            kept.append(a)
+    return f"interrupted — continue with: hireps {shlex.join([*kept, '--resume', str(out)])}"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``hireps`` console script; returns the exit status."""
+    """Entry point of the ``hireps`` console script; returns the exit status.
+
+    Usage errors (bad flags, an ``--out`` that holds another run) exit with status 2 and one line, before
+    anything is written; an interrupt (Ctrl-C) exits with status 130 and one line saying how to continue.
+    """
     argv = sys.argv[1:] if argv is None else list(argv)
     args = _parser().parse_args(argv)
     try:
-        if args.command != "plot" and getattr(args, "resume", None) is not None:
-            _apply_resume(args, argv)
-        if args.command != "plot":
-            _check_writable(args.out)  # before minutes of work, not after
-        if args.command == "viapoint":
-            _viapoint(args)
-        elif args.command == "tetherball":
-            tetherball_experiment.run_command(args, "tetherball", _run_args(args))
-        elif args.command == "reproduce" and args.figure == "tetherball-degeneration":
-            tetherball_degeneration.run_from_args(args)
-        elif args.command == "reproduce" and args.figure in ("fig8", "fig9"):
-            tetherball_experiment.run_command(args, f"reproduce {args.figure}", _run_args(args))
-        elif args.command == "reproduce" and args.figure in ("degeneration", "contextual"):
-            module = degeneration_experiment if args.figure == "degeneration" else contextual_experiment
-            module.run_from_args(args, _run_args(args))
-        elif args.command == "plot":
+        if args.command == "plot":
             _plot(args)
-        else:
-            {"fig3": _fig3, "fig2": _fig2, "fig5": _fig5}[args.figure](args)
+            return 0
+        if getattr(args, "resume", None) is not None:
+            if args.overwrite:
+                raise ValueError("--resume continues the run in DIR, --overwrite replaces it: give one")
+            _apply_resume(args, argv)
+        # Absolute before it reaches any worker (a Dask worker's working directory is its own).
+        args.out = Path(os.path.abspath(args.out))
+        command = _command(args)  # every flag checked: nothing touched the disk yet
+        remove_old = _claim(args) if getattr(args, "resume", None) is None else (lambda: None)
+        _check_writable(args.out)  # before minutes of work, not after
+        remove_old()
+        command()
     except (ValueError, OSError) as error:
         print(f"hireps: error: {error}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        newline = "\n" if sys.stderr.isatty() else ""  # after a progress bar's unfinished line
+        print(f"{newline}{_resume_hint(args, argv)}", file=sys.stderr)
+        return 130
     return 0
 
 

@@ -34,7 +34,7 @@ from ..hireps import ConstraintWarning, HiREPS
 from ..tasks.contextual_viapoint import ContextualViaPoint
 from ..versatile import VersatileHiREPS
 from .executors import add_executor_arguments, executor_from_args, method_list, method_names, positive_int
-from .methods import MethodConfig
+from .methods import MethodConfig, check_methods
 from .results import write_json
 from .runner import run_jobs
 from .store import start_run, stored_trial
@@ -45,6 +45,7 @@ __all__ = [
     "ContextualResult",
     "ContextualSettings",
     "add_arguments",
+    "check_args",
     "greedy_actions",
     "run_contextual",
     "run_contextual_trial",
@@ -469,15 +470,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
-def run_from_args(args: argparse.Namespace, run_args: dict[str, Any] | None = None) -> dict[str, Any]:
-    """Run the experiment of ``args`` (from `add_arguments`), write its files, print the table.
-
-    ``config.json`` is written first, with ``run_args`` (the flags that define the results) under
-    ``args`` for ``--resume``; every finished trial is stored in ``OUT/trials/{method}-{trial}.npz``
-    (`hireps.experiments.store`), and a resumed run (``args.resume``) runs only the trials not stored
-    there, to the files of an uninterrupted run (``wall_seconds`` aside). A fresh run first removes the
-    trials a previous run stored in OUT.
-    """
+def _plan(args: argparse.Namespace) -> tuple[list[MethodConfig], ContextualSettings]:
+    """The methods and settings of ``args``; ValueError (writing nothing) if a flag is wrong."""
     names = getattr(args, "methods", None)
     names = ",".join(CONTEXTUAL_CONFIGS) if names is None else names
     methods = [
@@ -487,6 +481,27 @@ def run_from_args(args: argparse.Namespace, run_args: dict[str, Any] | None = No
     settings = ContextualSettings(
         args.samples_per_iteration, args.total_samples, args.keep_samples, args.shift, args.grid
     )
+    if args.trials < 1:
+        raise ValueError(f"--trials must be >= 1, got {args.trials}")
+    check_methods(methods, settings.task(), settings.samples_per_iteration, settings.keep_samples)
+    return methods, settings
+
+
+def check_args(args: argparse.Namespace) -> None:
+    """ValueError unless `run_from_args` can run ``args``; reads and writes nothing."""
+    _plan(args)
+
+
+def run_from_args(args: argparse.Namespace, run_args: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Run the experiment of ``args`` (from `add_arguments`), write its files, print the table.
+
+    ``config.json`` is written first, with ``run_args`` (the flags that define the results) under
+    ``args`` for ``--resume``; every finished trial is stored in ``OUT/trials/{method}-{trial}.npz``
+    (`hireps.experiments.store`), and a resumed run (``args.resume``) runs only the trials not stored
+    there, to the files of an uninterrupted run (``wall_seconds`` aside). Every flag is checked before
+    anything is written.
+    """
+    methods, settings = _plan(args)
     config = {
         "command": "reproduce contextual",
         "seed": args.seed,

@@ -26,8 +26,8 @@ Trials run in parallel on any `concurrent.futures.Executor`; trial k of every me
 Checkpoints: ``hireps reproduce degeneration`` stores every finished trial in
 ``DIR/trials/{method}-{trial}.npz`` (`hireps.experiments.store`) and writes ``DIR/config.json`` when it
 starts; ``--resume DIR`` rebuilds the run from that file, takes the finished trials from their files and
-runs the others, and ends with the files of an uninterrupted run (``wall_seconds`` aside). A fresh run into
-DIR first removes the trials stored there.
+runs the others, and ends with the files of an uninterrupted run (``wall_seconds`` aside). The command
+refuses a DIR that holds a run unless ``--resume DIR`` or ``--overwrite`` is given (`hireps.cli`).
 """
 
 from __future__ import annotations
@@ -52,8 +52,8 @@ from ..hireps import ConstraintWarning, HiREPS
 from ..sampling import SampleBuffer
 from ..tasks.viapoint import PAPER_VIA_POINTS, ViaPoint
 from ..versatile import VersatileHiREPS
-from .executors import add_executor_arguments, executor_from_args, positive_int
-from .methods import MethodConfig, get_config
+from .executors import add_executor_arguments, executor_from_args, method_names, positive_int
+from .methods import CONFIGS, MethodConfig, check_methods, get_config
 from .results import FOUND_WITHIN, write_json
 from .runner import run_jobs
 from .store import start_run, stored_trial
@@ -64,6 +64,7 @@ __all__ = [
     "DegenerationSettings",
     "add_arguments",
     "blocked_via_points",
+    "check_args",
     "format_degeneration_table",
     "run_degeneration",
     "run_degeneration_trial",
@@ -532,16 +533,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
-def run_from_args(args: argparse.Namespace, run_args: dict[str, Any] | None = None) -> dict[str, Any]:
-    """Run the experiment of ``args`` (from `add_arguments`), write its files, print the table.
-
-    ``config.json`` is written first, with ``run_args`` (the flags that define the results) under
-    ``args`` for ``--resume``; finished trials are stored in ``OUT/trials`` (see the module docstring).
-    """
-    names = [name for name in args.methods.split(",") if name]
-    if len(set(names)) != len(names):
-        raise ValueError(f"--methods {args.methods}: a method is named twice")
-    methods = [get_config(name) for name in names]
+def _plan(args: argparse.Namespace) -> tuple[list[MethodConfig], DegenerationSettings]:
+    """The methods and settings of ``args``; ValueError (writing nothing) if a flag is wrong."""
+    methods = [get_config(name) for name in method_names(args.methods, CONFIGS)]
     settings = DegenerationSettings(
         args.samples_per_iteration,
         args.total_samples,
@@ -550,6 +544,26 @@ def run_from_args(args: argparse.Namespace, run_args: dict[str, Any] | None = No
         args.init_std,
         args.blocked,
     )
+    if args.trials < 1:
+        raise ValueError(f"--trials must be >= 1, got {args.trials}")
+    task = ViaPoint(init_std=settings.init_std)
+    check_methods(methods, task, settings.samples_per_iteration, settings.keep_samples)
+    return methods, settings
+
+
+def check_args(args: argparse.Namespace) -> None:
+    """ValueError unless `run_from_args` can run ``args``; reads and writes nothing."""
+    _plan(args)
+
+
+def run_from_args(args: argparse.Namespace, run_args: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Run the experiment of ``args`` (from `add_arguments`), write its files, print the table.
+
+    ``config.json`` is written first, with ``run_args`` (the flags that define the results) under
+    ``args`` for ``--resume``; finished trials are stored in ``OUT/trials`` (see the module docstring).
+    Every flag is checked before anything is written.
+    """
+    methods, settings = _plan(args)
     config = {
         "command": "reproduce degeneration",
         "seed": args.seed,

@@ -18,6 +18,15 @@ a value already in the environment wins over that configuration; `local_cluster`
 variables of `THREAD_ENV` to 1 in this process while it starts the workers (and restores them when the
 cluster closes). Workers of a cluster you start yourself get Dask's default of 1 unless their environment
 says otherwise; `dask_executor` warns when it finds a worker that does not run BLAS on one thread.
+
+Interrupts (`process_pool`, `graceful_interrupts`): the workers of a local pool ignore SIGINT (a Ctrl-C in
+the terminal reaches the whole process group; only the main process acts on it) and die with the main
+process (``PR_SET_PDEATHSIG`` on Linux, else a thread that watches the parent), so a ``kill -9`` of the
+main process leaves no orphans. When the main process stops the pool (an interrupt or an error) it cancels
+the trials not started, asks the running ones to stop (SIGUSR1: each writes its checkpoint at the end of
+its current iteration and raises), waits `STOP_GRACE` seconds and kills what is left. A trial running in
+the main process itself (``--workers 1``) stops the same way at its first Ctrl-C, within
+`graceful_interrupts`; a second Ctrl-C interrupts at once.
 """
 
 from __future__ import annotations
@@ -27,26 +36,36 @@ import asyncio
 import ctypes
 import glob
 import os
+import signal
 import socket
+import sys
+import threading
+import time
 import warnings
 from collections.abc import Callable, Iterable, Iterator
-from concurrent.futures import Executor
+from concurrent.futures import Executor, ProcessPoolExecutor
 from contextlib import contextmanager
+from types import FrameType
 from typing import Any, Literal
 
 __all__ = [
     "CONNECT_TIMEOUT",
     "EXECUTORS",
+    "STOP_GRACE",
     "THREAD_ENV",
     "add_executor_arguments",
     "blas_threads",
     "dask_executor",
     "executor_from_args",
+    "graceful_interrupts",
     "local_cluster",
     "method_list",
     "method_names",
     "open_executor",
     "positive_int",
+    "process_pool",
+    "stop_pool",
+    "stop_requested",
     "worker_threads",
 ]
 
@@ -59,6 +78,113 @@ CONNECT_TIMEOUT = 5.0
 
 THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 """Environment of every worker: one BLAS/OpenMP thread per process."""
+
+STOP_GRACE = 1.0
+"""Seconds a stopped pool's running trials get to checkpoint and exit before they are killed."""
+
+_STOP_SIGNAL = signal.SIGUSR1
+_stop = False  # a stop was asked for: by SIGUSR1 in a pool worker, by SIGINT within `graceful_interrupts`
+
+
+def stop_requested() -> bool:
+    """Whether this process was asked to stop its trial (trials check it after every iteration)."""
+    return _stop
+
+
+def _ask_stop(signum: int, frame: FrameType | None) -> None:
+    global _stop
+    _stop = True
+
+
+def _watch_parent(parent: int) -> None:
+    while os.getppid() == parent:
+        time.sleep(0.5)
+    os._exit(1)
+
+
+def _worker_init(parent: int) -> None:
+    """Initializer of every `process_pool` worker: ignore SIGINT, stop on SIGUSR1, die with ``parent``."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(_STOP_SIGNAL, _ask_stop)
+    watched = False
+    if sys.platform.startswith("linux"):
+        try:  # the kernel kills this process when the thread that forked it (the main process) ends
+            libc = ctypes.CDLL(None, use_errno=True)
+            watched = libc.prctl(1, signal.SIGKILL, 0, 0, 0) == 0  # PR_SET_PDEATHSIG = 1
+        except (OSError, AttributeError):
+            watched = False
+    if not watched:
+        threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
+    if os.getppid() != parent:  # the parent died before the watch began
+        os._exit(1)
+
+
+def stop_pool(pool: ProcessPoolExecutor, grace: float = STOP_GRACE) -> None:
+    """Shut ``pool`` down now: cancel the jobs not started, ask the running ones to checkpoint and stop
+    (SIGUSR1, honoured by `process_pool` workers), and kill the workers still alive after ``grace`` s."""
+    processes = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in processes:
+        if p.is_alive() and p.pid is not None:
+            try:
+                os.kill(p.pid, _STOP_SIGNAL)
+            except ProcessLookupError:
+                pass
+    deadline = time.monotonic() + grace
+    for p in processes:
+        p.join(max(deadline - time.monotonic(), 0.0))
+    for p in processes:
+        if p.is_alive():
+            p.kill()
+    for p in processes:
+        p.join(1.0)
+
+
+@contextmanager
+def process_pool(workers: int | None = None) -> Iterator[ProcessPoolExecutor]:
+    """A `ProcessPoolExecutor` of ``workers`` processes (default: every core) whose workers ignore SIGINT
+    and die with this process; shut down normally at the end of the block, by `stop_pool` when the block
+    raises (a KeyboardInterrupt, an error of a trial)."""
+    pool = ProcessPoolExecutor(
+        max_workers=workers or os.cpu_count() or 1, initializer=_worker_init, initargs=(os.getpid(),)
+    )
+    try:
+        yield pool
+    except BaseException:
+        stop_pool(pool)
+        raise
+    pool.shutdown()
+
+
+@contextmanager
+def graceful_interrupts() -> Iterator[None]:
+    """Within the block, in the main thread of a process that acts on SIGINT: the first Ctrl-C only asks
+    the trial to stop (`stop_requested`; it checkpoints at the end of its iteration and raises
+    KeyboardInterrupt), a second one interrupts at once. Elsewhere (a worker, another thread): nothing."""
+    global _stop
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.getsignal(signal.SIGINT)
+    if previous is not signal.default_int_handler:  # a worker ignoring SIGINT, or someone else's handler
+        yield
+        return
+
+    def on_sigint(signum: int, frame: FrameType | None) -> None:
+        global _stop
+        if _stop:
+            raise KeyboardInterrupt
+        _stop = True
+
+    _stop = False
+    signal.signal(signal.SIGINT, on_sigint)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        asked, _stop = _stop, False
+    if asked:  # Ctrl-C after the trial's last check: the trial is complete, but the run stops here
+        raise KeyboardInterrupt
 
 
 def blas_threads() -> int | None:

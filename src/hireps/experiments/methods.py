@@ -6,6 +6,7 @@ turns it into an ask/tell optimiser for a task's initial search distribution and
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any, Literal, Protocol
 
@@ -17,7 +18,7 @@ from ..hireps import HiREPS
 from ..reps import REPS
 from ..versatile import VersatileHiREPS
 
-__all__ = ["CONFIGS", "MethodConfig", "Optimiser", "get_config"]
+__all__ = ["CONFIGS", "MethodConfig", "Optimiser", "check_methods", "get_config"]
 
 Kind = Literal["hireps", "reps", "versatile", "cmaes"]
 
@@ -130,3 +131,29 @@ def get_config(name: str) -> MethodConfig:
     if name not in CONFIGS:
         raise ValueError(f"unknown method {name!r}; known: {', '.join(CONFIGS)}")
     return CONFIGS[name]
+
+
+def check_methods(
+    methods: Sequence[MethodConfig], task: Any, samples_per_iteration: int, keep_samples: int
+) -> None:
+    """ValueError unless ``methods`` can run on ``task``: at least one, distinct names, and each builds (its
+    constructor accepts its hyper-parameters and the task's initial distribution, e.g. a positive
+    ``init_std``). Cheap and writes nothing: the commands call it before they touch their ``--out``."""
+    if not methods:
+        raise ValueError("no method given")
+    names = [m.name for m in methods]
+    twice = sorted({name for name in names if names.count(name) > 1})
+    if twice:
+        raise ValueError(f"method {twice[0]!r} given twice")
+    for m in methods:
+        try:
+            m.build(
+                task.action_dim,
+                task.init_mean,
+                task.init_cov,
+                samples_per_iteration,
+                keep_samples,
+                np.random.default_rng(0),
+            )
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"method {m.name}: {exc}") from None

@@ -5,9 +5,13 @@ trial k of every method draws from ``SeedSequence(seed).spawn(n_trials)[k]``, so
 seed only, never on the number of workers or the order in which trials finish.
 
 Checkpoints (``checkpoint_dir``): after every iteration a trial appends its row of the learning curve to
-``{method}-{trial}.csv`` (flushed) and then atomically replaces ``{method}-{trial}.npz`` (temp file, fsync,
-rename) with the iteration count, its per-iteration records and the optimiser's state. A trial that finds
-its checkpoint continues from the next iteration, and ends with exactly the numbers of an uninterrupted run:
+``{method}-{trial}.csv`` (flushed); at most every `CHECKPOINT_SECONDS` of wall time, after its last
+iteration and when it is asked to stop (`hireps.experiments.executors.stop_requested`: an interrupt), it
+also atomically replaces ``{method}-{trial}.npz`` (temp file, fsync, rename) with the iteration count, its
+per-iteration records and the optimiser's state. A trial that finds its checkpoint continues from the
+iteration after it (rewriting its CSV to the checkpoint's rows and running the later iterations again,
+which give the same numbers: the generator's state is in the checkpoint), and ends with exactly the
+numbers of an uninterrupted run:
 
 * HiREPS and REPS are stored whole (`hireps.io.to_arrays`, under the key prefix ``opt/``), generator
   state included;
@@ -27,7 +31,7 @@ import sys
 import time
 import warnings
 from collections.abc import Callable, Sequence
-from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
+from concurrent.futures import Executor, Future, as_completed
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
@@ -46,9 +50,12 @@ from ..hireps import ConstraintWarning, HiREPS
 from ..io import from_arrays, read_npz, to_arrays, write_npz_atomic
 from ..tasks.viapoint import MODES, ViaPoint
 from ..versatile import VersatileHiREPS
+from .executors import graceful_interrupts, process_pool, stop_requested
 from .methods import MethodConfig
 
 __all__ = [
+    "CHECKPOINT_SECONDS",
+    "CheckpointTimer",
     "ProgressBar",
     "RunSettings",
     "TrialJob",
@@ -166,6 +173,28 @@ def best_mode_rewards(task: ViaPoint, means: Array) -> Array:
 
 CHECKPOINT_FORMAT = "hireps-checkpoint"
 CHECKPOINT_VERSION = 1
+CHECKPOINT_SECONDS = 5.0
+"""Least wall time between two checkpoints of one trial (its last iteration and a stop always write one)."""
+_clock = time.monotonic  # the clock of `CheckpointTimer` (tests replace it)
+
+
+class CheckpointTimer:
+    """When a trial writes its next checkpoint: `CHECKPOINT_SECONDS` after its previous one (or after it
+    started), and whenever ``now`` is true (its last iteration; a stop, `stop_requested`)."""
+
+    def __init__(self) -> None:
+        self.seconds = CHECKPOINT_SECONDS
+        self.last = _clock()
+
+    def due(self, now: bool = False) -> bool:
+        """Whether to write a checkpoint now (if so, the next one is due `CHECKPOINT_SECONDS` later)."""
+        time_now = _clock()
+        if now or time_now - self.last >= self.seconds:
+            self.last = time_now
+            return True
+        return False
+
+
 _MODE_COLUMNS = tuple(f"best_{m}" for m in MODES)
 _CSV_HEADER = ("method", "trial", "iteration", "samples", "mean_reward", "n_options", *_MODE_COLUMNS)
 
@@ -290,8 +319,10 @@ class _Checkpoint:
         cma: tuple[Array, Array] | None,
         n_warnings: int,
         seconds: float,
+        save: bool = True,
     ) -> None:
-        """Record iteration ``i`` (0-based) done: its CSV row, then the checkpoint of iterations 0..i."""
+        """Record iteration ``i`` (0-based) done: its CSV row, then (if ``save``) the checkpoint of
+        iterations 0..i."""
         mean_reward, n_options, best = records
         n = self.job.settings.samples_per_iteration
         assert self._csv is not None
@@ -301,6 +332,8 @@ class _Checkpoint:
             )
         )
         self._csv.flush()
+        if not save:
+            return
         meta = {
             "format": CHECKPOINT_FORMAT,
             "version": CHECKPOINT_VERSION,
@@ -342,10 +375,14 @@ def _replay_cma(opt: CMAES, rewards: Array, action_sums: Array, where: Path) -> 
 def run_trial(job: TrialJob, checkpoint_dir: str | os.PathLike[str] | None = None) -> TrialResult:
     """Run one trial to the end of its budget (a top-level function, so process pools can call it).
 
-    With ``checkpoint_dir``, the trial checkpoints itself after every iteration and, if it finds its own
+    With ``checkpoint_dir``, the trial checkpoints itself every few seconds and, if it finds its own
     checkpoint there, continues from it (see the module docstring); the result is the same either way
-    (``seconds`` aside, which then adds up the time of every session).
+    (``seconds`` aside, which then adds up the time of every session). Asked to stop (an interrupt:
+    `hireps.experiments.executors.stop_requested`), it checkpoints at the end of its current iteration and
+    raises KeyboardInterrupt.
     """
+    if stop_requested():  # a worker told to stop: start nothing new
+        raise KeyboardInterrupt
     start = time.perf_counter()
     s, task = job.settings, job.settings.task()
     rng = np.random.default_rng(job.seed)
@@ -382,7 +419,8 @@ def run_trial(job: TrialJob, checkpoint_dir: str | os.PathLike[str] | None = Non
                 else:
                     opt = restore_optimiser(arrays, opt, ckpt.npz)
             ckpt.open_csv(first, records)
-        with warnings.catch_warnings(record=True) as caught:
+        timer = CheckpointTimer()
+        with graceful_interrupts(), warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", ConstraintWarning)
             for i in range(first, n_iter):
                 actions = opt.ask(n)
@@ -391,12 +429,16 @@ def run_trial(job: TrialJob, checkpoint_dir: str | os.PathLike[str] | None = Non
                 means, _ = _means_and_priors(opt)
                 mean_reward[i], n_options[i] = rewards.mean(), len(means)
                 best[i] = best_mode_rewards(task, means)
+                stop = stop_requested()  # read once: a stop always finds its checkpoint written
                 if ckpt is not None:
                     if cma is not None:
                         cma[0][i], cma[1][i] = rewards, actions.sum(axis=0)
                     n_warn = warnings_before + sum(issubclass(w.category, ConstraintWarning) for w in caught)
                     elapsed = seconds_before + time.perf_counter() - start
-                    ckpt.write(i, records, opt, cma, n_warn, elapsed)
+                    save = timer.due(stop or i == n_iter - 1)
+                    ckpt.write(i, records, opt, cma, n_warn, elapsed, save=save)
+                if stop:
+                    raise KeyboardInterrupt
     finally:
         if ckpt is not None:
             ckpt.close()
@@ -501,8 +543,10 @@ def run_jobs(
     """``[func(job) for job in jobs]``, in parallel; the order of ``jobs``, whatever the completion order.
 
     ``workers``, ``executor`` and ``progress`` as in `run_trials`: with neither an executor nor more than
-    one worker the jobs run in this process; a default process pool is shut down at the end (pending jobs
-    cancelled on error); a given executor is left open.
+    one worker the jobs run in this process; a default pool (`process_pool`) is shut down at the end, and
+    on an exception (an interrupt, a failed job) stopped at once: pending jobs cancelled, running ones
+    asked to checkpoint and stop, killed after a second (`executors.stop_pool`); a given executor is left
+    open, its pending jobs cancelled on an exception.
     """
     bar = ProgressBar(len(jobs)) if progress is True else None
 
@@ -519,14 +563,23 @@ def run_jobs(
             tick(i + 1)
         return out
     results: list[R | None] = [None] * len(jobs)
-    own = executor is None
-    pool = ProcessPoolExecutor(max_workers=workers or os.cpu_count()) if executor is None else executor
-    try:
-        futures: dict[Future[R], int] = {pool.submit(func, job): i for i, job in enumerate(jobs)}
-        for done, future in enumerate(as_completed(futures), 1):
-            results[futures[future]] = future.result()
-            tick(done)
-    finally:
-        if own:
-            pool.shutdown(cancel_futures=True)
+
+    def collect(pool: Executor) -> None:
+        futures: dict[Future[R], int] = {}
+        try:
+            for i, job in enumerate(jobs):
+                futures[pool.submit(func, job)] = i
+            for done, future in enumerate(as_completed(futures), 1):
+                results[futures[future]] = future.result()
+                tick(done)
+        except BaseException:  # an interrupt or a failed trial: nothing more starts
+            for future in futures:
+                future.cancel()
+            raise
+
+    if executor is None:
+        with process_pool(workers) as pool:  # on an exception: running trials checkpoint, then stop
+            collect(pool)
+    else:
+        collect(executor)
     return [r for r in results if r is not None]

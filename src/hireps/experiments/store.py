@@ -27,6 +27,7 @@ from typing import Any, Protocol, TypeVar
 import numpy as np
 
 from ..io import read_npz, write_npz_atomic
+from .executors import stop_requested
 from .methods import MethodConfig
 from .results import write_json
 from .runner import lock_trial
@@ -175,6 +176,8 @@ def stored_trial(
     A top-level function: ``functools.partial(stored_trial, func, directory=..., result_type=...)`` is
     what process pools and `runner.run_jobs` call. Without ``directory``, just ``func(job)``.
     """
+    if stop_requested():  # a worker told to stop (an interrupt): start nothing new
+        raise KeyboardInterrupt
     if directory is None:
         return func(job)
     Path(directory).mkdir(parents=True, exist_ok=True)

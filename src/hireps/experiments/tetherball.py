@@ -22,10 +22,11 @@ it did), ``summary.json``, ``config.json``, the final optimiser of each trial (`
 option), ``swings.png`` (Fig 6-like: the paddle paths of those two options in three projections).
 
 Checkpoints: with ``--out``, every trial also replaces ``DIR/trials/{method}-{trial}.ckpt.npz`` atomically
-after each iteration (the optimiser in `hireps.io` format, the records so far, the reward-noise generator's
-state). ``--resume DIR`` rebuilds the run from ``DIR/config.json`` and continues every trial from its
-checkpoint; the results are identical to an uninterrupted run's (``seconds`` aside). A fresh run into DIR
-first removes the checkpoints a previous run left there.
+(the optimiser in `hireps.io` format, the records so far, the reward-noise generator's state) at most every
+`hireps.experiments.runner.CHECKPOINT_SECONDS`, after its last iteration and when it is asked to stop (an
+interrupt). ``--resume DIR`` rebuilds the run from ``DIR/config.json`` and continues every trial from its
+checkpoint, running the iterations after it again; the results are identical to an uninterrupted run's
+(``seconds`` aside). A DIR that holds a run is refused unless ``--resume`` or ``--overwrite`` (`hireps.cli`).
 """
 
 from __future__ import annotations
@@ -49,10 +50,16 @@ from ..hireps import ConstraintWarning, HiREPS
 from ..io import save, to_arrays, write_npz_atomic
 from ..tasks.tetherball import Tetherball
 from ..versatile import VersatileHiREPS
-from .executors import add_executor_arguments, executor_from_args
+from .executors import (
+    add_executor_arguments,
+    executor_from_args,
+    graceful_interrupts,
+    process_pool,
+    stop_requested,
+)
 from .methods import MethodConfig
 from .results import write_json
-from .runner import lock_trial, read_checkpoint, restore_optimiser
+from .runner import CheckpointTimer, lock_trial, read_checkpoint, restore_optimiser
 
 __all__ = [
     "FIG9_NOISE",
@@ -147,6 +154,11 @@ class TetherballResult:
     diverged: int
     constraint_warnings: int
     seconds: float = field(compare=False)
+    # The exploit guard: the final option means simulated again at the converged reference step, and the
+    # fastest each could physically wind (`Tetherball.speed_bound`).
+    reference_direction: NDArray[np.intp] = field(default_factory=lambda: np.zeros(0, dtype=np.intp))
+    reference_speed: Array = field(default_factory=lambda: np.zeros(0))
+    speed_bound: Array = field(default_factory=lambda: np.zeros(0))
 
 
 def _option_means(opt: Any) -> tuple[Array, Array]:
@@ -221,9 +233,10 @@ def run_tetherball_trial(
 ) -> TetherballResult:
     """Run one trial (a top-level function, so process pools can call it).
 
-    With ``out_dir`` the trial writes its CSV rows and checkpoint there after every iteration and, if it
-    finds its own checkpoint (same method, settings, trial and seed; another run's raises ValueError),
-    continues from it to the result an uninterrupted run gives.
+    With ``out_dir`` the trial writes its CSV rows there after every iteration and its checkpoint every few
+    seconds (`CheckpointTimer`) and, if it finds its own checkpoint (same method, settings, trial and seed;
+    another run's raises ValueError), continues from it to the result an uninterrupted run gives. Asked to
+    stop (`stop_requested`), it checkpoints at the end of its iteration and raises KeyboardInterrupt.
     """
     start = time.perf_counter()
     s = settings
@@ -273,7 +286,10 @@ def run_tetherball_trial(
             writer.writerow(_csv_row(method.name, trial, i, s.samples_per_iteration, mean_reward, ints))
         csv_file.flush()
     try:
-        with warnings.catch_warnings(record=True) as caught:
+        if stop_requested():  # a worker told to stop: start nothing new
+            raise KeyboardInterrupt
+        timer = CheckpointTimer()  # a checkpoint every few seconds, after the last iteration and on a stop
+        with graceful_interrupts(), warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", ConstraintWarning)
             for i in range(first, n_iter):
                 actions = opt.ask(s.samples_per_iteration)
@@ -292,11 +308,13 @@ def run_tetherball_trial(
                     directions = task.simulate(means).direction
                     ints["options_left"][i] = (directions > 0).sum()
                     ints["options_right"][i] = (directions < 0).sum()
+                stop = stop_requested()  # read once: a stop always finds its checkpoint written
                 if writer is not None and csv_file is not None and out_dir is not None:
                     writer.writerow(
                         _csv_row(method.name, trial, i, s.samples_per_iteration, mean_reward, ints)
                     )
                     csv_file.flush()
+                if out_dir is not None and timer.due(stop or i == n_iter - 1):
                     n_warn = warnings_before + sum(issubclass(w.category, ConstraintWarning) for w in caught)
                     meta = {
                         "format": CHECKPOINT_FORMAT,
@@ -321,6 +339,8 @@ def run_tetherball_trial(
                         f"{mean_reward[i]:.2f}, wound {ints['wound'][i]}/{s.samples_per_iteration} "
                         f"(left {ints['left'][i]}, right {ints['right'][i]}), options {ints['n_options'][i]}"
                     )
+                if stop:
+                    raise KeyboardInterrupt
     finally:
         if csv_file is not None:
             csv_file.close()
@@ -328,6 +348,7 @@ def run_tetherball_trial(
             lock.close()
     means, priors = _option_means(opt)
     final = task.simulate(means)
+    at_reference = task.reference().simulate(means)
     if out_dir is not None and isinstance(opt, HiREPS | VersatileHiREPS):
         save(opt, out_dir / "trials" / f"{method.name}-{trial}.npz")
     n_warn = warnings_before + sum(issubclass(w.category, ConstraintWarning) for w in caught)
@@ -349,6 +370,9 @@ def run_tetherball_trial(
         diverged,
         n_warn,
         seconds_before + time.perf_counter() - start,
+        reference_direction=at_reference.direction.astype(np.intp),
+        reference_speed=at_reference.speed,
+        speed_bound=task.speed_bound(means),
     )
 
 
@@ -405,6 +429,7 @@ def summarise_tetherball(results: Sequence[TetherballResult], settings: Tetherba
 
         summary[name] = {
             "trials": len(rs),
+            "reference_check": reference_check(rs),
             "final_mean_reward": float(np.mean([r.mean_reward[-1] for r in rs])),
             "final_wound_fraction": float(
                 np.mean([r.wound[-1] for r in rs]) / settings.samples_per_iteration
@@ -426,6 +451,52 @@ def summarise_tetherball(results: Sequence[TetherballResult], settings: Tetherba
             ],
         }
     return summary
+
+
+def reference_check(results: Sequence[TetherballResult]) -> dict[str, Any]:
+    """The exploit guard over some trials: of the final option means that wind at the task's step, how many
+    wind the same way at the converged reference step, their speeds at both, and how many wind faster than
+    the ball physically can (`Tetherball.speed_bound`: an integration artefact, counted as diverged)."""
+    winding = still = implausible = 0
+    speeds, speeds_ref = [], []
+    for r in results:
+        if not len(r.reference_direction):
+            continue  # a result from before the check existed
+        wind = r.option_direction != 0
+        same = wind & (r.reference_direction == r.option_direction)
+        fast = wind & (r.option_speed > r.speed_bound)
+        winding += int(wind.sum())
+        still += int((same & ~fast).sum())
+        implausible += int(fast.sum())
+        speeds += r.option_speed[wind].tolist()
+        speeds_ref += r.reference_speed[same].tolist()
+    return {
+        "winding_means": winding,
+        "still_wind_at_reference": still,
+        "fraction": still / winding if winding else None,
+        "implausible_speed": implausible,
+        "mean_speed": float(np.mean(speeds)) if speeds else None,
+        "mean_speed_at_reference": float(np.mean(speeds_ref)) if speeds_ref else None,
+    }
+
+
+def format_reference_check(summary: dict[str, Any]) -> str:
+    """One line per method: how many final winding option means still wind at the reference step."""
+    from ..tasks.tetherball.task import REFERENCE_TIMESTEP
+
+    lines = []
+    for name, s in summary.items():
+        c = s.get("reference_check")
+        if not c or not c["winding_means"]:
+            continue
+        speed, ref = c["mean_speed"], c["mean_speed_at_reference"]
+        lines.append(
+            f"{name:<10} {c['still_wind_at_reference']:>4} / {c['winding_means']:<4} winding option means "
+            f"wind the same way at the {REFERENCE_TIMESTEP * 1e3:g} ms reference ({c['fraction']:.0%}); "
+            f"speed {speed:.2f} -> {ref if ref is None else round(ref, 2)} m/s; "
+            f"{c['implausible_speed']} faster than physically possible"
+        )
+    return "\n".join(lines)
 
 
 def format_tetherball_table(summary: dict[str, Any]) -> str:
@@ -459,8 +530,26 @@ def write_tetherball_curves(path: Path, results: Sequence[TetherballResult]) -> 
                 )
 
 
+def write_films(task: Tetherball, chosen: dict[int, Array], out: Path) -> str:
+    """``filmstrip.png`` (a row per winding direction) and ``best_left.gif`` / ``best_right.gif`` of the
+    chosen option means; returns "" or why they could not be rendered (no OpenGL backend)."""
+    from .tetherball_film import write_animation, write_filmstrip
+
+    if not chosen:
+        return "no option winds"
+    names = {1: "left", -1: "right"}
+    labelled = {f"best {names[sign]}": chosen[sign] for sign in (1, -1) if sign in chosen}
+    why = write_filmstrip(task, labelled, out / "filmstrip.png")
+    if why:
+        return why
+    for sign, action in chosen.items():
+        write_animation(task, action, out / f"best_{names[sign]}.gif")
+    return ""
+
+
 def best_options(results: Sequence[TetherballResult], method: str) -> dict[int, Array]:
-    """The fastest-winding final option mean of ``method`` per direction, over all its trials."""
+    """The fastest-winding final option mean of ``method`` per direction, over all its trials (of those
+    that also wind that way at the reference step, where that was checked)."""
     out: dict[int, Array] = {}
     for sign in (1, -1):
         candidates = [
@@ -468,6 +557,7 @@ def best_options(results: Sequence[TetherballResult], method: str) -> dict[int, 
             for r in results
             if r.method == method
             for j in np.flatnonzero(r.option_direction == sign)
+            if not len(r.reference_direction) or r.reference_direction[j] == sign
         ]
         if candidates:
             out[sign] = max(candidates, key=lambda c: c[0])[1]
@@ -539,8 +629,6 @@ def run_command(args: argparse.Namespace, command: str, run_args: dict[str, Any]
     ``--resume``. Without ``args.resume`` the checkpoints a previous run left in ``args.out`` are removed
     first; with it every trial continues from its own.
     """
-    from concurrent.futures import ProcessPoolExecutor
-
     from .tetherball_plots import plot_swings, plot_tetherball_curves, plot_topview
 
     out: Path = args.out
@@ -596,7 +684,7 @@ def run_command(args: argparse.Namespace, command: str, run_args: dict[str, Any]
         with executor_from_args(args) as executor:
             results = run_tetherball_trials(methods, settings, args.trials, args.seed, out, executor)
     elif args.workers and args.workers > 1:
-        with ProcessPoolExecutor(args.workers) as pool:
+        with process_pool(args.workers) as pool:  # an interrupt: trials checkpoint, workers stop at once
             results = run_tetherball_trials(methods, settings, args.trials, args.seed, out, pool)
     else:
         results = run_tetherball_trials(methods, settings, args.trials, args.seed, out, progress=progress)
@@ -607,11 +695,16 @@ def run_command(args: argparse.Namespace, command: str, run_args: dict[str, Any]
     write_json(out / "summary.json", summary)
     plot_tetherball_curves(results, settings, out / "curves.png", title=command)
     task = Tetherball(episode_duration=settings.episode_duration)
-    chosen = best_options(results, methods[0].name) if methods[0].kind == "hireps" else {}
+    mixtures = [m for m in methods if m.kind in ("hireps", "versatile")]
+    chosen = best_options(results, mixtures[0].name) if mixtures else {}
     if not chosen:
         chosen = best_options(results, methods[-1].name)
     plot_topview(task, chosen, out / "topview.png")
     plot_swings(task, chosen, out / "swings.png")
+    films = write_films(task, chosen, out)
     print(format_tetherball_table({k: v for k, v in summary.items() if isinstance(v, dict)}))
+    print(format_reference_check({k: v for k, v in summary.items() if isinstance(v, dict)}))
+    if films:
+        print(f"no filmstrip or animation: {films}")
     print(f"{seconds:.0f} s; files in {out}")
     return 0
