@@ -35,13 +35,13 @@ Array = NDArray[np.float64]
 
 # name -> (Scene changes, MjOption changes)
 MODELS: dict[str, tuple[dict[str, float], dict[str, float]]] = {
-    "default": ({}, {}),
-    "soft": ({"contact_timeconst": 0.02}, {}),
-    "damped": ({"string_damping": 10.0}, {}),
-    "soft+damped": ({"contact_timeconst": 0.02, "string_damping": 10.0}, {}),
-    "softer": ({"contact_timeconst": 0.03}, {}),
-    "soft+elastic": ({"contact_timeconst": 0.02, "string_stiffness": 1000.0}, {}),
-    "solver": ({}, {"iterations": 200, "tolerance": 1e-12}),
+    "default": ({}, {}),  # contacts 30 ms, string 3000 N/m and 2 N s/m
+    "contacts-10ms": ({"contact_timeconst": 0.01}, {}),  # the model before the study
+    "contacts-20ms": ({"contact_timeconst": 0.02}, {}),
+    "contacts-10ms+damped": ({"contact_timeconst": 0.01, "string_damping": 10.0}, {}),
+    "contacts-20ms+damped": ({"contact_timeconst": 0.02, "string_damping": 10.0}, {}),
+    "contacts-20ms+elastic": ({"contact_timeconst": 0.02, "string_stiffness": 1000.0}, {}),
+    "contacts-10ms+solver": ({"contact_timeconst": 0.01}, {"iterations": 200, "tolerance": 1e-12}),
 }
 CANDIDATES = [(i, dt) for i in ("implicitfast", "rk4", "euler") for dt in (0.001, 0.002, 0.004)]
 
@@ -56,9 +56,8 @@ def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
 
 def make_task(model: str, integrator: str, dt: float, demo: object, threads: int | None) -> Tetherball:
     scene_changes, option_changes = MODELS[model]
-    scene = dataclasses.replace(Scene(), timestep=dt, **scene_changes)
+    scene = dataclasses.replace(Scene(), timestep=dt, integrator=integrator, **scene_changes)
     task = Tetherball(scene, demonstration=demo, threads=threads)  # type: ignore[arg-type]
-    task.model.opt.integrator = getattr(mujoco.mjtIntegrator, f"mjINT_{integrator.upper()}")
     for name, value in option_changes.items():
         setattr(task.model.opt, name, value)
     return task
@@ -129,7 +128,7 @@ def pick_actions(n: int, seed: int, learned: Path | None, threads: int | None) -
     wound = np.flatnonzero(outcome.wound)[: n // 2]
     rest = np.flatnonzero(~outcome.wound)[: n - wound.size]
     actions = pool[np.concatenate([wound, rest])]
-    what = f"{len(actions)} draws of the initial distribution (seed {seed}; {wound.size} wind at 2 ms)"
+    what = f"{len(actions)} draws of the initial distribution (seed {seed}; {wound.size} wind)"
     if learned is not None:
         means = []
         for path in sorted((learned / "trials").glob("*.npz")):

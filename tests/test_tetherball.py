@@ -126,7 +126,7 @@ def test_bad_actions_are_rejected(task: Tetherball, bad: np.ndarray) -> None:
 
 def test_divergence_is_flagged_and_never_nan(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.chdir(tmp_path)
-    unstable = dataclasses.replace(Scene(), string_stiffness=1e7)  # explicit spring far too stiff for 2 ms
+    unstable = dataclasses.replace(Scene(), string_stiffness=1e8)  # explicit spring far too stiff for 1 ms
     task = Tetherball(unstable, threads=2, demonstration=load_demonstration())
     actions = np.vstack([fixture_actions(), task.init_mean[None]])
     ep = task.simulate(actions)
@@ -171,7 +171,7 @@ def test_stored_demonstration_is_its_recipe() -> None:
 def test_public_names(task: Tetherball) -> None:
     assert task.action_dim == 29
     assert isinstance(task.model, mujoco.MjModel)
-    assert task.episode_steps == round(4.5 / 0.002)
+    assert task.episode_steps == round(4.5 / 0.001)
     assert task.init_mean.shape == (29,) and task.init_cov.shape == (29, 29)
     np.testing.assert_array_equal(task.init_mean, load_demonstration().params)
     assert np.all(np.linalg.eigvalsh(task.init_cov) > 0)

@@ -49,7 +49,7 @@ LINK_MASSES: NDArray[np.float64] = np.array([10.77, 3.87, 1.80, 2.17, 0.357, 0.4
 KP: NDArray[np.float64] = np.array([900.0, 2500.0, 600.0, 500.0, 50.0, 50.0, 8.0])
 KD: NDArray[np.float64] = np.array([10.0, 20.0, 5.0, 2.0, 0.5, 0.5, 0.05])
 # Reflected motor inertia [kg m²]: not published; the size of a geared WAM's, and it keeps the light wrist
-# stable under its servo gains at a 2 ms step.
+# stable under its servo gains at a 1–2 ms step.
 OBSTACLE_LENGTH = 1.6
 ARMATURE: NDArray[np.float64] = np.array([0.1, 0.1, 0.05, 0.05, 0.005, 0.005, 0.001])
 
@@ -76,8 +76,14 @@ class Scene:
         Disc radius, and the distance from the flange to the disc centre along the flange's z axis.
     contact_timeconst : float
         Time constant of the ball's contacts (MuJoCo ``solref``) [s]; it must stay above twice the step.
+        30 ms (was 10 ms): with the stiffer contact a fast paddle crossed centimetres into the ball within one
+        step, and the outcome of a hit depended on the step — the main reason simulated verdicts did not
+        converge (``docs/tetherball.md``, "Convergence").
     timestep : float
-        Simulation step [s] (see ``benchmarks/tetherball_timestep.py`` for the convergence study).
+        Simulation step [s] (see ``benchmarks/tetherball_convergence.py`` and ``docs/tetherball.md`` for the
+        convergence study that chose it).
+    integrator : {"implicitfast", "implicit", "euler", "rk4"}
+        MuJoCo's integrator.
     blocked : {0, 1, -1}
         A degenerate scene (issue 8's experiment): +1 puts a vertical plate (`OBSTACLE_LENGTH` long,
         floor to ceiling) on the pole's −y side, which a ball going anticlockwise (``left``, +1) meets
@@ -88,6 +94,8 @@ class Scene:
     def __post_init__(self) -> None:
         if self.blocked not in (-1, 0, 1):
             raise ValueError(f"blocked must be -1, 0 or 1, got {self.blocked!r}")
+        if self.integrator not in ("implicitfast", "implicit", "euler", "rk4"):
+            raise ValueError(f"integrator must be implicitfast, implicit, euler or rk4: {self.integrator!r}")
 
     base_height: float = 0.6
     pivot: tuple[float, float, float] = (0.8, 0.0, 2.2)
@@ -101,8 +109,9 @@ class Scene:
     pole_height: float = 2.4
     paddle_radius: float = 0.08
     paddle_offset: float = 0.15
-    contact_timeconst: float = 0.01
-    timestep: float = 0.002
+    contact_timeconst: float = 0.03
+    timestep: float = 0.001
+    integrator: str = "implicitfast"
     blocked: int = 0
 
     @property
@@ -174,7 +183,7 @@ def scene_xml(scene: Scene | None = None) -> str:
         obstacle_pair = f'    <pair geom1="ball" geom2="obstacle" solref="{s.contact_timeconst:g} 0.5"/>\n'
     return f"""<mujoco model="hireps-tetherball">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="{s.timestep:g}" integrator="implicitfast" gravity="0 0 -9.81"/>
+  <option timestep="{s.timestep:g}" integrator="{s.integrator}" gravity="0 0 -9.81"/>
   <default>
     <geom contype="0" conaffinity="0" condim="3" friction="0.4 0.005 0.0001"/>
   </default>

@@ -70,9 +70,9 @@ ACTION_PENALTY = 1.0
 FAILURE_REWARD = -2 * np.pi
 MAX_BALL_SPEED = 30.0
 REFERENCE_TIMESTEP = 0.0000625
-"""Step [s] of the converged reference (`Tetherball.reference`): halving it from 0.5 ms, successive steps
-give the same wound/direction verdict in 96.7%, 97.1% and 99.5% of 420 episodes (0.125 ms vs 0.0625 ms;
-``benchmarks/tetherball_convergence.py``)."""
+"""Step [s] of the converged reference (`Tetherball.reference`, implicitfast): halving the step from 0.5 ms,
+the last two steps (0.125 and 0.0625 ms) give the same wound/direction verdict in 99.7% of 300 episodes
+of the default model (``benchmarks/tetherball_convergence.py --seed 5 --models softer``)."""
 N_BASIS = 10
 BRAKE_TIME = 0.1
 INIT_STD = (0.3, 0.03, 0.3, 0.5)
