@@ -113,8 +113,8 @@ def test_plot_of_a_run_it_cannot_redraw_is_a_clear_usage_error(tmp_path, capsys)
     out = tmp_path / "tb"
     out.mkdir()
     (out / "config.json").write_text(json.dumps({"command": "tetherball"}))
-    (out / "curves.csv").write_text("method,trial,iteration,samples,mean_reward\n")
+    (out / "curves.csv").write_text("method,trial,iteration,samples,mean_reward\n")  # not its columns
     assert main(["plot", str(out)]) == 2
     err = capsys.readouterr().err
-    assert "hireps tetherball" in err and "Traceback" not in err
+    assert "tetherball run" in err and "wound" in err and "Traceback" not in err
     assert not (out / "curves.png").exists()

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
 from scipy.linalg import expm
@@ -408,10 +411,16 @@ def test_constants_are_the_documented_ones():
 
 
 def test_classic_zero_weights_agree_with_movement_primitives():
-    mp = pytest.importorskip("movement_primitives.dmp")
-    theirs = mp.DMP(n_dims=1, execution_time=1.0, dt=0.01, n_weights_per_dim=10, int_dt=1e-4)
-    theirs.configure(start_y=np.zeros(1), goal_y=np.ones(1))
-    _, their_positions = theirs.open_loop()
-    ours = DMP(1, duration=1.0, dt=0.01).rollout(np.zeros((1, 1, 10)), np.zeros((1, 1)), np.ones((1, 1)))
-    n = min(len(their_positions), ours.times.size)
-    np.testing.assert_allclose(ours.positions[0, 0, :n], their_positions[:n, 0], atol=2e-3)
+    # Reference rollouts of movement_primitives 0.9.1 (tests/data/make_movement_primitives_fixture.py): the
+    # package is not a test dependency, so its output is kept, and this check always runs.
+    fixture = json.loads((Path(__file__).parent / "data" / "movement_primitives_dmp.json").read_text())
+    assert fixture["settings"]["execution_time"] == 1.0 and fixture["settings"]["dt"] == 0.01
+    for case in fixture["cases"]:
+        start, goal = np.array([case["start"]]), np.array([case["goal"]])
+        their_times, their_positions = np.array(case["times"]), np.array(case["positions"])
+        n_dims = start.shape[1]
+        ours = DMP(n_dims, duration=1.0, dt=0.01).rollout(np.zeros((1, n_dims, 10)), start, goal)
+        n = min(len(their_positions), ours.times.size)
+        assert n >= 100
+        np.testing.assert_allclose(ours.times[:n], their_times[:n], atol=1e-12)
+        np.testing.assert_allclose(ours.positions[0, :, :n], their_positions[:n].T, atol=1e-4)

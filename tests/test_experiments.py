@@ -94,7 +94,8 @@ def test_summary_counts_a_mode_found_only_within_two_of_its_optimum():
     assert summary["modes"]["-+"]["best_option_reward"] == pytest.approx(optima["-+"].reward)
     assert summary["modes"]["+-"]["best_option_reward"] == pytest.approx(optima["+-"].reward - gap / 2)
     assert summary["modes"]["+-"]["optimum"] == optima["+-"].reward
-    assert "+-" in format_table(summarise(results, task), 2)
+    table = format_table(summarise(results, task), curves_from_results(results))
+    assert "+-" in table and "1/2" in table and "mean ± std over trials" in table
 
 
 def test_curves_csv_round_trips(tmp_path):

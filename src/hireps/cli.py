@@ -8,7 +8,9 @@ for the via-point commands.
 Every command writes into ``--out DIR``: ``curves.csv`` (one row per method, trial and iteration),
 ``summary.json`` (per method: final sampling-average reward and, per mode, the exact optimum, the best
 option's reward and the fraction of trials that found the mode), ``config.json`` (the settings) and PNG
-figures.
+figures (`hireps.experiments.plotting`: medians with 25–75% bands, every method in every panel).
+``hireps plot DIR`` redraws the figures of any command's results directory from its files, as PNG and PDF
+(``--formats``), and says which figures it cannot redraw and why.
 
 Runs are resumable: every trial appends its learning-curve row to ``DIR/checkpoints/{method}-{trial}.csv``
 after each iteration and checkpoints itself in ``DIR/checkpoints/`` every few seconds, at its end and when
@@ -30,6 +32,7 @@ Every command that writes a results directory (all but ``plot``) follows one pol
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import math
 import os
@@ -57,7 +60,7 @@ from .experiments import tetherball as tetherball_experiment
 from .experiments.executors import add_executor_arguments, executor_from_args, method_names, positive_int
 from .experiments.figures import fig2_experiment, fig3_experiment, kappa_label
 from .experiments.methods import MethodConfig, check_methods
-from .experiments.results import format_table, write_curves, write_json
+from .experiments.results import TABLE_NOTE, Curves, format_table, write_curves, write_json
 from .tasks.viapoint import ViaPoint
 
 __all__ = ["main"]
@@ -197,7 +200,7 @@ def _parser() -> argparse.ArgumentParser:
         help="entropy bounds κ against REPS",
         description="Fig 3: HiREPS with several entropy bounds κ (κ × current responsibility entropy; "
         "'none' = no bound) against REPS; 200 samples per iteration, no importance sampling; "
-        "learning curves mean ± std.",
+        "learning curves: median over trials and 25–75% band.",
     )
     _common(f3, "results/fig3", 20)
     f3.add_argument("--samples-per-iteration", type=positive_int, default=200, help="(default: 200)")
@@ -283,8 +286,8 @@ def _parser() -> argparse.ArgumentParser:
             help="tetherball: the versatile optimiser against REPS (--methods hireps,reps: the paper's)",
             description="Fig 8: the versatile optimiser (--methods hireps,reps: the paper's HiREPS from 30 "
             "options, deleting down to no fewer than 5, reusing the last 400) against REPS, 50 new "
-            "episodes per iteration, 200 iterations; learning curves mean ± std and, per trial, which "
-            "directions its options wind.",
+            "episodes per iteration, 200 iterations; learning curves (median over trials, 25–75% band) "
+            "and, per trial, which directions its options wind.",
         ),
         "results/fig8",
         trials=5,
@@ -323,18 +326,28 @@ def _parser() -> argparse.ArgumentParser:
 
     pl = sub.add_parser(
         "plot",
-        help="redraw DIR/curves.png from DIR/curves.csv",
-        description="Redraw the learning curves of a results directory.",
+        help="redraw the figures of a results directory from its files (PNG and PDF)",
+        description="Redraw the figures of a results directory from the files its command wrote, as PNG "
+        "and PDF (--formats): the learning curves of viapoint, reproduce fig2|fig3|fig5 and of "
+        "tetherball, reproduce fig8|fig9 (DIR/curves.csv); reproduce degeneration's figure (curves.csv, "
+        "trials.csv) and reproduce contextual's (contexts.csv). Figures that need the saved optimisers "
+        "(fig5's option trajectories, the tetherball top view, swings and films) are not redrawn; "
+        "reproduce tetherball-degeneration has no curves (its results are a table).",
     )
-    pl.add_argument("dir", type=Path, help="directory holding curves.csv")
-    pl.add_argument("--init-std", type=float, default=500.0, help=argparse.SUPPRESS)
+    pl.add_argument("dir", type=Path, help="a results directory (the --out of a hireps command)")
+    pl.add_argument(
+        "--formats",
+        default="png,pdf",
+        help=f"comma-separated file formats among {', '.join(_PLOT_FORMATS)} (default: png,pdf)",
+    )
     return parser
 
 
 def _write(
-    out: Path, results: Sequence[TrialResult], task: ViaPoint, config: dict[str, Any], title: str
-) -> dict[str, Any]:
-    from .experiments.plotting import plot_curves
+    out: Path, results: Sequence[TrialResult], task: ViaPoint, config: dict[str, Any]
+) -> tuple[dict[str, Any], Curves]:
+    """Write the files of a finished via-point run; returns its summary and curves."""
+    from .experiments.plotting import plot_curves, viapoint_title
 
     out.mkdir(parents=True, exist_ok=True)
     summary = summarise(results, task)
@@ -342,8 +355,15 @@ def _write(
     write_json(out / "summary.json", summary)
     _write_config(out, config)
     optima = {m: o.reward for m, o in task.mode_optima().items()}
-    plot_curves(curves_from_results(results), optima, out / "curves.png", title)
-    return summary
+    curves = curves_from_results(results)
+    plot_curves(curves, optima, out / "curves.png", viapoint_title(config))
+    return summary, curves
+
+
+_TIME_NOTE = (
+    "trial time: wall-clock seconds of the method's trials, summed over them (with several workers they\n"
+    "overlap, so the sums can exceed the run's wall time)."
+)
 
 
 def _seconds(results: Sequence[TrialResult]) -> dict[str, float]:
@@ -409,16 +429,15 @@ def _viapoint(args: argparse.Namespace) -> Command:
         start = time.perf_counter()
         results = _run(args, config, methods, settings)
         wall = time.perf_counter() - start
-        summary = _write(args.out, results, settings.task(), config, "via-point task")
+        summary, curves = _write(args.out, results, settings.task(), config)
         used = settings.iterations * settings.samples_per_iteration
         print(
             f"via-point task: {args.trials} trials, {settings.iterations} iterations of N = "
             f"{settings.samples_per_iteration} ({used} samples), reuse of the last {settings.keep_samples}"
         )
-        print(format_table(summary, args.trials, _seconds(results)))
-        print(
-            "'found': an option mean within 2.0 of the mode's exact optimum; time: CPU s summed over trials."
-        )
+        print(format_table(summary, curves, _seconds(results)))
+        print(TABLE_NOTE)
+        print(_TIME_NOTE)
         print(f"{wall:.1f} s wall clock; results in {args.out}/")
 
     return run
@@ -447,8 +466,10 @@ def _fig3(args: argparse.Namespace) -> Command:
 
     def run() -> None:
         results = _run(args, config, methods, settings)
-        summary = _write(args.out, results, settings.task(), config, "Fig 3: entropy bound κ, N = 200, no IS")
-        print(format_table(summary, args.trials, _seconds(results)))
+        summary, curves = _write(args.out, results, settings.task(), config)
+        print(format_table(summary, curves, _seconds(results)))
+        print(TABLE_NOTE)
+        print(_TIME_NOTE)
         print(f"results in {args.out}/")
 
     return run
@@ -474,8 +495,10 @@ def _fig2(args: argparse.Namespace) -> Command:
 
     def run() -> None:
         results = _run(args, config, methods, settings)
-        summary = _write(args.out, results, settings[0].task(), config, "Fig 2: samples per iteration, ± IS")
-        print(format_table(summary, args.trials, _seconds(results)))
+        summary, curves = _write(args.out, results, settings[0].task(), config)
+        print(format_table(summary, curves, _seconds(results)))
+        print(TABLE_NOTE)
+        print(_TIME_NOTE)
         print(f"results in {args.out}/")
 
     return run
@@ -498,16 +521,18 @@ def _fig5(args: argparse.Namespace) -> Command:
         from .experiments.plotting import plot_trajectories
 
         results = _run(args, config, [method], settings)
-        summary = _write(args.out, results, task, config, "Fig 5 run")
+        summary, curves = _write(args.out, results, task, config)
         for r in results:
             path = args.out / f"trajectories_trial{r.trial}.png"
-            plot_trajectories(task, r.final_means, r.final_priors, path, f"{method.name}, trial {r.trial}")
+            title = f"hireps reproduce fig5 — {method.name}, trial {r.trial}: the option means at the end"
+            plot_trajectories(task, r.final_means, r.final_priors, path, title)
             modes = ", ".join(
                 f"{m} (reward {task.evaluate(w)[0]:.1f}, prior {p:.2f})"
                 for m, w, p in zip(task.mode_of(r.final_means), r.final_means, r.final_priors, strict=True)
             )
             print(f"trial {r.trial}: options {modes} -> {path}")
-        print(format_table(summary, args.trials))
+        print(format_table(summary, curves))
+        print(TABLE_NOTE)
 
     return run
 
@@ -581,24 +606,131 @@ def _command(args: argparse.Namespace) -> Command:
     return {"fig3": _fig3, "fig2": _fig2, "fig5": _fig5}[figure](args)
 
 
-_PLOTTABLE = ("viapoint", "reproduce fig2", "reproduce fig3", "reproduce fig5")
+_PLOT_FORMATS = ("png", "pdf", "svg")
+_VIAPOINT_COMMANDS = ("viapoint", "reproduce fig2", "reproduce fig3", "reproduce fig5")
+_TETHERBALL_COMMANDS = ("tetherball", "reproduce fig8", "reproduce fig9")
+
+
+def _plot_command(directory: Path) -> tuple[str, dict[str, Any]]:
+    """The command that wrote ``directory`` and its ``config.json`` content ({} without one); ValueError
+    if it holds no hireps results."""
+    path = directory / "config.json"
+    if path.is_file():
+        try:
+            config = json.loads(path.read_text())
+        except ValueError as exc:
+            raise ValueError(f"cannot read {path} ({exc})") from exc
+        if isinstance(config, dict) and isinstance(config.get("command"), str):
+            return config["command"], config
+    if (directory / "degeneration.csv").is_file():  # tetherball-degeneration writes no config.json
+        return "reproduce tetherball-degeneration", {}
+    curves = directory / "curves.csv"
+    if not curves.is_file():
+        raise ValueError(f"{directory} holds no hireps results (no config.json, no curves.csv)")
+    with open(curves, newline="") as f:
+        header = next(csv.reader(f), [])
+    if "best_+-" in header:
+        return "viapoint", {}
+    if "wound" in header:
+        return "tetherball", {}
+    raise ValueError(f"{curves} is not the curves.csv of a via-point or tetherball run")
 
 
 def _plot(args: argparse.Namespace) -> None:
-    from .experiments.plotting import plot_curves
+    """``hireps plot DIR``: redraw the figures of a results directory from its files."""
+    formats = [f.strip().lower() for f in args.formats.split(",") if f.strip()]
+    unknown = [f for f in formats if f not in _PLOT_FORMATS]
+    if unknown or not formats:
+        raise ValueError(f"--formats: choose among {', '.join(_PLOT_FORMATS)} (got {args.formats!r})")
+    directory: Path = args.dir
+    if not directory.is_dir():
+        raise ValueError(f"{directory} is not a directory")
+    command, config = _plot_command(directory)
 
-    config_path = args.dir / "config.json"
-    if config_path.is_file():
-        command = json.loads(config_path.read_text()).get("command")
-        if command not in _PLOTTABLE:
+    def need(*names: str) -> None:
+        missing = [n for n in names if not (directory / n).is_file()]
+        if missing:
             raise ValueError(
-                f"{args.dir} holds a `hireps {command}` run: `hireps plot` redraws the via-point curves of "
-                f"{', '.join(f'`hireps {c}`' for c in _PLOTTABLE)}; that run wrote its own figures"
+                f"{directory} holds a `hireps {command}` run without {', '.join(missing)} (unfinished? "
+                f"continue it with --resume {directory})"
             )
-    task = ViaPoint(init_std=args.init_std)
-    optima = {m: o.reward for m, o in task.mode_optima().items()}
-    plot_curves(read_curves(args.dir / "curves.csv"), optima, args.dir / "curves.png", str(args.dir))
-    print(f"wrote {args.dir / 'curves.png'}")
+
+    not_redrawn = ""
+    if command in _VIAPOINT_COMMANDS:
+        from .experiments.plotting import plot_curves, viapoint_title
+
+        need("curves.csv")
+        task = ViaPoint(init_std=float(config.get("init_std", 500.0)))
+        optima = {m: o.reward for m, o in task.mode_optima().items()}
+        curves = read_curves(directory / "curves.csv")
+        title = viapoint_title(config) if config else f"via-point run in {directory}"
+        written = plot_curves(curves, optima, directory / "curves.png", title, formats)
+        if command == "reproduce fig5":
+            not_redrawn = "trajectories_trial*.png (they need the final option means, not in curves.csv)"
+    elif command in _TETHERBALL_COMMANDS:
+        from .experiments.tetherball_plots import (
+            draw_tetherball_curves,
+            read_tetherball_curves,
+            tetherball_title,
+        )
+
+        need("curves.csv")
+        curves_tb = read_tetherball_curves(directory / "curves.csv")
+        settings = config.get("settings", {})
+        first = next(iter(curves_tb.values()))
+        title = tetherball_title(
+            command,
+            max(len(c["samples"]) for c in curves_tb.values()),
+            first["samples"].shape[1],
+            int(first["samples"][0, 0]),
+            float(settings.get("reward_noise", 0.0)),
+        )
+        written = draw_tetherball_curves(curves_tb, directory / "curves.png", title, formats)
+        not_redrawn = "topview.png, swings.png, filmstrip.png and the GIFs (they simulate the saved options)"
+    elif command == "reproduce degeneration":
+        from .experiments.degeneration import degeneration_title, draw_degeneration, read_degeneration_curves
+
+        need("curves.csv", "trials.csv")
+        curves_dg = read_degeneration_curves(directory)
+        n_trials = max(len(c.before) for c in curves_dg.values())
+        title = degeneration_title(config, n_trials)
+        written = draw_degeneration(curves_dg, directory / "degeneration.png", title, formats)
+    elif command == "reproduce contextual":
+        from .experiments.contextual import (
+            ContextualSettings,
+            contextual_title,
+            draw_contextual,
+            read_contextual,
+        )
+
+        need("contexts.csv")
+        fields = ("samples_per_iteration", "total_samples", "keep_samples", "shift", "grid", "near")
+        settings_c = ContextualSettings(**{k: config[k] for k in fields if k in config})
+        contexts, rewards, modes, optimum, optimal_mode = read_contextual(directory)
+        title = contextual_title(settings_c, max(len(v) for v in rewards.values()))
+        threshold = settings_c.task().threshold()
+        written = draw_contextual(
+            contexts,
+            rewards,
+            modes,
+            optimum,
+            optimal_mode,
+            threshold,
+            directory / "contextual.png",
+            title,
+            formats,
+        )
+    elif command == "reproduce tetherball-degeneration":
+        raise ValueError(
+            f"{directory} holds a `hireps reproduce tetherball-degeneration` run: it has no curves to draw "
+            "(its results are the table in summary.json and the rows of degeneration.csv)"
+        )
+    else:
+        raise ValueError(f"{directory} holds a run of an unknown command {command!r}: nothing to draw")
+    for path in written:
+        print(f"wrote {path}")
+    if not_redrawn:
+        print(f"not redrawn: {not_redrawn}")
 
 
 # Arguments that do not change any result: they may differ between a run and its resumption.
@@ -694,11 +826,9 @@ def _check_writable(out: Path) -> None:
 _RUN_DATA = ("config.json", "summary.json", "curves.csv", "trials.csv", "contexts.csv", "degeneration.csv")
 _RUN_OTHER = (
     "config.json.tmp",
-    "curves.png",
+    *(f"{name}.{fmt}" for name in ("curves", "degeneration", "contextual") for fmt in _PLOT_FORMATS),
     "topview.png",
     "swings.png",
-    "degeneration.png",
-    "contextual.png",
 )
 _RUN_DIRS = ("checkpoints", "trials")  # their .npz, .csv and .tmp files; the empty .lock files stay
 

@@ -18,14 +18,15 @@ from __future__ import annotations
 import argparse
 import csv
 import os
+import textwrap
 import time
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Executor
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -39,6 +40,9 @@ from .results import write_json
 from .runner import run_jobs
 from .store import start_run, stored_trial
 
+if TYPE_CHECKING:  # matplotlib is imported where a figure is drawn, not by every worker
+    from matplotlib.figure import Figure
+
 __all__ = [
     "CONTEXTUAL_CONFIGS",
     "ContextualJob",
@@ -46,7 +50,12 @@ __all__ = [
     "ContextualSettings",
     "add_arguments",
     "check_args",
+    "contextual_figure",
+    "contextual_title",
+    "draw_contextual",
     "greedy_actions",
+    "plot_contextual",
+    "read_contextual",
     "run_contextual",
     "run_contextual_trial",
     "run_from_args",
@@ -314,10 +323,11 @@ def format_contextual_table(summary: dict[str, Any]) -> str:
     exact = summary["exact_optimum"]
     regions = (("all", "all contexts"), ("near_switch", "near the switch"), ("away", "away from it"))
     lines = [
-        f"{'':<10} {'':<16} {'greedy E[R]':>16} {'gap to optimum':>16} {'≤ 5%':>6} {'optimal mode':>13}",
+        f"{'':<10} {'':<16} {'greedy E[R]':>18} {'gap to optimum':>19} {'≤ 5%':>6} {'optimal mode':>13}",
+        f"{'':<10} {'':<16} {'mean ± std':>18} {'mean ± std':>19} {'trials':>6} {'of contexts':>13}",
     ]
     for key, label in regions:
-        lines.append(f"{'optimum':<10} {label:<16} {exact[key]:>16.2f}")
+        lines.append(f"{'optimum':<10} {label:<16} {exact[key]:>18.2f}")
     for method, c in summary["methods"].items():
 
         def pm(x: dict[str, float], fmt: str) -> str:
@@ -328,7 +338,7 @@ def format_contextual_table(summary: dict[str, Any]) -> str:
             reward, gap = pm(cell["greedy_reward"], ".2f"), pm(cell["gap"], ".1%")
             within, mode = cell["within_5_percent"], cell["optimal_mode_fraction"]["mean"]
             lines.append(
-                f"{method:<10} {label:<16} {reward:>16} {gap:>16} {within:>3}/{c['trials']:<2} {mode:>13.1%}"
+                f"{method:<10} {label:<16} {reward:>18} {gap:>19} {within:>3}/{c['trials']:<2} {mode:>13.1%}"
             )
     return "\n".join(lines)
 
@@ -375,50 +385,140 @@ def _write_curves(path: Path, results: Sequence[ContextualResult], n: int) -> No
                 )
 
 
-def plot_contextual(results: Sequence[ContextualResult], settings: ContextualSettings, path: Path) -> None:
-    """Context on the x-axis: the greedy policies' rewards against the exact optimum (top), and the mode
-    of the option each trial's greedy policy chooses (bottom)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+def contextual_title(settings: ContextualSettings, n_trials: int) -> str:
+    """The figure title of ``hireps reproduce contextual``."""
+    episodes = settings.iterations * settings.samples_per_iteration
+    return (
+        f"hireps reproduce contextual — contextual via-point task (shift {settings.shift:g}): the greedy "
+        f"policies after {episodes} episodes, {n_trials} trials per method"
+    )
 
-    from .plotting import MODE_COLOURS
 
+def plot_contextual(
+    results: Sequence[ContextualResult],
+    settings: ContextualSettings,
+    path: Path,
+    formats: Sequence[str] = ("png",),
+) -> list[Path]:
+    """`draw_contextual` of ``results`` (the greedy policies at the end, on the settings' context grid)."""
     task = settings.task()
     grid = task.context_grid(settings.grid)
     optimum, _, optimal_mode = task.optimum(grid)
-    x = grid[:, 0]
-    fig = Figure(figsize=(8, 6), layout="constrained")
-    ax_r, ax_o = fig.subplots(2, 1, sharex=True, height_ratios=[2, 1])
     methods = list(dict.fromkeys(r.method for r in results))
+    rewards = {m: np.array([r.final_reward for r in results if r.method == m]) for m in methods}
+    modes = {m: np.array([r.final_mode for r in results if r.method == m]) for m in methods}
+    n_trials = max((len(v) for v in rewards.values()), default=0)
+    title = contextual_title(settings, n_trials)
+    return draw_contextual(
+        grid[:, 0], rewards, modes, optimum, optimal_mode, task.threshold(), path, title, formats
+    )
+
+
+def read_contextual(
+    directory: Path,
+) -> tuple[Array, dict[str, Array], dict[str, NDArray[np.str_]], Array, NDArray[np.str_]]:
+    """``(contexts, rewards, modes, optimum, optimal_mode)`` from ``directory/contexts.csv`` (per method,
+    arrays of shape (n_trials, grid)), the arguments of `draw_contextual`."""
+    rows: dict[str, dict[int, list[dict[str, str]]]] = {}
+    with open(directory / "contexts.csv", newline="") as f:
+        for row in csv.DictReader(f):
+            rows.setdefault(row["method"], {}).setdefault(int(row["trial"]), []).append(row)
+    if not rows:
+        raise ValueError(f"{directory / 'contexts.csv'} holds no rows")
+    rewards: dict[str, Array] = {}
+    modes: dict[str, NDArray[np.str_]] = {}
+    first: list[dict[str, str]] = []
+    for method, trials in rows.items():
+        ordered = [trials[k] for k in sorted(trials)]  # each trial's rows are in grid order
+        first = first or ordered[0]
+        rewards[method] = np.array([[float(r["reward"]) for r in t] for t in ordered])
+        modes[method] = np.array([[r["mode"] for r in t] for t in ordered])
+    contexts = np.array([float(r["context"]) for r in first])
+    optimum = np.array([float(r["optimum"]) for r in first])
+    optimal_mode = np.array([r["optimal_mode"] for r in first])
+    return contexts, rewards, modes, optimum, optimal_mode
+
+
+def draw_contextual(
+    x: Array,
+    rewards: Mapping[str, Array],
+    modes: Mapping[str, NDArray[np.str_]],
+    optimum: Array,
+    optimal_mode: NDArray[np.str_],
+    threshold: float,
+    path: Path,
+    title: str = "",
+    formats: Sequence[str] = ("png",),
+) -> list[Path]:
+    """Write `contextual_figure` as ``path`` with each suffix of ``formats``; returns the files."""
+    from .plotting import save_figure
+
+    figure = contextual_figure(x, rewards, modes, optimum, optimal_mode, threshold, title)
+    return save_figure(figure, path, formats)
+
+
+def contextual_figure(
+    x: Array,
+    rewards: Mapping[str, Array],
+    modes: Mapping[str, NDArray[np.str_]],
+    optimum: Array,
+    optimal_mode: NDArray[np.str_],
+    threshold: float,
+    title: str = "",
+) -> Figure:
+    """Context on the x-axis: the greedy policies' rewards against the exact optimum (top: median over
+    trials, 25–75% band, −reward on a log axis), and the mode of the option each trial's greedy policy
+    chooses (bottom: one row per trial). Axes gids: ``rewards``, ``modes``."""
+    from matplotlib.figure import Figure
+
+    from .plotting import BAND, MODE_COLOURS, median_band
+
+    fig = Figure(figsize=(10, 7.4), layout="constrained")
+    ax_r, ax_o = fig.subplots(2, 1, sharex=True, height_ratios=[2, 1])
+    methods = list(rewards)
+    n_trials = max((len(v) for v in rewards.values()), default=0)
     for i, method in enumerate(methods):
-        rs = [r for r in results if r.method == method]
-        rewards = np.array([r.final_reward for r in rs])
-        median = np.median(rewards, axis=0)
-        ax_r.plot(x, -median, color=f"C{i}", label=f"{method} (median of {len(rs)})")
-        lo, hi = np.percentile(rewards, [25, 75], axis=0)
-        ax_r.fill_between(x, -hi, -lo, color=f"C{i}", alpha=0.2, linewidth=0)
-        for k, r in enumerate(rs):
-            row = i * (len(rs) + 1) + k
+        # Percentiles of the rewards, negated: −(25%) is the 75% percentile of −reward, and so on.
+        low, median, high = median_band(rewards[method])
+        ax_r.plot(x, -median, color=f"C{i}", label=f"{method} (median of {len(rewards[method])} trials)")
+        ax_r.fill_between(x, -high, -low, color=f"C{i}", alpha=0.2, linewidth=0)
+        for k, trial_modes in enumerate(modes[method]):
+            row = i * (n_trials + 1) + k
             for mode, colour in MODE_COLOURS.items():
-                sel = r.final_mode == mode
+                sel = trial_modes == mode
                 ax_o.scatter(x[sel], np.full(sel.sum(), row), s=3, color=colour, marker="s")
+    ax_r.fill_between([], [], [], color="black", alpha=0.2, label=f"{BAND[0]:g}–{BAND[1]:g}% of trials")
     ax_r.plot(x, -optimum, color="black", linestyle="--", label="exact optimum")
-    ax_r.axvline(task.threshold(), color="grey", linewidth=0.8, linestyle=":")
+    ax_r.axvline(threshold, color="grey", linewidth=0.8, linestyle=":", label="where the best mode switches")
     ax_r.set_yscale("log")
-    ax_r.set_ylabel("−reward of the greedy policy")
-    ax_r.legend(fontsize="small")
-    n_trials = len(results) // max(len(methods), 1)
+    ax_r.set_ylabel("−reward of the greedy policy [unitless, log]")
+    ax_r.set_title("the greedy policy's reward per context (lower is better)", fontsize="medium")
     row = len(methods) * (n_trials + 1)
     for mode, colour in MODE_COLOURS.items():
         sel = optimal_mode == mode
         ax_o.scatter(x[sel], np.full(sel.sum(), row), s=3, color=colour, marker="s", label=f"mode {mode}")
     ticks = [i * (n_trials + 1) + (n_trials - 1) / 2 for i in range(len(methods))] + [row]
     ax_o.set_yticks(ticks, [*methods, "optimum"])
-    ax_o.set_xlabel("context s")
-    ax_o.set_title("mode of the chosen option (one row per trial)", fontsize="small")
-    ax_o.legend(fontsize="x-small", ncol=4, loc="upper center", bbox_to_anchor=(0.5, -0.35))
-    FigureCanvasAgg(fig)
-    fig.savefig(path, dpi=100)
+    ax_o.set_xlabel("context s [unitless]")
+    ax_o.tick_params(labelbottom=True)
+    ax_r.set_xlabel("context s [unitless]")
+    ax_r.tick_params(labelbottom=True)
+    ax_o.set_title("mode of the chosen option (one row per trial)", fontsize="medium")
+    handles, labels = ax_r.get_legend_handles_labels()
+    mode_handles, mode_labels = ax_o.get_legend_handles_labels()
+    fig.legend(
+        handles + mode_handles,
+        labels + mode_labels,
+        loc="outside lower center",
+        ncol=5,
+        fontsize="small",
+        markerscale=3,
+    )
+    if title:
+        fig.suptitle(textwrap.fill(title, 110), fontsize="medium")
+    ax_r.set_gid("rewards")
+    ax_o.set_gid("modes")
+    return fig
 
 
 # ------------------------------------------------------------------------------------------------------
@@ -538,8 +638,11 @@ def run_from_args(args: argparse.Namespace, run_args: dict[str, Any] | None = No
     print(format_contextual_table(summary))
     print(
         "greedy: the gating's most likely option's mean per context; "
-        f"E[R] over {settings.grid} grid contexts; gap = (optimum − E[R]) / |optimum|; "
-        f"near switch: |s| ≤ {settings.near}; ≤5%: trials within 5%."
+        f"E[R] over {settings.grid} grid contexts;\n"
+        "gap = (optimum − E[R]) / |optimum|; E[R] and gap: mean ± std over trials; ≤ 5%: trials within 5%;\n"
+        f"near the switch: |s| ≤ {settings.near}; "
+        "optimal mode: fraction of the contexts whose chosen option\n"
+        "is in the best mode (mean over trials)."
     )
     print(f"{wall:.1f} s wall clock; results in {out}/")
     return summary

@@ -35,14 +35,15 @@ from __future__ import annotations
 import argparse
 import csv
 import os
+import textwrap
 import time
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Executor
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -58,14 +59,24 @@ from .results import FOUND_WITHIN, write_json
 from .runner import run_jobs
 from .store import start_run, stored_trial
 
+if TYPE_CHECKING:  # matplotlib is imported where a figure is drawn, not by every worker
+    from matplotlib.figure import Figure
+
 __all__ = [
+    "DegenerationCurves",
     "DegenerationJob",
     "DegenerationResult",
     "DegenerationSettings",
     "add_arguments",
     "blocked_via_points",
     "check_args",
+    "degeneration_curves",
+    "degeneration_figure",
+    "degeneration_title",
+    "draw_degeneration",
     "format_degeneration_table",
+    "plot_degeneration",
+    "read_degeneration_curves",
     "run_degeneration",
     "run_degeneration_trial",
     "run_from_args",
@@ -384,18 +395,21 @@ def _pm(cell: dict[str, float | None], fmt: str = ".1f") -> str:
 
 
 def format_degeneration_table(summary: dict[str, Any]) -> str:
-    """The text table: per method, reward before and right after the change, and samples to recover."""
-    header = (
-        f"{'method':<10} {'before':>16} {'after, no learning':>19} {'feasible':>8} {'retained':>12} "
-        f"{'selection':>9} {'recovered':>9} {'samples to recover':>19}"
-    )
-    lines = [header]
+    """The text table (at most 100 columns): per method, the selected option mean's reward before and right
+    after the change (mean ± std over trials), trials still feasible, reward retained, episodes spent
+    selecting, trials recovered and samples to recover (mean ± std over the recovered trials)."""
+    lines = [
+        f"{'':<10} {'reward':>16} {'reward after,':>17} {'feasible':>8} {'retained':>11} {'select':>8} "
+        f"{'recovered':>9} {'samples to':>13}",
+        f"{'method':<10} {'before':>16} {'no learning':>17} {'(trials)':>8} {'':>11} {'episodes':>8} "
+        f"{'(trials)':>9} {'recover':>13}",
+    ]
     for method, s in summary.items():
         n = s["trials"]
         lines.append(
-            f"{method:<10} {_pm(s['before']):>16} {_pm(s['after']):>19} {s['feasible_after']:>5}/{n:<2} "
-            f"{_pm(s['retained'], '.2f'):>12} {s['selection_episodes']['mean']:>9.1f} "
-            f"{s['recovered']:>6}/{n:<2} {_pm(s['samples_to_recover'], '.0f'):>19}"
+            f"{method:<10} {_pm(s['before']):>16} {_pm(s['after']):>17} {s['feasible_after']:>5}/{n:<2} "
+            f"{_pm(s['retained'], '.2f'):>11} {s['selection_episodes']['mean']:>8.1f} "
+            f"{s['recovered']:>6}/{n:<2} {_pm(s['samples_to_recover'], '.0f'):>13}"
         )
     return "\n".join(lines)
 
@@ -433,56 +447,188 @@ def _write_curves(path: Path, results: Sequence[DegenerationResult]) -> None:
                     )
 
 
-def plot_degeneration(results: Sequence[DegenerationResult], path: Path) -> None:
-    """Gap of the selected option mean to the current task's exact optimum over samples (median, quartiles),
-    learning then recovery; and the reward before / right after the change per method."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+@dataclass(frozen=True)
+class DegenerationCurves:
+    """What the degeneration figure draws for one method (from results, or read back from the files).
 
-    fig = Figure(figsize=(11, 4), layout="constrained")
-    ax_gap, ax_bar = fig.subplots(1, 2, width_ratios=[2, 1])
-    methods = list(dict.fromkeys(r.method for r in results))
-    for i, method in enumerate(methods):
-        rs = [r for r in results if r.method == method]
-        colour, n = f"C{i % 10}", rs[0].samples_per_iteration
-        gap = np.array(
-            [
-                np.concatenate(
-                    [
-                        r.optimum_before - r.learn_greedy,
-                        [r.optimum_after - r.after],
-                        r.optimum_after - r.recover_greedy,
-                    ]
-                )
-                for r in rs
-            ]
+    Attributes
+    ----------
+    samples : array, shape (n_points,)
+        New samples so far: the learning iterations, the change (drawn at the last learning iteration),
+        the recovery iterations.
+    gap : array, shape (n_trials, n_points)
+        Exact optimum of the current task − the selected option mean's reward (≥ 0).
+    before, after : array, shape (n_trials,)
+        The selected option mean's reward at the end of learning and right after the change.
+    change_at : float
+        Samples at which the via point was removed.
+    """
+
+    samples: Array
+    gap: Array
+    before: Array
+    after: Array
+    change_at: float
+
+
+def _curves_of(
+    learn: Array,
+    recover: Array,
+    before: Array,
+    after: Array,
+    optimum_before: Array,
+    optimum_after: Array,
+    n: int,
+) -> DegenerationCurves:
+    """``learn`` (n_trials, n_learn) and ``recover`` (n_trials, n_recover): the selected mean's rewards;
+    the others per trial; ``n`` samples per iteration."""
+    gap = np.concatenate(
+        [optimum_before[:, None] - learn, (optimum_after - after)[:, None], optimum_after[:, None] - recover],
+        axis=1,
+    )
+    n_learn, n_recover = learn.shape[1], recover.shape[1]
+    x = np.concatenate([np.arange(1, n_learn + 1), [n_learn], n_learn + np.arange(1, n_recover + 1)]) * n
+    return DegenerationCurves(x.astype(float), gap, before, after, float(n_learn * n))
+
+
+def degeneration_curves(results: Sequence[DegenerationResult]) -> dict[str, DegenerationCurves]:
+    """Per method, the arrays `draw_degeneration` draws."""
+    curves = {}
+    for method in dict.fromkeys(r.method for r in results):
+        rs = sorted((r for r in results if r.method == method), key=lambda r: r.trial)
+        curves[method] = _curves_of(
+            np.array([r.learn_greedy for r in rs]),
+            np.array([r.recover_greedy for r in rs]),
+            np.array([r.before for r in rs]),
+            np.array([r.after for r in rs]),
+            np.array([r.optimum_before for r in rs]),
+            np.array([r.optimum_after for r in rs]),
+            rs[0].samples_per_iteration,
         )
-        n_learn = len(rs[0].learn_greedy)
-        x = np.concatenate(
-            [np.arange(1, n_learn + 1), [n_learn], n_learn + np.arange(1, len(rs[0].recover_greedy) + 1)]
+    return curves
+
+
+def read_degeneration_curves(directory: Path) -> dict[str, DegenerationCurves]:
+    """`degeneration_curves` from ``directory/curves.csv`` and ``directory/trials.csv`` (``hireps plot``)."""
+    trials: dict[str, dict[int, dict[str, str]]] = {}
+    with open(directory / "trials.csv", newline="") as f:
+        for row in csv.DictReader(f):
+            trials.setdefault(row["method"], {})[int(row["trial"])] = row
+    greedy: dict[tuple[str, int, str], list[tuple[int, float]]] = {}
+    n = 0
+    with open(directory / "curves.csv", newline="") as f:
+        for row in csv.DictReader(f):
+            key = (row["method"], int(row["trial"]), row["phase"])
+            greedy.setdefault(key, []).append((int(row["iteration"]), float(row["selected_reward"])))
+            if row["iteration"] == "1":
+                n = int(row["samples"])
+    curves = {}
+    for method, rows in trials.items():
+        ks = sorted(rows)
+
+        def phase(name: str, method: str = method, ks: list[int] = ks) -> Array:
+            return np.array([[v for _, v in sorted(greedy.get((method, k, name), []))] for k in ks])
+
+        def column(name: str, rows: dict[int, dict[str, str]] = rows, ks: list[int] = ks) -> Array:
+            return np.array([float(rows[k][name]) for k in ks])
+
+        curves[method] = _curves_of(
+            phase("learn"),
+            phase("recover"),
+            column("before"),
+            column("after"),
+            column("optimum_before"),
+            column("optimum_after"),
+            n,
         )
-        x = x * n
-        gap = np.maximum(gap, 1e-3)
-        lo, med, hi = np.percentile(gap, [25, 50, 75], axis=0)
-        ax_gap.plot(x, med, color=colour, label=method)
-        ax_gap.fill_between(x, lo, hi, color=colour, alpha=0.2, linewidth=0)
-        before = [r.before for r in rs]
-        after = [r.after for r in rs]
-        ax_bar.bar([i - 0.2], [-np.mean(before)], 0.4, yerr=[np.std(before)], color=colour, alpha=0.5)
-        ax_bar.bar([i + 0.2], [-np.mean(after)], 0.4, yerr=[np.std(after)], color=colour)
-    if results:
-        r = results[0]
-        ax_gap.axvline(len(r.learn_greedy) * r.samples_per_iteration, color="black", linewidth=0.8)
+    return curves
+
+
+def degeneration_title(config: dict[str, Any], n_trials: int) -> str:
+    """The figure title of ``hireps reproduce degeneration``, from its ``config.json`` content."""
+    blocked = config.get("blocked")
+    side = "the side each trial used" if blocked == "used" else f"the {blocked} side"
+    return (
+        f"hireps reproduce degeneration — the via point at 0.25 s on {side} removed after "
+        f"{config.get('learn_samples')} samples, then up to {config.get('recover_samples')} samples of "
+        f"recovery; {n_trials} trials per method"
+    )
+
+
+def plot_degeneration(
+    results: Sequence[DegenerationResult], path: Path, title: str = "", formats: Sequence[str] = ("png",)
+) -> list[Path]:
+    """`draw_degeneration` of ``results``."""
+    return draw_degeneration(degeneration_curves(results), path, title, formats)
+
+
+def draw_degeneration(
+    curves: Mapping[str, DegenerationCurves], path: Path, title: str = "", formats: Sequence[str] = ("png",)
+) -> list[Path]:
+    """Write `degeneration_figure` as ``path`` with each suffix of ``formats``; returns the files."""
+    from .plotting import save_figure
+
+    return save_figure(degeneration_figure(curves, title), path, formats)
+
+
+def degeneration_figure(curves: Mapping[str, DegenerationCurves], title: str = "") -> Figure:
+    """Left: the gap of the selected option mean to the current task's exact optimum over samples (median
+    over trials, 25–75% band, log axis), learning then recovery. Right: −reward of the selected option
+    mean before the change and right after it (median, 25–75% whiskers). Axes gids: ``gap``,
+    ``rewards``."""
+    from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    from .plotting import BAND, GAP_FLOOR, median_band
+
+    fig = Figure(figsize=(12, 5), layout="constrained")
+    ax_gap, ax_pts = fig.subplots(1, 2, width_ratios=[2, 1])
+    methods = list(curves)
+    handles: list[Line2D | Patch] = []
+    for i, (method, c) in enumerate(curves.items()):
+        colour = f"C{i % 10}"
+        low, median, high = median_band(np.maximum(c.gap, GAP_FLOOR))
+        # Earlier methods drawn wider: equal medians (REPS and CMA-ES after the change) stay visible.
+        width = 1.2 + 2.0 * (len(methods) - 1 - i) / max(len(methods) - 1, 1)
+        ax_gap.plot(c.samples, median, color=colour, linewidth=width, label=method)
+        ax_gap.fill_between(c.samples, low, high, color=colour, alpha=0.2, linewidth=0)
+        for offset, values, fill in ((-0.15, -c.before, "none"), (0.15, -c.after, colour)):
+            lo, mid, hi = median_band(values)
+            ax_pts.errorbar(
+                [i + offset],
+                [mid],
+                yerr=[[mid - lo], [hi - mid]],
+                fmt="o",
+                color=colour,
+                markerfacecolor=fill,
+                capsize=3,
+            )
+        handles.append(Line2D([], [], color=colour, linewidth=2, label=f"{method} ({len(c.before)} trials)"))
+    if curves:
+        ax_gap.axvline(next(iter(curves.values())).change_at, color="black", linewidth=0.8)
     ax_gap.axhline(FOUND_WITHIN, color="grey", linewidth=0.8, linestyle=":")
     ax_gap.set_yscale("log")
-    ax_gap.set_xlabel("samples (vertical line: the via point is removed)")
-    ax_gap.set_ylabel("exact optimum − selected option's reward")
-    ax_gap.legend(fontsize="small")
-    ax_bar.set_xticks(range(len(methods)), methods)
-    ax_bar.set_yscale("log")
-    ax_bar.set_ylabel("−reward: before (light), right after (dark)")
-    FigureCanvasAgg(fig)
-    fig.savefig(path, dpi=100)
+    ax_gap.set_xlabel("samples [episodes] (vertical line: the via point is removed)")
+    ax_gap.set_ylabel("exact optimum − selected option's reward [unitless, log]")
+    ax_gap.set_title("the selected option mean's gap to the current task's optimum", fontsize="medium")
+    ax_pts.set_xticks(range(len(methods)), methods)
+    ax_pts.set_xlim(-0.6, len(methods) - 0.4)
+    ax_pts.set_yscale("log")
+    ax_pts.set_ylabel("−reward of the selected option mean [unitless, log]")
+    ax_pts.set_title("before (open) and right after (filled) the change", fontsize="medium")
+    handles += [
+        Line2D([], [], color="black", label="median over trials"),
+        Patch(color="black", alpha=0.2, label=f"{BAND[0]:g}–{BAND[1]:g}% of trials (whiskers: the same)"),
+        Line2D([], [], color="grey", linestyle=":", linewidth=0.8, label=f"gap {FOUND_WITHIN:g}: recovered"),
+        Patch(color="none", label=f"gaps below {GAP_FLOOR:g} drawn at {GAP_FLOOR:g}"),
+    ]
+    fig.legend(handles=handles, loc="outside lower center", ncol=min(len(handles), 4), fontsize="small")
+    if title:
+        fig.suptitle(textwrap.fill(title, 120), fontsize="medium")
+    ax_gap.set_gid("gap")
+    ax_pts.set_gid("rewards")
+    return fig
 
 
 # ------------------------------------------------------------------------------------------------------
@@ -591,20 +737,24 @@ def run_from_args(args: argparse.Namespace, run_args: dict[str, Any] | None = No
     write_json(out / "summary.json", {"config": config, "methods": summary, "wall_seconds": wall})
     _write_trials(out / "trials.csv", results)
     _write_curves(out / "curves.csv", results)
-    plot_degeneration(results, out / "degeneration.png")
+    plot_degeneration(results, out / "degeneration.png", degeneration_title(config, args.trials))
     n = settings.samples_per_iteration
     print(
-        f"degeneration: {args.trials} trials; learn {settings.learn_samples // n * n} samples, then the via "
-        f"point at 0.25 s on the {settings.blocked} side is removed; recover up to "
-        f"{settings.recover_samples // n * n} samples"
+        textwrap.fill(
+            f"degeneration: {args.trials} trials; learn {settings.learn_samples // n * n} samples, then the "
+            f"via point at 0.25 s on the {settings.blocked} side is removed; recover up to "
+            f"{settings.recover_samples // n * n} samples",
+            100,
+        )
     )
     print(format_degeneration_table(summary))
+    optimum = summary[methods[0].name]["optimum_after"]
     print(
-        "rewards: the selected option mean (best of the option means, each evaluated once), mean ± std over "
-        "trials; feasible: selected mean on the side that kept its via point; retained = before / after; "
-        f"selection: episodes spent selecting; recovered: within {settings.tolerance} of the changed task's "
-        f"exact optimum ({summary[methods[0].name]['optimum_after']:.2f}); samples to recover over the "
-        "recovered trials."
+        "rewards: of the selected option mean (best of the option means, each evaluated once), mean ±\n"
+        "std over trials; feasible: selected mean on the side that kept its via point; retained = before /\n"
+        "after; select episodes: spent selecting (mean); "
+        f"recovered: within {settings.tolerance} of the changed\n"
+        f"task's exact optimum ({optimum:.2f}); samples to recover: mean ± std over the recovered trials."
     )
     print(f"{wall:.1f} s wall clock; results in {out}/")
     return summary

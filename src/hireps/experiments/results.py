@@ -23,6 +23,7 @@ from .runner import TrialResult
 __all__ = [
     "CURVE_COLUMNS",
     "FOUND_WITHIN",
+    "TABLE_NOTE",
     "Curves",
     "curves_from_results",
     "format_table",
@@ -138,29 +139,58 @@ def write_json(path: Path, content: dict[str, Any]) -> None:
         f.write("\n")
 
 
-def format_table(summary: dict[str, Any], n_trials: int, seconds: dict[str, float] | None = None) -> str:
-    """The text table of ``hireps viapoint``: reward, and per mode the best option's reward and gap.
+def format_table(summary: dict[str, Any], curves: Curves, seconds: dict[str, float] | None = None) -> str:
+    """The text tables of the via-point commands (at most 100 columns), from ``summary.json``'s content and
+    the curves it was computed from (for the spreads, which ``summary.json`` does not hold).
 
-    Each mode cell reads ``best (gap) found/trials``; ``-`` where no trial holds the mode.
+    First table, per method: the final sampling-average reward, mean ± std over trials, and with
+    ``seconds`` the wall-clock seconds of the method's trials summed over its trials. Second table, per
+    mode and method: *held*, the trials that end with an option mean in the mode; *best option reward*,
+    the reward of each such trial's best option mean in the mode, mean ± std over the held trials (``-``
+    where none); *gap*, the mode's exact optimum − that mean; *found*, the trials within `FOUND_WITHIN` of
+    the optimum. The means and ``found`` are those of ``summary.json``.
     """
-    header = f"{'method':<16} {'sampling-avg':>13}"
-    for m in MODES:
-        header += f"   {'mode ' + m + ': best (gap) found':<30}"
-    if seconds is not None:
-        header += f" {'time':>7}"
-    lines = [header]
-    first = next(iter(summary.values()))
-    optima = "".join(f"   {'optimum ' + format(first['modes'][m]['optimum'], '.2f'):<30}" for m in MODES)
-    lines.append(f"{'':<16} {'reward':>13}{optima}")
+    width = max(10, *(len(m) + 2 for m in summary))
+    lines = [
+        f"{'':<{width}} {'final sampling-avg reward':>26}"
+        + ("" if seconds is None else f" {'trial time [s]':>15}"),
+        f"{'method':<{width}} {'mean ± std over trials':>26}"
+        + ("" if seconds is None else f" {'(wall, summed)':>15}"),
+    ]
     for method, s in summary.items():
-        line = f"{method:<16} {s['mean_reward']:>13.1f}"
-        for m in MODES:
-            cell = s["modes"][m]
-            best = cell["best_option_reward"]
-            found = round(cell["found_fraction"] * n_trials)
-            text = "-" if best is None else f"{best:.2f} ({cell['optimum'] - best:.3g})"
-            line += f"   {text + f' {found}/{n_trials}':<30}"
+        spread = np.std(curves[method]["mean_reward"][:, -1])
+        reward = f"{s['mean_reward']:.1f} ± {spread:.1f}"
+        line = f"{method:<{width}} {reward:>26}"
         if seconds is not None:
-            line += f" {seconds.get(method, float('nan')):>6.1f}s"
+            line += f" {seconds.get(method, float('nan')):>15.1f}"
         lines.append(line)
+    lines += [
+        "",
+        f"{'mode':<5} {'optimum':>8}  {'method':<{width}} {'held':>6}  {'best option reward':>20} "
+        f"{'gap':>8} {'found':>6}",
+    ]
+    for m in MODES:
+        for k, (method, s) in enumerate(summary.items()):
+            cell = s["modes"][m]
+            last = curves[method][f"best_{m}"][:, -1]
+            held = last[~np.isnan(last)]
+            n = len(last)
+            best = cell["best_option_reward"]
+            if best is None:
+                reward = "-"
+            else:  # no spread to show over one trial
+                reward = f"{best:.2f}" + (f" ± {np.std(held):.2f}" if len(held) > 1 else "")
+            gap = "-" if best is None else f"{cell['optimum'] - best:.3g}"
+            found = round(cell["found_fraction"] * n)
+            head = f"{m:<5} {cell['optimum']:>8.2f}" if k == 0 else f"{'':<5} {'':>8}"
+            counts = f"{len(held)}/{n}", f"{found}/{n}"
+            lines.append(f"{head}  {method:<{width}} {counts[0]:>6}  {reward:>20} {gap:>8} {counts[1]:>6}")
     return "\n".join(lines)
+
+
+TABLE_NOTE = (
+    "held: trials ending with an option mean in the mode; best option reward: per held trial, the\n"
+    "reward of its best option mean in the mode, mean ± std over the held trials; gap: the mode's\n"
+    f"optimum − that mean; found: trials with an option mean within {FOUND_WITHIN} of the optimum."
+)
+"""What the columns of `format_table` mean (printed under it)."""

@@ -334,10 +334,14 @@ def run_tetherball_trial(
                     arrays.update({f"opt/{k}": v for k, v in to_arrays(opt).items()})
                     write_npz_atomic(checkpoint_path(out_dir, method.name, trial), arrays)
                 if progress is not None:
+                    winding = ""
+                    if ints["options_left"][i] >= 0:
+                        winding = f" (winding L/R {ints['options_left'][i]}/{ints['options_right'][i]})"
                     progress(
                         f"{method.name} trial {trial}: iteration {i + 1}/{n_iter}, reward "
                         f"{mean_reward[i]:.2f}, wound {ints['wound'][i]}/{s.samples_per_iteration} "
                         f"(left {ints['left'][i]}, right {ints['right'][i]}), options {ints['n_options'][i]}"
+                        f"{winding}"
                     )
                 if stop:
                     raise KeyboardInterrupt
@@ -678,6 +682,12 @@ def run_command(args: argparse.Namespace, command: str, run_args: dict[str, Any]
     def progress(line: str) -> None:
         if not args.quiet:
             print(line, file=sys.stderr, flush=True)
+
+    progress(
+        "per iteration: the mean reward of its episodes, how many of them wound the ball round the pole "
+        "(left, right), the live options, and where the option means were simulated (every "
+        f"{settings.eval_every} iterations) how many of them wind left / right"
+    )
 
     start = time.perf_counter()
     if args.executor == "dask" or args.address is not None:  # Dask: a local cluster, or the one at --address

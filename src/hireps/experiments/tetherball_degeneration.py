@@ -150,9 +150,14 @@ def run_tetherball_degeneration(
 
 
 def format_table(summary: dict[str, Any]) -> str:
+    """The text table (at most 100 columns): per method, the best option's reward before and right after
+    the side is blocked (mean ± std over trials), trials still winding and keeping 95% of their reward
+    without learning, trials recovered and samples to recover (mean ± std over the recovered trials)."""
     lines = [
-        f"{'method':<8}{'trials':>7}{'before':>16}{'after (no learning)':>22}{'winding after':>15}"
-        f"{'kept 95%':>10}{'recovered':>11}{'samples to recover':>20}"
+        f"{'':<8}{'':>7}{'reward':>16}{'reward after,':>17}{'winding':>9}{'kept':>6}{'':>11}"
+        f"{'samples to':>14}",
+        f"{'method':<8}{'trials':>7}{'before':>16}{'no learning':>17}{'after':>9}{'95%':>6}{'recovered':>11}"
+        f"{'recover':>14}",
     ]
     for m, s in summary.items():
         if not isinstance(s, dict) or "trials" not in s:
@@ -162,10 +167,18 @@ def format_table(summary: dict[str, Any]) -> str:
         lines.append(
             f"{m:<8}{s['trials']:>7}"
             f"{s['reward_before']['mean']:>9.2f} ± {s['reward_before']['std']:<4.2f}"
-            f"{s['reward_after']['mean']:>15.2f} ± {s['reward_after']['std']:<4.2f}"
-            f"{s['winding_after_without_learning']:>15}{s['kept_95_percent']:>10}{s['recovered']:>11}{rec_text:>20}"
+            f"{s['reward_after']['mean']:>10.2f} ± {s['reward_after']['std']:<4.2f}"
+            f"{s['winding_after_without_learning']:>9}{s['kept_95_percent']:>6}{s['recovered']:>11}{rec_text:>14}"
         )
     return "\n".join(lines)
+
+
+TABLE_NOTE = (
+    "rewards [m/s if it winds]: mean ± std over trials; winding after, kept 95%, recovered: trials (kept\n"
+    "95%: the reward after, without learning, at least 95% of the one before); samples to recover: mean ±\n"
+    "std over the recovered trials."
+)
+"""What the columns of `format_table` mean (printed under it)."""
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -185,4 +198,5 @@ def run_from_args(args: argparse.Namespace) -> None:
 
     summary = json.loads((args.out / "summary.json").read_text())
     print(format_table(summary))
+    print(TABLE_NOTE)
     print(f"files in {args.out}")
