@@ -383,7 +383,20 @@ def run_tetherball_trial(
 def _csv_row(
     method: str, trial: int, i: int, n: int, mean_reward: Array, ints: dict[str, NDArray[np.intp]]
 ) -> list[Any]:
-    return [method, trial, i + 1, (i + 1) * n, mean_reward[i], *(int(ints[k][i]) for k in _CSV_FIELDS[5:])]
+    return [
+        method,
+        trial,
+        i + 1,
+        (i + 1) * n,
+        mean_reward[i],
+        *(_cell(k, ints[k][i]) for k in _CSV_FIELDS[5:]),
+    ]
+
+
+def _cell(field: str, value: int) -> int | str:
+    """A count for the CSV files; "nan" for the option counts of an iteration whose means were not simulated
+    (−1 in the records)."""
+    return "nan" if value < 0 and field in ("options_left", "options_right") else int(value)
 
 
 def _trial_call(
@@ -504,22 +517,26 @@ def format_reference_check(summary: dict[str, Any]) -> str:
 
 
 def format_tetherball_table(summary: dict[str, Any]) -> str:
+    """Per method: trials whose final option means wind (one way, both ways), the fraction of the last
+    iteration's episodes that wound, the fastest final option per direction over all trials; then, per
+    method, the options winding left / right in each trial (a line of its own: it grows with the trials)."""
     lines = [
-        f"{'method':<8}{'trials':>7}{'winding':>9}{'both dirs':>11}{'wound/iter':>12}"
-        f"{'best left':>11}{'best right':>12}  options L/R per trial"
+        f"{'method':<10}{'trials':>7}{'winding':>9}{'both dirs':>11}{'wound/iter':>12}"
+        f"{'best left':>11}{'best right':>12}"
     ]
+    per_trial = []
     for name, s in summary.items():
         lefts = [t["best_speed_left"] for t in s["per_trial"] if t["best_speed_left"] is not None]
         rights = [t["best_speed_right"] for t in s["per_trial"] if t["best_speed_right"] is not None]
         per = " ".join(f"{t['options_left']}/{t['options_right']}" for t in s["per_trial"])
         lines.append(
-            f"{name:<8}{s['trials']:>7}{s['trials_winding']:>9}{s['trials_both_directions']:>11}"
+            f"{name:<10}{s['trials']:>7}{s['trials_winding']:>9}{s['trials_both_directions']:>11}"
             f"{s['final_wound_fraction']:>12.2f}"
             f"{(f'{max(lefts):.2f} m/s' if lefts else '-'):>11}"
             f"{(f'{max(rights):.2f} m/s' if rights else '-'):>12}"
-            f"  {per}"
         )
-    return "\n".join(lines)
+        per_trial.append(f"{name:<10} final options winding left/right per trial: {per}")
+    return "\n".join(lines + per_trial)
 
 
 def write_tetherball_curves(path: Path, results: Sequence[TetherballResult]) -> None:
@@ -530,7 +547,7 @@ def write_tetherball_curves(path: Path, results: Sequence[TetherballResult]) -> 
             for i in range(len(r.samples)):
                 w.writerow(
                     [r.method, r.trial, i + 1, int(r.samples[i]), repr(float(r.mean_reward[i]))]
-                    + [int(getattr(r, k)[i]) for k in _CSV_FIELDS[5:]]
+                    + [_cell(k, int(getattr(r, k)[i])) for k in _CSV_FIELDS[5:]]
                 )
 
 
