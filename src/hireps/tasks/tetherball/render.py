@@ -24,8 +24,8 @@ __all__ = ["CAMERA", "episode_frames", "renderer_or_reason"]
 Array = NDArray[np.float64]
 Image = NDArray[np.uint8]
 
-CAMERA = {"lookat": (0.85, 0.0, 1.25), "distance": 2.7, "azimuth": 90.0, "elevation": -30.0}
-"""Free camera: in front of the robot, above the ball's height, both winding directions in view."""
+CAMERA = {"lookat": (0.9, 0.0, 1.0), "distance": 3.0, "azimuth": 90.0, "elevation": -50.0}
+"""Free camera: in front of the robot and above it, looking down at 50°: both winding directions in view."""
 
 _STATE_KIND = "mjSTATE_FULLPHYSICS"
 
