@@ -1158,16 +1158,10 @@ class VersatileHiREPS:
                     )
                 )
             else:
-                wait = 2 * self._backoff.get(key, (0, 1))[1]
-                self._backoff[key] = (self._merge_round + wait, wait)
+                self._back_off(key)
                 xa, xb = stage.points[test[0]].copy(), stage.points[test[1]].copy()
                 self._valleys[key] = (xa, xb) if ia < ib else (xb, xa)
-        if gone:
-            keep = [k for k, o in enumerate(self._options) if o.id not in gone]
-            self._options = [self._options[k] for k in keep]
-            self._priors = self._priors[keep] / self._priors[keep].sum()
-            self._backoff = {k: v for k, v in self._backoff.items() if not (set(k) & gone)}
-            self._valleys = {k: v for k, v in self._valleys.items() if not (set(k) & gone)}
+        self._remove_options(gone)
         if reseed.tests:
             reseed.info = {"steps": steps}
             self._stage = reseed
@@ -1210,18 +1204,27 @@ class VersatileHiREPS:
                     )
                 )
             else:
-                wait = 2 * self._backoff.get(key, (0, 1))[1]
-                self._backoff[key] = (self._merge_round + wait, wait)
+                self._back_off(key)
                 if not one:
                     ma, mb = by_id[key[0]].cma.mean.copy(), by_id[key[1]].cma.mean.copy()
                     self._valleys[key] = (ma, mb)
-        if gone:
-            keep = [k for k, o in enumerate(self._options) if o.id not in gone]
-            self._options = [self._options[k] for k in keep]
-            self._priors = self._priors[keep] / self._priors[keep].sum()
-            self._backoff = {k: v for k, v in self._backoff.items() if not (set(k) & gone)}
-            self._valleys = {k: v for k, v in self._valleys.items() if not (set(k) & gone)}
+        self._remove_options(gone)
         return deleted
+
+    def _remove_options(self, gone: set[int]) -> None:
+        """Delete the options with these ids, with their priors, back-offs and recorded valleys."""
+        if not gone:
+            return
+        keep = [k for k, o in enumerate(self._options) if o.id not in gone]
+        self._options = [self._options[k] for k in keep]
+        self._priors = self._priors[keep] / self._priors[keep].sum()
+        self._backoff = {k: v for k, v in self._backoff.items() if not (set(k) & gone)}
+        self._valleys = {k: v for k, v in self._valleys.items() if not (set(k) & gone)}
+
+    def _back_off(self, key: tuple[int, int]) -> None:
+        """A pair kept apart is tested again only after twice as many deletion rounds as last time."""
+        wait = 2 * self._backoff.get(key, (0, 1))[1]
+        self._backoff[key] = (self._merge_round + wait, wait)
 
     def _finish_reseed(self) -> int:
         stage = self._stage
