@@ -57,7 +57,13 @@ from .experiments import (
 from .experiments import contextual as contextual_experiment
 from .experiments import degeneration as degeneration_experiment
 from .experiments import tetherball as tetherball_experiment
-from .experiments.executors import add_executor_arguments, executor_from_args, method_names, positive_int
+from .experiments.executors import (
+    add_executor_arguments,
+    add_resume_argument,
+    executor_from_args,
+    method_names,
+    positive_int,
+)
 from .experiments.figures import fig2_experiment, fig3_experiment, kappa_label
 from .experiments.methods import MethodConfig, check_methods
 from .experiments.results import TABLE_NOTE, Curves, format_table, write_curves, write_json
@@ -111,14 +117,7 @@ def _common(p: argparse.ArgumentParser, out: str, trials: int) -> None:
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_executor_arguments(p)
-    p.add_argument(
-        "--resume",
-        type=Path,
-        default=None,
-        metavar="DIR",
-        help="continue the interrupted run in DIR (its settings come from DIR/config.json; "
-        "only --workers, --quiet, --executor and --address may be given besides)",
-    )
+    add_resume_argument(p)
     _add_overwrite(p)
 
 
@@ -273,9 +272,11 @@ def _parser() -> argparse.ArgumentParser:
     contextual_experiment.add_arguments(
         figs.add_parser(
             "contextual",
-            help="contextual HiREPS vs contextual REPS where the best mode switches with the context",
-            description="Learn ContextualViaPoint with contextual HiREPS and REPS and compare the greedy "
-            "policies' expected reward over the contexts with the exact per-context optimum.",
+            help="the contextual versatile optimiser vs contextual HiREPS and REPS where the best mode "
+            "switches with the context",
+            description="Learn ContextualViaPoint with the contextual versatile optimiser, contextual HiREPS "
+            "and contextual REPS and compare the greedy policies' expected reward over the contexts with the "
+            "exact per-context optimum.",
         )
     )
     _add_overwrite(figs.choices["contextual"])

@@ -34,7 +34,14 @@ from numpy.typing import NDArray
 from ..hireps import ConstraintWarning, HiREPS
 from ..tasks.contextual_viapoint import ContextualViaPoint
 from ..versatile import VersatileHiREPS
-from .executors import add_executor_arguments, executor_from_args, method_list, method_names, positive_int
+from .executors import (
+    add_executor_arguments,
+    add_resume_argument,
+    executor_from_args,
+    method_list,
+    method_names,
+    positive_int,
+)
 from .methods import MethodConfig, check_methods
 from .results import write_json
 from .runner import run_jobs
@@ -559,15 +566,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help=f"comma-separated, among {', '.join(CONTEXTUAL_CONFIGS)} (default: all, in this order)",
     )
     add_executor_arguments(p)
-    p.add_argument(
-        "--resume",
-        type=Path,
-        default=None,
-        metavar="DIR",
-        help="continue the interrupted run in DIR: its finished trials are kept, the others run (its "
-        "settings come from DIR/config.json; only --workers, --quiet, --executor and --address may be "
-        "given besides)",
-    )
+    add_resume_argument(p, "keeping its finished trials and running the others")
 
 
 def _plan(args: argparse.Namespace) -> tuple[list[MethodConfig], ContextualSettings]:

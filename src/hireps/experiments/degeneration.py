@@ -53,7 +53,13 @@ from ..hireps import ConstraintWarning, HiREPS
 from ..sampling import SampleBuffer
 from ..tasks.viapoint import PAPER_VIA_POINTS, ViaPoint
 from ..versatile import VersatileHiREPS
-from .executors import add_executor_arguments, executor_from_args, method_names, positive_int
+from .executors import (
+    add_executor_arguments,
+    add_resume_argument,
+    executor_from_args,
+    method_names,
+    positive_int,
+)
 from .methods import CONFIGS, MethodConfig, check_methods, get_config
 from .results import FOUND_WITHIN, write_json
 from .runner import run_jobs
@@ -668,15 +674,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help=f"comma-separated method configurations (default: {','.join(DEFAULT_METHODS)})",
     )
     add_executor_arguments(p)
-    p.add_argument(
-        "--resume",
-        type=Path,
-        default=None,
-        metavar="DIR",
-        help="continue the interrupted run in DIR: its finished trials are kept, the others run (its "
-        "settings come from DIR/config.json; only --workers, --quiet, --executor and --address may be "
-        "given besides)",
-    )
+    add_resume_argument(p, "keeping its finished trials and running the others")
 
 
 def _plan(args: argparse.Namespace) -> tuple[list[MethodConfig], DegenerationSettings]:

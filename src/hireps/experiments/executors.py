@@ -45,6 +45,7 @@ import warnings
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import Executor, ProcessPoolExecutor
 from contextlib import contextmanager
+from pathlib import Path
 from types import FrameType
 from typing import Any, Literal
 
@@ -54,6 +55,7 @@ __all__ = [
     "STOP_GRACE",
     "THREAD_ENV",
     "add_executor_arguments",
+    "add_resume_argument",
     "blas_threads",
     "dask_executor",
     "executor_from_args",
@@ -373,6 +375,18 @@ def method_list(known: Iterable[str]) -> Callable[[str], list[str]]:
             raise argparse.ArgumentTypeError(str(exc)) from None
 
     return parse
+
+
+def add_resume_argument(parser: argparse.ArgumentParser, what: str = "from its checkpoints") -> None:
+    """Add ``--resume DIR`` to the parser of a command whose runs continue after an interruption."""
+    parser.add_argument(
+        "--resume",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help=f"continue the interrupted run in DIR {what} (its settings come from DIR/config.json; only "
+        "--workers, --quiet, --executor and --address may be given besides)",
+    )
 
 
 def add_executor_arguments(parser: argparse.ArgumentParser) -> None:

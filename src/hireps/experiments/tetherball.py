@@ -52,6 +52,7 @@ from ..tasks.tetherball import Tetherball
 from ..versatile import VersatileHiREPS
 from .executors import (
     add_executor_arguments,
+    add_resume_argument,
     executor_from_args,
     graceful_interrupts,
     process_pool,
@@ -633,14 +634,7 @@ def add_arguments(
     )
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     add_executor_arguments(p)
-    p.add_argument(
-        "--resume",
-        type=Path,
-        default=None,
-        metavar="DIR",
-        help="continue the interrupted run in DIR from its checkpoints (its settings come from "
-        "DIR/config.json; only --workers, --quiet, --executor and --address may be given besides)",
-    )
+    add_resume_argument(p)
 
 
 def run_command(args: argparse.Namespace, command: str, run_args: dict[str, Any] | None = None) -> int:
