@@ -186,21 +186,22 @@ def test_an_interrupted_contextual_run_resumes_to_the_uninterrupted_files(tmp_pa
     assert _ctx("--out", ref, *CTX_FLAGS, "--methods", "hireps,reps") == 0
     assert _ctx("--out", out, *CTX_FLAGS, "--methods", "hireps,reps") == 0
     assert sorted(p.name for p in (out / "trials").glob("*.npz")) == [
-        "hireps-0.npz",
-        "hireps-1.npz",
-        "reps-0.npz",
-        "reps-1.npz",
+        "hireps-0.ckpt.npz",
+        "hireps-1.ckpt.npz",
+        "reps-0.ckpt.npz",
+        "reps-1.ckpt.npz",
     ]
     # An interruption before the last two trials had finished, and before the final files were written:
-    for name in ("trials/hireps-1.npz", "trials/reps-0.npz", "summary.json", "contexts.csv", "curves.csv"):
+    for name in ("trials/hireps-1.ckpt.npz", "trials/reps-0.ckpt.npz", "summary.json", "contexts.csv", "curves.csv"):
         (out / name).unlink()
-    real, calls = ctx.run_contextual_trial, []
+    real, calls = ctx._ContextualTrial.step, []
 
-    def trial(job):
-        calls.append((job.method.name, job.trial))
-        return real(job)
+    def step(self, i):
+        if i == 0:
+            calls.append((self.method.name, self.trial))
+        return real(self, i)
 
-    monkeypatch.setattr(ctx, "run_contextual_trial", trial)
+    monkeypatch.setattr(ctx._ContextualTrial, "step", step)
     assert _ctx("--resume", out, "--workers", "1", "--quiet") == 0
     assert calls == [("hireps", 1), ("reps", 0)]  # the stored trials did not run again
     for name in ("contexts.csv", "curves.csv", "config.json"):
@@ -213,7 +214,7 @@ def test_an_interrupted_contextual_run_resumes_to_the_uninterrupted_files(tmp_pa
 def test_contextual_refuses_a_stored_result_of_another_job(tmp_path, capsys):
     out = tmp_path / "out"
     assert _ctx("--out", out, *CTX_FLAGS, "--methods", "reps") == 0
-    path = out / "trials" / "reps-1.npz"
+    path = out / "trials" / "reps-1.ckpt.npz"
     with np.load(path) as data:
         arrays = {k: data[k] for k in data.files}
     meta = json.loads(str(arrays["meta"][()]))
@@ -223,7 +224,7 @@ def test_contextual_refuses_a_stored_result_of_another_job(tmp_path, capsys):
     (out / "summary.json").unlink()
     assert _ctx("--resume", out, "--workers", "1", "--quiet") == 2
     err = capsys.readouterr().err
-    assert "reps-1.npz" in err and "different job" in err
+    assert "reps-1.ckpt.npz" in err and "different job" in err
     assert not (out / "summary.json").exists()
 
 
@@ -266,5 +267,5 @@ def test_contextual_runs_the_methods_asked_for_in_their_order(tmp_path):
     assert list(summary["methods"]) == ["reps", "hireps"]
     assert list(summary["config"]["methods"]) == ["reps", "hireps"]
     assert _ctx("--out", out, *CTX_FLAGS, "--methods", "reps", "--overwrite") == 0  # the old trials go
-    assert sorted(p.name for p in (out / "trials").glob("*.npz")) == ["reps-0.npz", "reps-1.npz"]
+    assert sorted(p.name for p in (out / "trials").glob("*.npz")) == ["reps-0.ckpt.npz", "reps-1.ckpt.npz"]
     assert list(json.loads((out / "summary.json").read_text())["methods"]) == ["reps"]

@@ -253,19 +253,20 @@ def test_an_interrupted_degeneration_run_resumes_to_the_uninterrupted_files(tmp_
     methods = ["--methods", "versatile,hireps,cmaes"]
     assert _deg("--out", ref, *DEG_FLAGS, *methods) == 0
 
-    real, calls, stop_at = deg.run_degeneration_trial, [], [3]
+    real, calls, stop_at = deg._DegenerationTrial.step, [], [3]
 
-    def trial(job):
-        if len(calls) == stop_at[0]:
-            raise KeyboardInterrupt  # the run is stopped during its 4th trial
-        calls.append((job.method.name, job.trial))
-        return real(job)
+    def step(self, i):
+        if i == 0:
+            if len(calls) == stop_at[0]:
+                raise KeyboardInterrupt  # the run is stopped in its 4th trial
+            calls.append((self.method.name, self.trial))
+        return real(self, i)
 
-    monkeypatch.setattr(deg, "run_degeneration_trial", trial)
+    monkeypatch.setattr(deg._DegenerationTrial, "step", step)
     assert _deg("--out", out, *DEG_FLAGS, *methods) == 130  # interrupted: exit status 130
     assert not (out / "summary.json").exists()
     stored = sorted(p.name for p in (out / "trials").glob("*.npz"))
-    assert stored == ["hireps-0.npz", "versatile-0.npz", "versatile-1.npz"]
+    assert stored == ["hireps-0.ckpt.npz", "versatile-0.ckpt.npz", "versatile-1.ckpt.npz"]
 
     calls.clear()
     stop_at[0] = -1
@@ -280,12 +281,12 @@ def test_degeneration_refuses_a_stored_result_of_another_job(tmp_path, capsys):
     out = tmp_path / "out"
     assert _deg("--out", out, *DEG_FLAGS, "--methods", "reps") == 0
     trials = out / "trials"
-    (trials / "reps-1.npz").write_bytes((trials / "reps-0.npz").read_bytes())  # trial 0's result as trial 1's
+    (trials / "reps-1.ckpt.npz").write_bytes((trials / "reps-0.ckpt.npz").read_bytes())  # trial 0's as 1's
     (out / "summary.json").unlink()
     before = {k: v[0] for k, v in _snapshot(out).items()}
     assert _deg("--resume", out, "--workers", "1", "--quiet") == 2
     err = capsys.readouterr().err
-    assert "reps-1.npz" in err and "different job" in err
+    assert "reps-1.ckpt.npz" in err and "different job" in err
     assert {k: v[0] for k, v in _snapshot(out).items()} == before  # nothing written but the same config.json
     # A fresh run into the directory is refused; with --overwrite it starts over.
     assert _deg("--out", out, *DEG_FLAGS, "--methods", "reps") == 2
@@ -314,7 +315,7 @@ def test_degeneration_resume_refuses_conflicting_flags_and_changes_nothing(tmp_p
 def test_a_stored_trial_result_round_trips_and_refuses_other_fields(tmp_path):
     from dataclasses import dataclass
 
-    from hireps.experiments.store import read_result, write_result
+    from hireps.experiments.engine import result_from_arrays, result_to_arrays
 
     @dataclass(frozen=True)
     class Result:
@@ -332,18 +333,16 @@ def test_a_stored_trial_result_round_trips_and_refuses_other_fields(tmp_path):
         "a", 3, 0.1 + 0.2, None, [1, 2.5, "x"], {"k": [True]}, np.array([np.nan, 1 / 3]),
         np.array(["+-", "-+"]), np.float64(2 / 3),
     )  # fmt: skip
-    path, identity = tmp_path / "a-1.npz", {"trial": 1, "settings": {"n": 2.0}}
-    write_result(path, result, identity)
-    back = read_result(path, Result, identity)
+    plain, arrays = result_to_arrays(result)
+    plain = json.loads(json.dumps(plain))  # as the checkpoint stores it
+    where = tmp_path / "a-1.ckpt.npz"
+    back = result_from_arrays(Result, plain, arrays, where)
     for name in ("name", "count", "value", "missing", "items", "table", "scalar"):
         assert type(getattr(back, name)) is type(getattr(result, name)), name
         assert getattr(back, name) == getattr(result, name), name
     for name in ("curve", "modes"):
         assert getattr(back, name).dtype == getattr(result, name).dtype
         np.testing.assert_array_equal(getattr(back, name), getattr(result, name))
-    assert read_result(tmp_path / "none.npz", Result, identity) is None
-    with pytest.raises(ValueError, match=r"a-1\.npz.*different job"):
-        read_result(path, Result, {"trial": 2, "settings": {"n": 2.0}})
 
     @dataclass(frozen=True)
     class Result:  # the same name, a field added
@@ -358,14 +357,14 @@ def test_a_stored_trial_result_round_trips_and_refuses_other_fields(tmp_path):
         scalar: np.float64
         added: int = 0
 
-    with pytest.raises(ValueError, match=r"a-1\.npz: its fields do not match Result \(missing: \['added'\]"):
-        read_result(path, Result, identity)
+    with pytest.raises(ValueError, match=r"a-1\.ckpt\.npz: its fields do not match Result \(missing: \['added'\]"):
+        result_from_arrays(Result, plain, arrays, where)
 
     @dataclass(frozen=True)
     class Other:
         pair: tuple
 
     with pytest.raises(TypeError, match=r"Other\.pair"):
-        write_result(tmp_path / "b.npz", Other((1, 2)), identity)
+        result_to_arrays(Other((1, 2)))
     with pytest.raises(ValueError, match="holds a 'Result', not a Other"):
-        read_result(path, Other, identity)
+        result_from_arrays(Other, plain, arrays, where)

@@ -160,7 +160,7 @@ def test_a_relative_out_is_where_the_command_runs_not_in_the_workers_folder(addr
         client.run(os.chdir, str(elsewhere))
         try:
             assert main([*FIG3, "--out", "rel", *dask]) == 0
-            assert len(list((here / "rel" / "checkpoints").glob("*.npz"))) == 8  # 4 methods × 2 trials
+            assert len(list((here / "rel" / "trials").glob("*.ckpt.npz"))) == 8  # 4 methods × 2 trials
             summary = (here / "rel" / "summary.json").read_bytes()
             (here / "rel" / "summary.json").unlink()
             assert main(["reproduce", "fig3", "--resume", "rel", *dask, "--quiet"]) == 0

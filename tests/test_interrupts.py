@@ -23,7 +23,7 @@ FLAGS = ["--methods", "reps", "--trials", "2", "--total-samples", "9000", "--wor
 
 def _rows(out: Path) -> int:
     """Iterations recorded so far (the trials' incremental CSV rows)."""
-    return sum(max(len(p.read_text().splitlines()) - 1, 0) for p in out.glob("checkpoints/*.csv"))
+    return sum(max(len(p.read_text().splitlines()) - 1, 0) for p in out.glob("trials/*.csv"))
 
 
 def _children(pid: int) -> list[int]:
@@ -70,9 +70,9 @@ def _wait_for_progress(proc: subprocess.Popen[str], out: Path, rows: int, worker
 
 def _checkpointed(out: Path) -> dict[str, int]:
     done = {}
-    for path in sorted(out.glob("checkpoints/*.npz")):
+    for path in sorted(out.glob("trials/*.ckpt.npz")):
         with np.load(path) as data:
-            done[path.stem] = json.loads(str(data["ckpt/meta"][()]))["iteration"]
+            done[path.stem] = json.loads(str(data["meta"][()]))["iteration"]
     return done
 
 
@@ -98,7 +98,7 @@ def test_ctrl_c_stops_within_2_s_with_one_line_and_the_run_continues_exactly(tmp
         assert err == hint + "\n"  # one line, no traceback
         assert not any(_alive(pid) for pid in workers)
         # The running trials checkpointed the iteration they were in (not the one of 5 s before).
-        rows = {p.stem: len(p.read_text().splitlines()) - 1 for p in out.glob("checkpoints/*.csv")}
+        rows = {p.stem: len(p.read_text().splitlines()) - 1 for p in out.glob("trials/*.csv")}
         assert _checkpointed(out) == rows and not (out / "summary.json").exists(), (k, rows)
     assert max(timings) < 2.0, timings
     assert main(["viapoint", "--resume", str(out), "--quiet"]) == 0
@@ -116,7 +116,7 @@ def test_ctrl_c_with_one_worker_stops_the_trial_at_its_iteration(tmp_path):
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == 130 and time.monotonic() - start < 2.0
     assert err == f"interrupted — continue with: hireps viapoint {' '.join(flags)} --resume {out}\n"
-    rows = {p.stem: len(p.read_text().splitlines()) - 1 for p in out.glob("checkpoints/*.csv")}
+    rows = {p.stem: len(p.read_text().splitlines()) - 1 for p in out.glob("trials/*.csv")}
     assert _checkpointed(out) == rows
 
 

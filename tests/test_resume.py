@@ -13,7 +13,13 @@ import numpy as np
 import pytest
 
 from hireps.experiments import RunSettings, TrialJob, get_config, run_trial
-from hireps.experiments.runner import checkpoint_paths
+from hireps.experiments import engine
+
+
+def checkpoint_paths(directory, method, trial):
+    """The checkpoint and incremental CSV of one trial."""
+    npz = engine.checkpoint_path(directory, method, trial)
+    return npz, npz.with_name(f"{method}-{trial}.csv")
 
 
 def _same(a, b):
@@ -41,9 +47,11 @@ def test_checkpointing_changes_nothing_and_resumes_exactly(name, tmp_path):
     npz, csv = checkpoint_paths(tmp_path / "b", name, 1)
     with np.load(npz) as data:
         arrays = {k: data[k] for k in data.files}
-    meta = json.loads(str(arrays["ckpt/meta"][()]))
+    meta = json.loads(str(arrays["meta"][()]))
     meta["job"]["settings"] = dict(meta["job"]["settings"], total_samples=200)  # pretend: the 200 run
-    arrays["ckpt/meta"] = np.array(json.dumps(meta))
+    del meta["result"]  # and unfinished
+    arrays = {k: v for k, v in arrays.items() if not k.startswith("result/")}
+    arrays["meta"] = np.array(json.dumps(meta))
     np.savez(npz, allow_pickle=False, **arrays)
     with open(csv, "a") as f:
         f.write("half-written row\n")
@@ -54,7 +62,7 @@ def test_checkpointing_changes_nothing_and_resumes_exactly(name, tmp_path):
 
     # A checkpoint of another run is refused.
     other = TrialJob(job.method, settings, job.trial, np.random.SeedSequence(4).spawn(2)[1])
-    with pytest.raises(ValueError, match="different run"):
+    with pytest.raises(ValueError, match="different job"):
         run_trial(other, tmp_path / "b")
 
 
@@ -68,9 +76,9 @@ def test_kill_9_and_resume_gives_the_uninterrupted_files(tmp_path):
     subprocess.run(_cli("--out", str(ref), *flags), check=True, capture_output=True, timeout=120)
 
     def rows_now():  # iterations recorded so far, over every trial (CSV rows)
-        if not (out / "checkpoints").is_dir():
+        if not (out / "trials").is_dir():
             return 0
-        return sum(max(len(f.read_text().splitlines()) - 1, 0) for f in (out / "checkpoints").glob("*.csv"))
+        return sum(max(len(f.read_text().splitlines()) - 1, 0) for f in (out / "trials").glob("*.csv"))
 
     rand = random.Random(0)
     interrupted_midway, done, log = 0, 0, []
@@ -107,8 +115,8 @@ def test_kill_9_and_resume_gives_the_uninterrupted_files(tmp_path):
     subprocess.run(cmd, check=True, capture_output=True, timeout=120)
     assert (out / "curves.csv").read_text() == (ref / "curves.csv").read_text()
     assert (out / "summary.json").read_text() == (ref / "summary.json").read_text()
-    for path in (ref / "checkpoints").glob("*.csv"):  # the incremental curves too
-        assert (out / "checkpoints" / path.name).read_text() == path.read_text()
+    for path in (ref / "trials").glob("*.csv"):  # the incremental curves too
+        assert (out / "trials" / path.name).read_text() == path.read_text()
 
 
 def test_resume_refuses_a_missing_or_conflicting_config(tmp_path):
@@ -137,8 +145,6 @@ def _fake_clock(monkeypatch, crash_at=None, on_call=None):
     """Replace the checkpoint clock by one that advances 1 s per call and raises `_Crash` at call
     ``crash_at`` (or calls ``on_call(n)``); with CHECKPOINT_SECONDS = 3 a trial checkpoints every third
     iteration."""
-    from hireps.experiments import runner
-
     calls = [0]
 
     def clock():
@@ -149,14 +155,14 @@ def _fake_clock(monkeypatch, crash_at=None, on_call=None):
             on_call(calls[0])
         return float(calls[0])
 
-    monkeypatch.setattr(runner, "_clock", clock)
-    monkeypatch.setattr(runner, "CHECKPOINT_SECONDS", 3.0)
+    monkeypatch.setattr(engine, "_clock", clock)
+    monkeypatch.setattr(engine, "CHECKPOINT_SECONDS", 3.0)
     return calls
 
 
 def _checkpointed(npz):
     with np.load(npz) as data:
-        return json.loads(str(data["ckpt/meta"][()]))["iteration"]
+        return json.loads(str(data["meta"][()]))["iteration"]
 
 
 @pytest.mark.parametrize("name", ["hireps", "reps", "versatile", "cmaes"])
@@ -165,12 +171,12 @@ def test_a_checkpoint_older_than_the_last_iteration_resumes_exactly(name, tmp_pa
     job = TrialJob(get_config(name), settings, 0, np.random.SeedSequence(8).spawn(1)[0])
     plain = run_trial(job, tmp_path / "a")
     # clock calls: 1 when the trial starts, then one per iteration; checkpoints at iterations 3, 6, 9; the
-    # crash in the 11th iteration's bookkeeping, after 10 CSV rows.
+    # crash in the 11th iteration's bookkeeping, after its CSV row.
     _fake_clock(monkeypatch, crash_at=12)
     with pytest.raises(_Crash):
         run_trial(job, tmp_path / "b")
     npz, csv = checkpoint_paths(tmp_path / "b", name, 0)
-    assert _checkpointed(npz) == 9 and len(csv.read_text().splitlines()) == 1 + 10
+    assert _checkpointed(npz) == 9 and len(csv.read_text().splitlines()) == 1 + 11
     monkeypatch.undo()
     resumed = run_trial(job, tmp_path / "b")  # re-runs iterations 10..15 from the checkpoint of 9
     _same(plain, resumed)
@@ -225,7 +231,6 @@ def test_a_tetherball_checkpoint_older_than_the_last_iteration_resumes_exactly(t
     from hireps.experiments.tetherball import (
         TETHERBALL_CONFIGS,
         TetherballSettings,
-        checkpoint_path,
         run_tetherball_trial,
     )
 
@@ -239,7 +244,7 @@ def test_a_tetherball_checkpoint_older_than_the_last_iteration_resumes_exactly(t
     with pytest.raises(_Crash):
         run_tetherball_trial(method, settings, 0, seed, tmp_path / "b")
     csv = tmp_path / "b" / "trials" / "hireps-0.csv"
-    assert _checkpointed(checkpoint_path(tmp_path / "b", "hireps", 0)) == 3
+    assert _checkpointed(checkpoint_paths(tmp_path / "b" / "trials", "hireps", 0)[0]) == 3
     assert len(csv.read_text().splitlines()) == 1 + 5
     monkeypatch.undo()
     resumed = run_tetherball_trial(method, settings, 0, seed, tmp_path / "b")

@@ -34,7 +34,7 @@ def finished(tmp_path):
     """A finished ``hireps viapoint`` run (with its checkpoints) and its files."""
     out = tmp_path / "vp"
     assert main(["viapoint", "--out", str(out), *TINY]) == 0
-    assert (out / "checkpoints" / "reps-0.npz").is_file()
+    assert (out / "trials" / "reps-0.ckpt.npz").is_file()
     return out, _snapshot(out)
 
 
@@ -96,13 +96,13 @@ def test_a_second_run_into_the_same_out_is_refused(finished, capsys):
 def test_overwrite_removes_the_old_run_first_and_nothing_else(finished, capsys):
     out, _ = finished
     (out / "notes.txt").write_text("mine")
-    (out / "checkpoints" / "stale.npz").write_bytes(b"not a checkpoint")  # a file of the old run
+    (out / "trials" / "stale.ckpt.npz").write_bytes(b"not a checkpoint")  # a file of the old run
     argv = ["viapoint", "--out", str(out), *TINY, "--methods", "cmaes", "--seed", "3", "--overwrite"]
     assert main(argv) == 0
     assert json.loads((out / "config.json").read_text())["seed"] == 3
     assert (out / "notes.txt").read_text() == "mine"
-    left = sorted(p.name for p in (out / "checkpoints").iterdir() if not p.name.endswith(".lock"))
-    assert left == ["cmaes-0.csv", "cmaes-0.npz"]
+    left = sorted(p.name for p in (out / "trials").iterdir() if not p.name.endswith(".lock"))
+    assert left == ["cmaes-0.ckpt.npz", "cmaes-0.csv"]
     assert main(["viapoint", "--resume", str(out), "--overwrite"]) == 2  # one or the other
     assert "give one" in capsys.readouterr().err
 

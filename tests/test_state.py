@@ -261,21 +261,23 @@ def test_files_of_the_previous_code_load_identically_and_are_written_back_key_fo
     assert_same_state(loaded, expected)
 
 
-def test_a_runner_checkpoint_of_the_previous_code_resumes_bit_for_bit(tmp_path):
+def test_a_runner_checkpoint_of_the_previous_code_keeps_its_optimiser_and_is_refused_clearly(tmp_path):
+    """The checkpoint format of the one trial engine replaced the runner's: an old checkpoint's optimiser
+    still loads bit for bit, and the engine refuses the old file with a clear error (nothing resumes it
+    wrongly)."""
     from hireps.experiments.runner import run_trial
 
-    shutil.copy(DATA / "io_v1" / "checkpoints" / "hireps-0.npz", tmp_path / "hireps-0.npz")
-    stored = _stored(tmp_path / "hireps-0.npz")
+    stored = _stored(DATA / "io_v1" / "checkpoints" / "hireps-0.npz")
     opt = hireps.io.from_arrays({k[4:]: v for k, v in stored.items() if k.startswith("opt/")})
     written = hireps.io.to_arrays(opt)
     assert list(written) == [k[4:] for k in stored if k.startswith("opt/")]
     for key, value in written.items():
         np.testing.assert_array_equal(value, stored[f"opt/{key}"], err_msg=key)
     job = fixtures.checkpoint_job()
-    resumed, plain = run_trial(job, tmp_path), run_trial(job)
-    assert json.loads(str(_stored(tmp_path / "hireps-0.npz")["ckpt/meta"][()]))["iteration"] == 3
-    for name in ("mean_reward", "n_options", "best_mode_reward", "final_means", "final_priors"):
-        np.testing.assert_array_equal(getattr(resumed, name), getattr(plain, name), err_msg=name)
+    shutil.copy(DATA / "io_v1" / "checkpoints" / "hireps-0.npz", tmp_path / "hireps-0.ckpt.npz")
+    with pytest.raises(ValueError, match=r"hireps-0\.ckpt\.npz: not a hireps checkpoint"):
+        run_trial(job, tmp_path)
+
 
 
 # ------------------------------------------------------------------------------------------------

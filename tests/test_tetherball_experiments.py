@@ -177,7 +177,7 @@ def test_an_interrupted_trial_resumes_to_the_uninterrupted_result(method, tmp_pa
         ).read_text()
     # A checkpoint of another run is refused, not silently continued.
     other = TetherballSettings(iterations=5, samples_per_iteration=6, keep_samples=12, eval_every=2)
-    with pytest.raises(ValueError, match="different run"):
+    with pytest.raises(ValueError, match="different job"):
         run_tetherball_trial(method, other, 0, seed, tmp_path / "b")
 
 
@@ -217,11 +217,10 @@ def test_a_trial_waits_for_the_process_still_writing_it(tmp_path: Path) -> None:
     import threading
 
     pytest.importorskip("fcntl")  # POSIX only: elsewhere there is no lock
-    from hireps.experiments.runner import lock_trial
-    from hireps.experiments.tetherball import checkpoint_path
+    from hireps.experiments.engine import checkpoint_path, lock_trial
 
     (tmp_path / "trials").mkdir()
-    held = lock_trial(checkpoint_path(tmp_path, SMALL_HIREPS.name, 0))
+    held = lock_trial(checkpoint_path(tmp_path / "trials", SMALL_HIREPS.name, 0))
     seed = np.random.SeedSequence(2)
     worker = threading.Thread(target=run_tetherball_trial, args=(SMALL_HIREPS, TINY, 0, seed, tmp_path))
     worker.start()

@@ -761,7 +761,7 @@ def _start(args: argparse.Namespace, config: dict[str, Any]) -> Path:
     """
     config["args"] = _run_args(args)
     _write_config(args.out, config)
-    return args.out / "checkpoints"
+    return args.out / "trials"
 
 
 def _explicit_args(argv: Sequence[str]) -> dict[str, Any]:

@@ -24,6 +24,7 @@ from typing import Any
 
 from . import _format
 from ._format import FORMAT, FORMAT_VERSION, Array, read_npz, write_npz_atomic
+from .baselines import CMAES
 from .distributions import HierarchicalPolicy
 from .hireps import HiREPS
 from .reps import REPS
@@ -40,7 +41,7 @@ __all__ = [
     "write_npz_atomic",
 ]
 
-Saveable = HiREPS | VersatileHiREPS | HierarchicalPolicy
+Saveable = HiREPS | VersatileHiREPS | HierarchicalPolicy | CMAES
 
 
 # kind → (class, key prefix of its arrays in a file). Checked in this order: a subclass saves as the first
@@ -50,6 +51,7 @@ _KINDS: dict[str, tuple[type[Any], str]] = {
     "REPS": (REPS, ""),
     "HiREPS": (HiREPS, ""),
     "VersatileHiREPS": (VersatileHiREPS, "state/"),
+    "CMAES": (CMAES, "cma/"),  # by replay: `hireps.baselines.CMAES.to_state`
 }
 
 
@@ -58,7 +60,8 @@ def _kind_of(obj: object) -> tuple[str, str]:
         if isinstance(obj, cls):
             return kind, prefix
     raise TypeError(
-        f"cannot save a {type(obj).__name__}: expected HiREPS, REPS, VersatileHiREPS or HierarchicalPolicy"
+        f"cannot save a {type(obj).__name__}: expected HiREPS, REPS, VersatileHiREPS, CMAES or "
+        "HierarchicalPolicy"
     )
 
 
@@ -86,7 +89,7 @@ def from_arrays(arrays: dict[str, Array]) -> Saveable:
         obj = cls.from_state(meta, _format.sub(rest, prefix) if prefix else rest)
     except (KeyError, IndexError, TypeError, ValueError, AttributeError) as exc:
         raise ValueError(f"inconsistent hireps file ({exc})") from exc
-    assert isinstance(obj, HiREPS | VersatileHiREPS | HierarchicalPolicy)
+    assert isinstance(obj, HiREPS | VersatileHiREPS | HierarchicalPolicy | CMAES)
     return obj
 
 

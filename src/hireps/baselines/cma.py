@@ -8,18 +8,23 @@ Two adaptations make it a drop-in baseline:
   documents as "do nothing". With any other seed, ``cma`` would reseed numpy's *global* RNG
   (pycma issue #221).
 
-pycma's state is a graph of Python objects that only pickle could store, so a `CMAES` has no ``save``.
-The experiment runner checkpoints it by *replay* instead (`hireps.experiments.runner`): it keeps the rewards
-told at every iteration and rebuilds the state by asking a fresh `CMAES` from the same seed and telling it
-those rewards again — exact, because every random draw comes from the Generator.
+pycma's state is a graph of Python objects that only pickle could store, so `CMAES.to_state` stores a
+*replay* instead: the Generator's state at construction, the rewards told at every iteration and the column
+sums of every asked batch. `CMAES.from_state` asks a fresh `CMAES` from that Generator state and tells it
+those rewards again — exact, because every random draw comes from the Generator; the sums are checked bit
+for bit on the way (a cheap guard against a changed pycma). Replay costs one ask and tell per stored
+iteration (no task evaluation).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from .. import _format
 
 __all__ = ["CMAES", "CMAInfo"]
 
@@ -84,8 +89,12 @@ class CMAES:
         self.init_mean = np.zeros(action_dim) if init_mean is None else np.array(init_mean, dtype=float)
         if self.init_mean.shape != (action_dim,):
             raise ValueError(f"init_mean must have shape ({action_dim},), got {self.init_mean.shape}")
-        self.init_stds = np.sqrt(_diagonal(init_cov, self.action_dim))
+        self._init_var = _diagonal(init_cov, self.action_dim)
+        self.init_stds = np.sqrt(self._init_var)
         self.rng_ = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+        self._rng_start = _format.generator_state(self.rng_)  # what `to_state` replays from
+        self._told: list[Array] = []  # per update: the rewards told, the asked batch's column sums
+        self._sums: list[Array] = []
         generator = self.rng_
 
         def randn(lam: int, n: int) -> Array:
@@ -109,6 +118,7 @@ class CMAES:
         self.es_ = cma.CMAEvolutionStrategy(self.init_mean.copy(), 1.0, options)
         self.history_: list[CMAInfo] = []
         self._pending: Array | None = None
+        self._asks = 0  # asks since the last tell (each draws from the Generator)
 
     @property
     def mean_(self) -> Array:
@@ -128,6 +138,8 @@ class CMAES:
         if n is not None and n != self.popsize:
             raise ValueError(f"this CMA-ES samples popsize={self.popsize} actions per ask, got n={n}")
         self._pending = np.array(self.es_.ask(), dtype=float)
+        self._pending_sum = self._pending.sum(axis=0)
+        self._asks += 1
         return self._pending.copy()
 
     def tell(self, actions: ArrayLike, rewards: ArrayLike) -> CMAInfo:
@@ -141,10 +153,52 @@ class CMAES:
         if not np.all(np.isfinite(r)):
             raise ValueError("rewards contain NaN or inf")
         self.es_.tell(list(a), list(-r))
-        self._pending = None
+        self._told.append(r)
+        self._sums.append(self._pending_sum)
+        self._pending, self._asks = None, 0
         info = CMAInfo(len(self.history_) + 1, float(np.mean(r)), float(self.es_.sigma))
         self.history_.append(info)
         return info
+
+    def to_state(self) -> tuple[dict[str, Any], dict[str, Array]]:
+        """``(meta, arrays)`` of a replay that rebuilds this optimiser exactly (see the module docstring)."""
+        n, d = len(self._told), self.action_dim
+        meta = {
+            "action_dim": d,
+            "popsize": self.popsize,
+            "rng_start": self._rng_start,
+            "asks": self._asks,
+        }
+        arrays = {
+            "init_mean": self.init_mean,
+            "init_var": self._init_var,
+            "rewards": np.array(self._told).reshape(n, self.popsize),
+            "action_sums": np.array(self._sums).reshape(n, d),
+        }
+        return meta, arrays
+
+    @classmethod
+    def from_state(cls, meta: dict[str, Any], arrays: dict[str, Array]) -> CMAES:
+        """Rebuild what `to_state` stored, by replay; ValueError if the replay does not reproduce it."""
+        opt = cls(
+            int(meta["action_dim"]),
+            int(meta["popsize"]),
+            _format.float_array(arrays, "init_mean", 1),
+            _format.float_array(arrays, "init_var", 1),
+            rng=_format.restore_generator(meta["rng_start"]),
+        )
+        rewards = _format.float_array(arrays, "rewards", 2)
+        sums = _format.float_array(arrays, "action_sums", 2)
+        if rewards.shape[1:] != (opt.popsize,) or sums.shape != (len(rewards), opt.action_dim):
+            raise ValueError("rewards and action_sums do not fit popsize and action_dim")
+        for i in range(len(rewards)):
+            actions = opt.ask()
+            if not np.array_equal(actions.sum(axis=0), sums[i]):
+                raise ValueError(f"CMA-ES replay diverged at iteration {i + 1} (pycma changed?)")
+            opt.tell(actions, rewards[i])
+        for _ in range(int(meta["asks"])):
+            opt.ask()
+        return opt
 
 
 def _diagonal(init_cov: ArrayLike | float | None, d: int) -> Array:

@@ -20,20 +20,21 @@ import csv
 import os
 import textwrap
 import time
-import warnings
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Executor
 from dataclasses import dataclass
-from functools import partial
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
 
-from ..hireps import ConstraintWarning, HiREPS
+from ..hireps import HiREPS
+from ..io import to_arrays
 from ..tasks.contextual_viapoint import ContextualViaPoint
 from ..versatile import VersatileHiREPS
+from . import engine
+from .engine import Job, start_run, write_records
 from .executors import (
     add_executor_arguments,
     add_resume_argument,
@@ -44,8 +45,7 @@ from .executors import (
 )
 from .methods import MethodConfig, check_methods
 from .results import write_json
-from .runner import run_jobs
-from .store import start_run, stored_trial
+from .runner import restore_optimiser
 
 if TYPE_CHECKING:  # matplotlib is imported where a figure is drawn, not by every worker
     from matplotlib.figure import Figure
@@ -155,15 +155,14 @@ class ContextualSettings:
     def task(self) -> ContextualViaPoint:
         return ContextualViaPoint(shift=self.shift)
 
+    def start(
+        self, method: MethodConfig, trial: int, seed: np.random.SeedSequence, threads: int | None = None
+    ) -> _ContextualTrial:
+        """Trial ``trial`` of ``method`` for the engine (`hireps.experiments.engine.run_trial`)."""
+        return _ContextualTrial(self, method, trial, seed)
 
-@dataclass(frozen=True)
-class ContextualJob:
-    """One trial: method, settings, trial index, seed (picklable)."""
 
-    method: MethodConfig
-    settings: ContextualSettings
-    trial: int
-    seed: np.random.SeedSequence
+ContextualJob = Job  # the engine's job: method, settings, trial, seed
 
 
 @dataclass(frozen=True)
@@ -217,42 +216,71 @@ def greedy_actions(opt: HiREPS | VersatileHiREPS, contexts: Array) -> tuple[Arra
     return means[np.arange(len(contexts)), options], options
 
 
-def run_contextual_trial(job: ContextualJob) -> ContextualResult:
-    """Learn one contextual trial and measure its greedy policy (top level, for process pools)."""
-    start = time.perf_counter()
-    s, task = job.settings, job.settings.task()
-    rng = np.random.default_rng(job.seed)
-    n = s.samples_per_iteration
-    opt = job.method.build(task.action_dim, task.init_mean, task.init_cov, n, s.keep_samples, rng)
-    if not isinstance(opt, HiREPS | VersatileHiREPS):
-        raise ValueError(
-            f"{job.method.name}: the contextual experiment needs HiREPS, REPS or VersatileHiREPS"
+class _ContextualTrial:
+    """One contextual trial for the engine: draw N contexts, ask, evaluate, tell; then the greedy policy."""
+
+    columns: ClassVar[Mapping[str, str]] = {
+        "samples": "int",
+        "mean_reward": "float",
+        "greedy_reward": "float",
+    }
+
+    def __init__(
+        self, settings: ContextualSettings, method: MethodConfig, trial: int, seed: np.random.SeedSequence
+    ):
+        self.settings, self.method, self.trial = settings, method, trial
+        self.task, self.n, self.iterations = (
+            settings.task(),
+            settings.samples_per_iteration,
+            settings.iterations,
         )
-    grid = task.context_grid(s.grid)
-    mean_reward, greedy_reward = np.empty(s.iterations), np.empty(s.iterations)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", ConstraintWarning)
-        for i in range(s.iterations):
-            contexts = task.sample_contexts(n, rng)
-            actions = opt.ask(contexts=contexts)
-            rewards = task.evaluate(actions, contexts)
-            opt.tell(actions, rewards, contexts=contexts)
-            mean_reward[i] = rewards.mean()
-            greedy_reward[i] = task.evaluate(greedy_actions(opt, grid)[0], grid).mean()
-    actions, options = greedy_actions(opt, grid)
-    return ContextualResult(
-        method=job.method.name,
-        trial=job.trial,
-        mean_reward=mean_reward,
-        greedy_reward=greedy_reward,
-        contexts=grid[:, 0].copy(),
-        final_reward=task.evaluate(actions, grid),
-        final_option=options,
-        final_mode=task.mode_of(actions),
-        n_options=opt.policy_.n_options,
-        constraint_warnings=sum(issubclass(w.category, ConstraintWarning) for w in caught),
-        seconds=time.perf_counter() - start,
-    )
+        t = self.task
+        rng = np.random.default_rng(seed)
+        opt = method.build(t.action_dim, t.init_mean, t.init_cov, self.n, settings.keep_samples, rng)
+        if not isinstance(opt, HiREPS | VersatileHiREPS):
+            raise ValueError(
+                f"{method.name}: the contextual experiment needs HiREPS, REPS or VersatileHiREPS"
+            )
+        self.opt: HiREPS | VersatileHiREPS = opt
+        self.grid = t.context_grid(settings.grid)
+
+    def step(self, i: int) -> dict[str, float]:
+        contexts = self.task.sample_contexts(self.n, self.opt.rng_)  # the optimiser's generator
+        actions = self.opt.ask(contexts=contexts)
+        rewards = self.task.evaluate(actions, contexts)
+        self.opt.tell(actions, rewards, contexts=contexts)
+        greedy = self.task.evaluate(greedy_actions(self.opt, self.grid)[0], self.grid).mean()
+        return {"samples": (i + 1) * self.n, "mean_reward": rewards.mean(), "greedy_reward": greedy}
+
+    def state(self) -> tuple[dict[str, Any], dict[str, NDArray[Any]]]:
+        return {}, to_arrays(self.opt)
+
+    def restore(self, meta: dict[str, Any], arrays: dict[str, NDArray[Any]]) -> None:
+        self.opt = restore_optimiser(arrays, self.opt)
+
+    def finish(
+        self, records: dict[str, Array], warnings: int, seconds: float, directory: Path | None
+    ) -> ContextualResult:
+        actions, options = greedy_actions(self.opt, self.grid)
+        return ContextualResult(
+            method=self.method.name,
+            trial=self.trial,
+            mean_reward=records["mean_reward"].copy(),
+            greedy_reward=records["greedy_reward"].copy(),
+            contexts=self.grid[:, 0].copy(),
+            final_reward=self.task.evaluate(actions, self.grid),
+            final_option=options,
+            final_mode=self.task.mode_of(actions),
+            n_options=self.opt.policy_.n_options,
+            constraint_warnings=warnings,
+            seconds=seconds,
+        )
+
+
+def run_contextual_trial(job: Job) -> ContextualResult:
+    """Learn one contextual trial and measure its greedy policy (`engine.run_trial`, no checkpoint)."""
+    result: ContextualResult = engine.run_trial(job, None, ContextualResult)
+    return result
 
 
 def run_contextual(
@@ -265,19 +293,12 @@ def run_contextual(
     progress: bool | Callable[[int], None] = True,
     checkpoint_dir: str | os.PathLike[str] | None = None,
 ) -> list[ContextualResult]:
-    """Run ``n_trials`` trials of every method in parallel; ordered by method, then trial, as `run_trials`.
-
-    With ``checkpoint_dir`` every finished trial is stored there and a trial already stored is not run
-    again (`hireps.experiments.store.stored_trial`); the results are the same.
-    """
-    if n_trials < 1:
-        raise ValueError("n_trials must be >= 1")
-    if len({m.name for m in methods}) != len(methods):
-        raise ValueError("method names must be distinct")
-    seeds = np.random.SeedSequence(seed).spawn(n_trials)
-    jobs = [ContextualJob(m, settings, k, seeds[k]) for m in methods for k in range(n_trials)]
-    func = partial(stored_trial, run_contextual_trial, directory=checkpoint_dir, result_type=ContextualResult)
-    return run_jobs(func, jobs, workers, executor, progress)
+    """Run ``n_trials`` trials of every method in parallel (`engine.run_trials`); ordered by method, then
+    trial. With ``checkpoint_dir`` every trial checkpoints itself there and a resumed run continues it."""
+    runs = [(m, settings) for m in methods]
+    return engine.run_trials(
+        runs, n_trials, seed, workers, executor, progress, checkpoint_dir, ContextualResult
+    )
 
 
 def summarise_contextual(results: Sequence[ContextualResult], settings: ContextualSettings) -> dict[str, Any]:
@@ -375,21 +396,19 @@ def _write_csv(path: Path, results: Sequence[ContextualResult], settings: Contex
 
 
 def _write_curves(path: Path, results: Sequence[ContextualResult], n: int) -> None:
-    with open(path, "w", newline="") as f:
-        writer = csv.writer(f)
-        writer.writerow(["method", "trial", "iteration", "samples", "mean_reward", "greedy_reward"])
-        for r in results:
-            for i in range(len(r.mean_reward)):
-                writer.writerow(
-                    [
-                        r.method,
-                        r.trial,
-                        i + 1,
-                        (i + 1) * n,
-                        repr(float(r.mean_reward[i])),
-                        repr(float(r.greedy_reward[i])),
-                    ]
-                )
+    rows = [
+        (
+            r.method,
+            r.trial,
+            {
+                "samples": n * np.arange(1, len(r.mean_reward) + 1),
+                "mean_reward": r.mean_reward,
+                "greedy_reward": r.greedy_reward,
+            },
+        )
+        for r in results
+    ]
+    write_records(path, _ContextualTrial.columns, rows)
 
 
 def contextual_title(settings: ContextualSettings, n_trials: int) -> str:

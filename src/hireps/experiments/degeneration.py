@@ -37,22 +37,23 @@ import csv
 import os
 import textwrap
 import time
-import warnings
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Executor
 from dataclasses import dataclass
-from functools import partial
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ..baselines import CMAES
-from ..hireps import ConstraintWarning, HiREPS
+from ..hireps import HiREPS
+from ..io import to_arrays
 from ..sampling import SampleBuffer
 from ..tasks.viapoint import PAPER_VIA_POINTS, ViaPoint
 from ..versatile import VersatileHiREPS
+from . import engine
+from .engine import Job, start_run
 from .executors import (
     add_executor_arguments,
     add_resume_argument,
@@ -62,8 +63,7 @@ from .executors import (
 )
 from .methods import CONFIGS, MethodConfig, check_methods, get_config
 from .results import FOUND_WITHIN, write_json
-from .runner import run_jobs
-from .store import start_run, stored_trial
+from .runner import restore_optimiser
 
 if TYPE_CHECKING:  # matplotlib is imported where a figure is drawn, not by every worker
     from matplotlib.figure import Figure
@@ -151,15 +151,14 @@ class DegenerationSettings:
         if not (np.isfinite(self.tolerance) and self.tolerance > 0):
             raise ValueError("tolerance must be a positive number")
 
+    def start(
+        self, method: MethodConfig, trial: int, seed: np.random.SeedSequence, threads: int | None = None
+    ) -> _DegenerationTrial:
+        """Trial ``trial`` of ``method`` for the engine (`hireps.experiments.engine.run_trial`)."""
+        return _DegenerationTrial(self, method, trial, seed)
 
-@dataclass(frozen=True)
-class DegenerationJob:
-    """One trial: a method configuration, the settings, the trial index and its seed (picklable)."""
 
-    method: MethodConfig
-    settings: DegenerationSettings
-    trial: int
-    seed: np.random.SeedSequence
+DegenerationJob = Job  # the engine's job: method, settings, trial, seed
 
 
 @dataclass(frozen=True)
@@ -239,70 +238,106 @@ def select_option(task: ViaPoint, means: Array) -> tuple[int, float, int]:
     return best, float(rewards[best]), 0 if len(means) == 1 else len(means)
 
 
-def run_degeneration_trial(job: DegenerationJob) -> DegenerationResult:
-    """Learn, change the task, select, recover: one trial (top level, so process pools can call it)."""
-    start = time.perf_counter()
-    s = job.settings
-    task = ViaPoint(init_std=s.init_std)
-    rng = np.random.default_rng(job.seed)
-    n = s.samples_per_iteration
-    # Built exactly as `runner.run_trial` builds it: the learning phase is that of `hireps viapoint`.
-    opt = job.method.build(task.action_dim, task.init_mean, task.init_cov, n, s.keep_samples, rng)
-    n_learn, n_recover = s.learn_samples // n, s.recover_samples // n
-    learn_greedy, learn_mean = np.empty(n_learn), np.empty(n_learn)
-    recover_greedy, recover_mean = np.empty(n_recover), np.empty(n_recover)
-    recover_options = np.empty(n_recover, dtype=np.intp)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", ConstraintWarning)
-        for i in range(n_learn):
-            actions = opt.ask(n)
-            rewards = task.evaluate(actions)
-            opt.tell(actions, rewards)
-            learn_mean[i] = rewards.mean()
-            learn_greedy[i] = select_option(task, _means(opt))[1]
+class _DegenerationTrial:
+    """One degeneration trial for the engine: ``n_learn`` iterations on the task, the change (with the
+    selection, at the start of iteration ``n_learn``), ``n_recover`` iterations on the changed task."""
 
-        means = _means(opt)
-        chosen, before, _ = select_option(task, means)
-        before_mode = str(task.mode_of(means[chosen])[0])
-        blocked = before_mode[0] if s.blocked == "used" else s.blocked
-        changed = ViaPoint(init_std=s.init_std, via_points=blocked_via_points(blocked))
-        optimum_after = changed.optimum().reward
-        chosen, after, episodes = select_option(changed, means)
-        after_mode = str(changed.mode_of(means[chosen])[0])
+    columns: ClassVar[Mapping[str, str]] = {
+        "selected_reward": "float",
+        "mean_reward": "float",
+        "n_options": "int",
+    }
 
-        recovered: int | None = 0 if optimum_after - after <= s.tolerance else None
-        if isinstance(opt, HiREPS):
-            opt.buffer_ = SampleBuffer(opt.keep_samples)  # reused rewards belong to the old task
-        for i in range(n_recover):
-            actions = opt.ask(n)
-            rewards = changed.evaluate(actions)
-            opt.tell(actions, rewards)
-            means = _means(opt)
-            recover_mean[i], recover_options[i] = rewards.mean(), len(means)
-            recover_greedy[i] = select_option(changed, means)[1]
-            if recovered is None and optimum_after - recover_greedy[i] <= s.tolerance:
-                recovered = (i + 1) * n
-    return DegenerationResult(
-        method=job.method.name,
-        trial=job.trial,
-        blocked=blocked,
-        before=before,
-        after=after,
-        before_mode=before_mode,
-        after_mode=after_mode,
-        optimum_before=task.optimum().reward,
-        optimum_after=optimum_after,
-        selection_episodes=episodes,
-        samples_per_iteration=n,
-        samples_to_recover=recovered,
-        learn_greedy=learn_greedy,
-        learn_mean=learn_mean,
-        recover_greedy=recover_greedy,
-        recover_mean=recover_mean,
-        recover_options=recover_options,
-        constraint_warnings=sum(issubclass(w.category, ConstraintWarning) for w in caught),
-        seconds=time.perf_counter() - start,
-    )
+    def __init__(
+        self, settings: DegenerationSettings, method: MethodConfig, trial: int, seed: np.random.SeedSequence
+    ):
+        s = self.settings = settings
+        self.method, self.trial, self.n = method, trial, s.samples_per_iteration
+        self.original = self.task = ViaPoint(init_std=s.init_std)
+        t = self.task
+        # Built exactly as the via-point runner builds it: the learning phase is that of `hireps viapoint`.
+        self.opt = method.build(
+            t.action_dim, t.init_mean, t.init_cov, self.n, s.keep_samples, np.random.default_rng(seed)
+        )
+        self.n_learn, n_recover = s.learn_samples // self.n, s.recover_samples // self.n
+        self.iterations = self.n_learn + n_recover
+        self.change: dict[str, Any] | None = None  # what the change found, once it happened
+
+    def _change(self) -> None:
+        """Change the task: select before and after (each option mean evaluated once), forget old samples."""
+        means = _means(self.opt)
+        chosen, before, _ = select_option(self.original, means)
+        before_mode = str(self.original.mode_of(means[chosen])[0])
+        blocked = before_mode[0] if self.settings.blocked == "used" else self.settings.blocked
+        self.task = ViaPoint(init_std=self.settings.init_std, via_points=blocked_via_points(blocked))
+        chosen, after, episodes = select_option(self.task, means)
+        after_mode = str(self.task.mode_of(means[chosen])[0])
+        self.change = {
+            "blocked": blocked,
+            "before": before,
+            "after": after,
+            "before_mode": before_mode,
+            "after_mode": after_mode,
+            "selection_episodes": episodes,
+        }
+        if isinstance(self.opt, HiREPS):
+            self.opt.buffer_ = SampleBuffer(self.opt.keep_samples)  # reused rewards belong to the old task
+
+    def step(self, i: int) -> dict[str, float]:
+        if i == self.n_learn:
+            self._change()
+        actions = self.opt.ask(self.n)
+        rewards = self.task.evaluate(actions)
+        self.opt.tell(actions, rewards)
+        means = _means(self.opt)
+        selected = select_option(self.task, means)[1]
+        return {"selected_reward": selected, "mean_reward": rewards.mean(), "n_options": len(means)}
+
+    def state(self) -> tuple[dict[str, Any], dict[str, NDArray[Any]]]:
+        return {"change": self.change}, to_arrays(self.opt)
+
+    def restore(self, meta: dict[str, Any], arrays: dict[str, NDArray[Any]]) -> None:
+        self.opt = restore_optimiser(arrays, self.opt)
+        if meta["change"] is not None:
+            self.change = meta["change"]
+            blocked = self.change["blocked"]
+            self.task = ViaPoint(init_std=self.settings.init_std, via_points=blocked_via_points(blocked))
+
+    def finish(
+        self, records: dict[str, Array], warnings: int, seconds: float, directory: Path | None
+    ) -> DegenerationResult:
+        if self.change is None:  # no recovery iterations (never with valid settings)
+            self._change()
+        assert self.change is not None
+        k, s = self.n_learn, self.settings
+        optimum_after = self.task.optimum().reward
+        greedy = records["selected_reward"][k:]
+        close = np.flatnonzero(optimum_after - greedy <= s.tolerance)
+        recovered: int | None = int(close[0] + 1) * self.n if len(close) else None
+        if optimum_after - self.change["after"] <= s.tolerance:
+            recovered = 0
+        return DegenerationResult(
+            method=self.method.name,
+            trial=self.trial,
+            optimum_before=self.original.optimum().reward,
+            optimum_after=optimum_after,
+            samples_per_iteration=self.n,
+            samples_to_recover=recovered,
+            learn_greedy=records["selected_reward"][:k].copy(),
+            learn_mean=records["mean_reward"][:k].copy(),
+            recover_greedy=greedy.copy(),
+            recover_mean=records["mean_reward"][k:].copy(),
+            recover_options=records["n_options"][k:].astype(np.intp),
+            constraint_warnings=warnings,
+            seconds=seconds,
+            **self.change,
+        )
+
+
+def run_degeneration_trial(job: Job) -> DegenerationResult:
+    """Learn, change the task, select, recover: one trial (`engine.run_trial`, no checkpoint)."""
+    result: DegenerationResult = engine.run_trial(job, None, DegenerationResult)
+    return result
 
 
 def run_degeneration(
@@ -315,23 +350,13 @@ def run_degeneration(
     progress: bool | Callable[[int], None] = True,
     checkpoint_dir: str | os.PathLike[str] | None = None,
 ) -> list[DegenerationResult]:
-    """Run ``n_trials`` degeneration trials of every method in parallel; ordered by method, then trial.
-
-    ``seed``, ``workers``, ``executor`` and ``progress`` as in `hireps.experiments.run_trials`: trial k of
-    every method uses ``SeedSequence(seed).spawn(n_trials)[k]``, so the results depend on the seed only.
-    With ``checkpoint_dir`` every finished trial is stored there and a trial already stored is not run
-    again (`hireps.experiments.store.stored_trial`); the results are the same.
-    """
-    if n_trials < 1:
-        raise ValueError("n_trials must be >= 1")
-    if len({m.name for m in methods}) != len(methods):
-        raise ValueError("method names must be distinct")
-    seeds = np.random.SeedSequence(seed).spawn(n_trials)
-    jobs = [DegenerationJob(m, settings, k, seeds[k]) for m in methods for k in range(n_trials)]
-    func = partial(
-        stored_trial, run_degeneration_trial, directory=checkpoint_dir, result_type=DegenerationResult
+    """Run ``n_trials`` degeneration trials of every method in parallel (`engine.run_trials`: trial k of
+    every method uses ``SeedSequence(seed).spawn(n_trials)[k]``); ordered by method, then trial. With
+    ``checkpoint_dir`` every trial checkpoints itself there and a resumed run continues it."""
+    runs = [(m, settings) for m in methods]
+    return engine.run_trials(
+        runs, n_trials, seed, workers, executor, progress, checkpoint_dir, DegenerationResult
     )
-    return run_jobs(func, jobs, workers, executor, progress)
 
 
 # ------------------------------------------------------------------------------------------------------

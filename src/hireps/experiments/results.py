@@ -8,8 +8,6 @@
 from __future__ import annotations
 
 import csv
-import json
-import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -18,6 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..tasks.viapoint import MODES, ViaPoint
+from .engine import write_json, write_records
 from .runner import TrialResult
 
 __all__ = [
@@ -68,16 +67,13 @@ def curves_from_results(results: Sequence[TrialResult]) -> Curves:
 
 def write_curves(path: Path, results: Sequence[TrialResult]) -> None:
     """Write ``curves.csv``: one row per method, trial and iteration (NaN: no option in that mode)."""
-    with open(path, "w", newline="") as f:
-        writer = csv.writer(f)
-        writer.writerow(CURVE_COLUMNS)
-        for r in results:
-            for i in range(len(r.samples)):
-                best = [repr(float(b)) for b in r.best_mode_reward[i]]
-                reward = repr(float(r.mean_reward[i]))
-                writer.writerow(
-                    [r.method, r.trial, i + 1, int(r.samples[i]), reward, int(r.n_options[i]), *best]
-                )
+    columns = {c: "int" if c in ("samples", "n_options") else "float" for c in CURVE_COLUMNS[3:]}
+    rows = []
+    for r in results:
+        records = {"samples": r.samples, "mean_reward": r.mean_reward, "n_options": r.n_options}
+        records.update({c: r.best_mode_reward[:, j] for j, c in enumerate(CURVE_COLUMNS[6:])})
+        rows.append((r.method, r.trial, records))
+    write_records(path, columns, rows)
 
 
 def read_curves(path: Path) -> Curves:
@@ -118,25 +114,6 @@ def summarise(results: Sequence[TrialResult], task: ViaPoint) -> dict[str, Any]:
             }
         summary[method] = {"mean_reward": float(np.mean(cols["mean_reward"][:, -1])), "modes": modes}
     return summary
-
-
-def write_json(path: Path, content: dict[str, Any]) -> None:
-    """Write JSON (NaN and inf become null, so the file is standard JSON)."""
-
-    def clean(x: Any) -> Any:
-        if isinstance(x, dict):
-            return {k: clean(v) for k, v in x.items()}
-        if isinstance(x, list | tuple):
-            return [clean(v) for v in x]
-        if isinstance(x, float | np.floating):
-            return float(x) if math.isfinite(x) else None
-        if isinstance(x, np.integer):
-            return int(x)
-        return x
-
-    with open(path, "w") as f:
-        json.dump(clean(content), f, indent=2)
-        f.write("\n")
 
 
 def format_table(summary: dict[str, Any], curves: Curves, seconds: dict[str, float] | None = None) -> str:

@@ -32,35 +32,30 @@ checkpoint, running the iterations after it again; the results are identical to 
 from __future__ import annotations
 
 import argparse
-import csv
-import json
 import sys
 import time
-import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Executor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
 
-from ..hireps import ConstraintWarning, HiREPS
-from ..io import save, to_arrays, write_npz_atomic
+from ..hireps import HiREPS
+from ..io import save, to_arrays
 from ..tasks.tetherball import Tetherball
 from ..versatile import VersatileHiREPS
+from . import engine
+from .engine import Job, start_run, write_json, write_records
 from .executors import (
     add_executor_arguments,
     add_resume_argument,
     executor_from_args,
-    graceful_interrupts,
-    process_pool,
-    stop_requested,
 )
 from .methods import MethodConfig
-from .results import write_json
-from .runner import CheckpointTimer, lock_trial, read_checkpoint, restore_optimiser
+from .runner import restore_optimiser
 
 __all__ = [
     "FIG9_NOISE",
@@ -120,6 +115,12 @@ class TetherballSettings:
     eval_every: int = 10
     episode_duration: float = 4.5
 
+    def start(
+        self, method: MethodConfig, trial: int, seed: np.random.SeedSequence, threads: int | None = None
+    ) -> _TetherballTrial:
+        """Trial ``trial`` of ``method`` for the engine (`hireps.experiments.engine.run_trial`)."""
+        return _TetherballTrial(self, method, trial, seed, threads)
+
     def __post_init__(self) -> None:
         if self.iterations < 1 or self.samples_per_iteration < 2 or self.eval_every < 1:
             raise ValueError("need iterations >= 1, samples_per_iteration >= 2 and eval_every >= 1")
@@ -168,59 +169,122 @@ def _option_means(opt: Any) -> tuple[Array, Array]:
     raise TypeError(f"no options in a {type(opt).__name__}")
 
 
-_CSV_FIELDS = [
-    "method",
-    "trial",
-    "iteration",
-    "samples",
-    "mean_reward",
-    "wound",
-    "left",
-    "right",
-    "n_options",
-    "options_left",
-    "options_right",
-]
+_COUNTS = ("wound", "left", "right", "n_options", "options_left", "options_right")
 
 
-CHECKPOINT_FORMAT = "hireps-tetherball-checkpoint"
-CHECKPOINT_VERSION = 1
+class _TetherballTrial:
+    """One tetherball trial for the engine (see the module docstring): its records are the columns of
+    ``curves.csv``; ``options_left`` / ``options_right`` are NaN where the option means were not simulated."""
 
-
-def checkpoint_path(out_dir: Path, method: str, trial: int) -> Path:
-    """Where trial ``trial`` of ``method`` checkpoints itself under ``out_dir``."""
-    return out_dir / "trials" / f"{method}-{trial}.ckpt.npz"
-
-
-def _trial_identity(
-    method: MethodConfig, settings: TetherballSettings, trial: int, seed: Any
-) -> dict[str, Any]:
-    """What a checkpoint must match to belong to this trial (JSON-normalised)."""
-    identity = {
-        "method": method.name,
-        "kind": method.kind,
-        "params": repr(method.params),
-        "settings": asdict(settings),
-        "trial": trial,
-        "seed": [repr(seed.entropy), list(seed.spawn_key)],
+    columns: ClassVar[Mapping[str, str]] = {
+        "samples": "int",
+        "mean_reward": "float",
+        **dict.fromkeys(_COUNTS, "int"),
     }
-    return dict(json.loads(json.dumps(identity)))
 
+    def __init__(
+        self,
+        settings: TetherballSettings,
+        method: MethodConfig,
+        trial: int,
+        seed: np.random.SeedSequence,
+        threads: int | None,
+    ):
+        s = self.settings = settings
+        self.method, self.trial, self.iterations = method, trial, s.iterations
+        self.task = Tetherball(episode_duration=s.episode_duration, threads=threads)
+        # Children derived without `seed.spawn`, which would change ``seed`` (a second call would differ).
+        opt_seed, noise_seed = (
+            np.random.SeedSequence(seed.entropy, spawn_key=(*seed.spawn_key, k), pool_size=seed.pool_size)
+            for k in range(2)
+        )
+        self.noise_rng = np.random.default_rng(noise_seed)
+        t = self.task
+        opt = method.build(
+            t.action_dim,
+            t.init_mean,
+            t.init_cov,
+            s.samples_per_iteration,
+            s.keep_samples,
+            np.random.default_rng(opt_seed),
+        )
+        if not isinstance(opt, HiREPS | VersatileHiREPS):
+            raise TypeError(f"tetherball trials run HiREPS, REPS or VersatileHiREPS, not {method.kind}")
+        self.opt: HiREPS | VersatileHiREPS = opt
+        self.diverged = 0
 
-def _load_checkpoint(path: Path, identity: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]] | None:
-    """(meta, arrays) of the checkpoint at ``path``, None if there is none; ValueError if it is not this
-    trial's."""
-    state = read_checkpoint(path, CHECKPOINT_FORMAT, CHECKPOINT_VERSION, ("trial", identity))
-    if state is None:
-        return None
-    meta, arrays = state
-    n = int(meta["iteration"])
-    if not 0 < n <= identity["settings"]["iterations"]:
-        raise ValueError(f"{path}: {n} iterations done, the run has {identity['settings']['iterations']}")
-    for key in ["mean_reward", *_CSV_FIELDS[5:]]:
-        if arrays[f"ckpt/{key}"].shape != (n,):
-            raise ValueError(f"{path}: ckpt/{key} has shape {arrays[f'ckpt/{key}'].shape}, expected ({n},)")
-    return meta, arrays
+    def step(self, i: int) -> dict[str, float]:
+        s = self.settings
+        actions = self.opt.ask(s.samples_per_iteration)
+        ep = self.task.simulate(actions)
+        told = ep.reward
+        if s.reward_noise > 0:
+            told = told + s.reward_noise * self.noise_rng.standard_normal(told.size)
+        self.opt.tell(actions, told)
+        self.diverged += int(ep.diverged.sum())
+        means, _ = _option_means(self.opt)
+        row = {
+            "samples": (i + 1) * s.samples_per_iteration,
+            "mean_reward": ep.reward.mean(),
+            "wound": ep.wound.sum(),
+            "left": (ep.direction > 0).sum(),
+            "right": (ep.direction < 0).sum(),
+            "n_options": len(means),
+            "options_left": np.nan,
+            "options_right": np.nan,
+        }
+        if (i + 1) % s.eval_every == 0 or i == self.iterations - 1:
+            directions = self.task.simulate(means).direction
+            row["options_left"], row["options_right"] = (directions > 0).sum(), (directions < 0).sum()
+        return row
+
+    def describe(self, i: int, row: Mapping[str, float]) -> str:
+        """The progress line of iteration ``i``."""
+        winding = ""
+        if np.isfinite(row["options_left"]):
+            winding = f" (winding L/R {row['options_left']:.0f}/{row['options_right']:.0f})"
+        return (
+            f"{self.method.name} trial {self.trial}: iteration {i + 1}/{self.iterations}, reward "
+            f"{row['mean_reward']:.2f}, wound {row['wound']:.0f}/{self.settings.samples_per_iteration} "
+            f"(left {row['left']:.0f}, right {row['right']:.0f}), options {row['n_options']:.0f}{winding}"
+        )
+
+    def state(self) -> tuple[dict[str, Any], dict[str, NDArray[Any]]]:
+        return {"diverged": self.diverged, "noise_rng": self.noise_rng.bit_generator.state}, to_arrays(
+            self.opt
+        )
+
+    def restore(self, meta: dict[str, Any], arrays: dict[str, NDArray[Any]]) -> None:
+        self.opt = restore_optimiser(arrays, self.opt)
+        self.diverged = int(meta["diverged"])
+        self.noise_rng.bit_generator.state = meta["noise_rng"]
+
+    def finish(
+        self, records: dict[str, Array], warnings: int, seconds: float, directory: Path | None
+    ) -> TetherballResult:
+        means, priors = _option_means(self.opt)
+        final = self.task.simulate(means)
+        at_reference = self.task.reference().simulate(means)
+        if directory is not None:  # the final optimiser, for `reproduce tetherball-degeneration`
+            save(self.opt, directory / f"{self.method.name}-{self.trial}.npz")
+        counts = {k: np.where(np.isnan(records[k]), -1, records[k]).astype(np.intp) for k in _COUNTS}
+        return TetherballResult(
+            self.method.name,
+            self.trial,
+            records["samples"].astype(np.intp),
+            records["mean_reward"].copy(),
+            *(counts[k] for k in _COUNTS),
+            final.direction.astype(np.intp),
+            final.speed,
+            priors,
+            means,
+            self.diverged,
+            warnings,
+            seconds,
+            reference_direction=at_reference.direction.astype(np.intp),
+            reference_speed=at_reference.speed,
+            speed_bound=self.task.speed_bound(means),
+        )
 
 
 def run_tetherball_trial(
@@ -232,179 +296,12 @@ def run_tetherball_trial(
     threads: int | None = None,
     progress: Callable[[str], None] | None = None,
 ) -> TetherballResult:
-    """Run one trial (a top-level function, so process pools can call it).
-
-    With ``out_dir`` the trial writes its CSV rows there after every iteration and its checkpoint every few
-    seconds (`CheckpointTimer`) and, if it finds its own checkpoint (same method, settings, trial and seed;
-    another run's raises ValueError), continues from it to the result an uninterrupted run gives. Asked to
-    stop (`stop_requested`), it checkpoints at the end of its iteration and raises KeyboardInterrupt.
-    """
-    start = time.perf_counter()
-    s = settings
-    task = Tetherball(episode_duration=s.episode_duration, threads=threads)
-    # Children derived without `seed.spawn`, which would change ``seed`` (a second call would differ).
-    opt_seed, noise_seed = (
-        np.random.SeedSequence(seed.entropy, spawn_key=(*seed.spawn_key, k), pool_size=seed.pool_size)
-        for k in range(2)
-    )
-    rng, noise_rng = np.random.default_rng(opt_seed), np.random.default_rng(noise_seed)
-    opt = method.build(
-        task.action_dim, task.init_mean, task.init_cov, s.samples_per_iteration, s.keep_samples, rng
-    )
-    if not isinstance(opt, HiREPS | VersatileHiREPS):
-        raise TypeError(f"tetherball trials run HiREPS, REPS or VersatileHiREPS, not {method.kind}")
-    n_iter = s.iterations
-    ints = {k: np.full(n_iter, -1, dtype=np.intp) for k in _CSV_FIELDS[5:]}
-    mean_reward = np.empty(n_iter)
-    diverged, first, warnings_before, seconds_before = 0, 0, 0, 0.0
-    identity = _trial_identity(method, s, trial, seed)
-    csv_file: TextIO | None = None
-    lock: TextIO | None = None
-    writer = None
-    if out_dir is not None:
-        (out_dir / "trials").mkdir(parents=True, exist_ok=True)
-        ckpt = checkpoint_path(out_dir, method.name, trial)
-        lock = lock_trial(ckpt)  # released in the finally below, or here if the checkpoint is bad
-        try:
-            state = _load_checkpoint(ckpt, identity)
-        except ValueError:
-            lock.close()
-            raise
-        if state is not None:  # continue where the interrupted run stopped
-            meta, arrays = state
-            first = int(meta["iteration"])
-            diverged, warnings_before = int(meta["diverged"]), int(meta["constraint_warnings"])
-            seconds_before = float(meta["seconds"])
-            mean_reward[:first] = arrays["ckpt/mean_reward"]
-            for k in _CSV_FIELDS[5:]:
-                ints[k][:first] = arrays[f"ckpt/{k}"]
-            noise_rng.bit_generator.state = meta["noise_rng"]
-            opt = restore_optimiser(arrays, opt, ckpt)
-        csv_file = open(out_dir / "trials" / f"{method.name}-{trial}.csv", "w", newline="")
-        writer = csv.writer(csv_file)
-        writer.writerow(_CSV_FIELDS)
-        for i in range(first):  # the rows of the iterations done before, as they were written
-            writer.writerow(_csv_row(method.name, trial, i, s.samples_per_iteration, mean_reward, ints))
-        csv_file.flush()
-    try:
-        if stop_requested():  # a worker told to stop: start nothing new
-            raise KeyboardInterrupt
-        timer = CheckpointTimer()  # a checkpoint every few seconds, after the last iteration and on a stop
-        with graceful_interrupts(), warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always", ConstraintWarning)
-            for i in range(first, n_iter):
-                actions = opt.ask(s.samples_per_iteration)
-                ep = task.simulate(actions)
-                told = ep.reward
-                if s.reward_noise > 0:
-                    told = told + s.reward_noise * noise_rng.standard_normal(told.size)
-                opt.tell(actions, told)
-                diverged += int(ep.diverged.sum())
-                mean_reward[i] = ep.reward.mean()
-                ints["wound"][i], ints["left"][i] = ep.wound.sum(), (ep.direction > 0).sum()
-                ints["right"][i] = (ep.direction < 0).sum()
-                means, _ = _option_means(opt)
-                ints["n_options"][i] = len(means)
-                if (i + 1) % s.eval_every == 0 or i == n_iter - 1:
-                    directions = task.simulate(means).direction
-                    ints["options_left"][i] = (directions > 0).sum()
-                    ints["options_right"][i] = (directions < 0).sum()
-                stop = stop_requested()  # read once: a stop always finds its checkpoint written
-                if writer is not None and csv_file is not None and out_dir is not None:
-                    writer.writerow(
-                        _csv_row(method.name, trial, i, s.samples_per_iteration, mean_reward, ints)
-                    )
-                    csv_file.flush()
-                if out_dir is not None and timer.due(stop or i == n_iter - 1):
-                    n_warn = warnings_before + sum(issubclass(w.category, ConstraintWarning) for w in caught)
-                    meta = {
-                        "format": CHECKPOINT_FORMAT,
-                        "version": CHECKPOINT_VERSION,
-                        "trial": identity,
-                        "iteration": i + 1,
-                        "diverged": diverged,
-                        "constraint_warnings": n_warn,
-                        "seconds": seconds_before + time.perf_counter() - start,
-                        "noise_rng": noise_rng.bit_generator.state,
-                    }
-                    arrays = {
-                        "ckpt/meta": np.array(json.dumps(meta)),
-                        "ckpt/mean_reward": mean_reward[: i + 1],
-                    }
-                    arrays.update({f"ckpt/{k}": ints[k][: i + 1].astype(np.int64) for k in _CSV_FIELDS[5:]})
-                    arrays.update({f"opt/{k}": v for k, v in to_arrays(opt).items()})
-                    write_npz_atomic(checkpoint_path(out_dir, method.name, trial), arrays)
-                if progress is not None:
-                    winding = ""
-                    if ints["options_left"][i] >= 0:
-                        winding = f" (winding L/R {ints['options_left'][i]}/{ints['options_right'][i]})"
-                    progress(
-                        f"{method.name} trial {trial}: iteration {i + 1}/{n_iter}, reward "
-                        f"{mean_reward[i]:.2f}, wound {ints['wound'][i]}/{s.samples_per_iteration} "
-                        f"(left {ints['left'][i]}, right {ints['right'][i]}), options {ints['n_options'][i]}"
-                        f"{winding}"
-                    )
-                if stop:
-                    raise KeyboardInterrupt
-    finally:
-        if csv_file is not None:
-            csv_file.close()
-        if lock is not None:
-            lock.close()
-    means, priors = _option_means(opt)
-    final = task.simulate(means)
-    at_reference = task.reference().simulate(means)
-    if out_dir is not None and isinstance(opt, HiREPS | VersatileHiREPS):
-        save(opt, out_dir / "trials" / f"{method.name}-{trial}.npz")
-    n_warn = warnings_before + sum(issubclass(w.category, ConstraintWarning) for w in caught)
-    return TetherballResult(
-        method.name,
-        trial,
-        (np.arange(1, n_iter + 1) * s.samples_per_iteration).astype(np.intp),
-        mean_reward,
-        ints["wound"],
-        ints["left"],
-        ints["right"],
-        ints["n_options"],
-        ints["options_left"],
-        ints["options_right"],
-        final.direction.astype(np.intp),
-        final.speed,
-        priors,
-        means,
-        diverged,
-        n_warn,
-        seconds_before + time.perf_counter() - start,
-        reference_direction=at_reference.direction.astype(np.intp),
-        reference_speed=at_reference.speed,
-        speed_bound=task.speed_bound(means),
-    )
-
-
-def _csv_row(
-    method: str, trial: int, i: int, n: int, mean_reward: Array, ints: dict[str, NDArray[np.intp]]
-) -> list[Any]:
-    return [
-        method,
-        trial,
-        i + 1,
-        (i + 1) * n,
-        mean_reward[i],
-        *(_cell(k, ints[k][i]) for k in _CSV_FIELDS[5:]),
-    ]
-
-
-def _cell(field: str, value: int) -> int | str:
-    """A count for the CSV files; "nan" for the option counts of an iteration whose means were not simulated
-    (−1 in the records)."""
-    return "nan" if value < 0 and field in ("options_left", "options_right") else int(value)
-
-
-def _trial_call(
-    args: tuple[MethodConfig, TetherballSettings, int, np.random.SeedSequence, str | None],
-) -> Any:
-    method, settings, trial, seed, out = args
-    return run_tetherball_trial(method, settings, trial, seed, None if out is None else Path(out), threads=1)
+    """Run one trial (`engine.run_trial`); with ``out_dir`` it checkpoints in ``out_dir/trials``, continues
+    from its own checkpoint there, and saves its final optimiser there."""
+    job = Job(method, settings, trial, seed)
+    directory = None if out_dir is None else out_dir / "trials"
+    result: TetherballResult = engine.run_trial(job, directory, TetherballResult, threads, progress)
+    return result
 
 
 def run_tetherball_trials(
@@ -415,19 +312,17 @@ def run_tetherball_trials(
     out_dir: Path | None = None,
     executor: Executor | None = None,
     progress: Callable[[str], None] | None = None,
+    workers: int | None = 1,
 ) -> list[TetherballResult]:
-    """Every method for ``n_trials`` trials; method m's trial k uses ``SeedSequence(seed).spawn(n)[k]``.
-
-    Without an executor the trials run one after another in this process, each simulating its batches
-    on every core; with one (any `concurrent.futures.Executor`, order-preserving ``map``) each trial runs
-    in a worker on one simulation thread. The results are the same either way.
-    """
-    seeds = np.random.SeedSequence(seed).spawn(n_trials)
-    jobs = [(m, settings, k, seeds[k]) for m in methods for k in range(n_trials)]
-    if executor is None:
-        return [run_tetherball_trial(m, settings, k, sq, out_dir, progress=progress) for m, _, k, sq in jobs]
-    out = None if out_dir is None else str(out_dir)
-    return list(executor.map(_trial_call, [(*job, out) for job in jobs]))
+    """Every method for ``n_trials`` trials (`engine.run_trials`); method m's trial k uses
+    ``SeedSequence(seed).spawn(n)[k]``. In this process (no executor, one worker) each simulation batch
+    runs on every core and ``progress`` gets a line per iteration; in a pool each trial runs on one
+    simulation thread. The results are the same either way."""
+    runs = [(m, settings) for m in methods]
+    directory = None if out_dir is None else out_dir / "trials"
+    return engine.run_trials(
+        runs, n_trials, seed, workers, executor, False, directory, TetherballResult, progress
+    )
 
 
 # ---------------------------------------------------------------------------------------------- reports
@@ -541,15 +436,14 @@ def format_tetherball_table(summary: dict[str, Any]) -> str:
 
 
 def write_tetherball_curves(path: Path, results: Sequence[TetherballResult]) -> None:
-    with open(path, "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(_CSV_FIELDS)
-        for r in results:
-            for i in range(len(r.samples)):
-                w.writerow(
-                    [r.method, r.trial, i + 1, int(r.samples[i]), repr(float(r.mean_reward[i]))]
-                    + [_cell(k, int(getattr(r, k)[i])) for k in _CSV_FIELDS[5:]]
-                )
+    """Write ``curves.csv``: one row per method, trial and iteration (the columns of the trial's records)."""
+    rows = []
+    for r in results:
+        records = {k: getattr(r, k).astype(float) for k in ("samples", "mean_reward", *_COUNTS)}
+        for k in ("options_left", "options_right"):  # -1: not simulated at that iteration
+            records[k][records[k] < 0] = np.nan
+        rows.append((r.method, r.trial, records))
+    write_records(path, _TetherballTrial.columns, rows)
 
 
 def write_films(task: Tetherball, chosen: dict[int, Array], out: Path) -> str:
@@ -683,12 +577,7 @@ def run_command(args: argparse.Namespace, command: str, run_args: dict[str, Any]
     }
     if run_args is not None:
         run_config["args"] = run_args
-    tmp = out / "config.json.tmp"  # atomically: a run killed at any moment leaves one to resume from
-    tmp.write_text(json.dumps(run_config, indent=2) + "\n")
-    tmp.replace(out / "config.json")
-    if getattr(args, "resume", None) is None and (out / "trials").is_dir():
-        for path in (out / "trials").glob("*.ckpt.npz"):
-            path.unlink()
+    start_run(out, run_config, getattr(args, "resume", None) is not None)
 
     def progress(line: str) -> None:
         if not args.quiet:
@@ -701,14 +590,10 @@ def run_command(args: argparse.Namespace, command: str, run_args: dict[str, Any]
     )
 
     start = time.perf_counter()
-    if args.executor == "dask" or args.address is not None:  # Dask: a local cluster, or the one at --address
-        with executor_from_args(args) as executor:
-            results = run_tetherball_trials(methods, settings, args.trials, args.seed, out, executor)
-    elif args.workers and args.workers > 1:
-        with process_pool(args.workers) as pool:  # an interrupt: trials checkpoint, workers stop at once
-            results = run_tetherball_trials(methods, settings, args.trials, args.seed, out, pool)
-    else:
-        results = run_tetherball_trials(methods, settings, args.trials, args.seed, out, progress=progress)
+    with executor_from_args(args) as executor:  # None: a local pool of --workers, or this process
+        results = run_tetherball_trials(
+            methods, settings, args.trials, args.seed, out, executor, progress, args.workers or 1
+        )
     seconds = time.perf_counter() - start
     write_tetherball_curves(out / "curves.csv", results)
     summary = summarise_tetherball(results, settings)
