@@ -192,7 +192,13 @@ def test_an_interrupted_contextual_run_resumes_to_the_uninterrupted_files(tmp_pa
         "reps-1.ckpt.npz",
     ]
     # An interruption before the last two trials had finished, and before the final files were written:
-    for name in ("trials/hireps-1.ckpt.npz", "trials/reps-0.ckpt.npz", "summary.json", "contexts.csv", "curves.csv"):
+    for name in (
+        "trials/hireps-1.ckpt.npz",
+        "trials/reps-0.ckpt.npz",
+        "summary.json",
+        "contexts.csv",
+        "curves.csv",
+    ):
         (out / name).unlink()
     real, calls = ctx._ContextualTrial.step, []
 

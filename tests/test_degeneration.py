@@ -357,7 +357,9 @@ def test_a_stored_trial_result_round_trips_and_refuses_other_fields(tmp_path):
         scalar: np.float64
         added: int = 0
 
-    with pytest.raises(ValueError, match=r"a-1\.ckpt\.npz: its fields do not match Result \(missing: \['added'\]"):
+    with pytest.raises(
+        ValueError, match=r"a-1\.ckpt\.npz: its fields do not match Result \(missing: \['added'\]"
+    ):
         result_from_arrays(Result, plain, arrays, where)
 
     @dataclass(frozen=True)

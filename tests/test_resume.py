@@ -12,8 +12,7 @@ import time
 import numpy as np
 import pytest
 
-from hireps.experiments import RunSettings, TrialJob, get_config, run_trial
-from hireps.experiments import engine
+from hireps.experiments import RunSettings, TrialJob, engine, get_config, run_trial
 
 
 def checkpoint_paths(directory, method, trial):

@@ -122,7 +122,9 @@ def test_tetherball_degeneration_refuses_its_own_learned_directory_and_old_resul
     assert _status([*deg, "--out", out]) == 0
     results = _snapshot(out)
     assert _status([*deg, "--out", out]) == 2
-    assert f"{out} holds the results of an earlier run" in capsys.readouterr().err
+    assert f"{out} holds a reproduce tetherball-degeneration run: continue it with --resume" in (
+        capsys.readouterr().err
+    )
     assert _snapshot(out) == results
     assert _status([*deg, "--out", out, "--overwrite"]) == 0
 

@@ -279,7 +279,6 @@ def test_a_runner_checkpoint_of_the_previous_code_keeps_its_optimiser_and_is_ref
         run_trial(job, tmp_path)
 
 
-
 # ------------------------------------------------------------------------------------------------
 # Nobody touches another module's private attributes
 # ------------------------------------------------------------------------------------------------

@@ -200,15 +200,18 @@ def test_blocking_a_side_removes_that_winding_direction() -> None:
         Scene(blocked=2)
 
 
-def test_option_selection_switches_to_the_other_direction() -> None:
+def test_option_selection_switches_to_the_other_direction(tmp_path) -> None:
     from hireps import HiREPS
-    from hireps.experiments.tetherball_degeneration import degenerate_trial
+    from hireps.experiments.tetherball_degeneration import run_tetherball_degeneration
+    from hireps.io import save
 
     task = Tetherball(threads=2)
     opt = HiREPS(29, n_options=2, min_options=1, init_mean=task.init_mean, init_cov=task.init_cov, rng=1)
     options = dataclasses.replace(opt.policy_.options, offsets=fixture_actions())
     opt.policy_ = dataclasses.replace(opt.policy_, options=options)
-    row = degenerate_trial(opt, "hireps", 0, iterations=1, samples_per_iteration=4, eval_every=1)
+    (tmp_path / "learned" / "trials").mkdir(parents=True)
+    save(opt, tmp_path / "learned" / "trials" / "hireps-0.npz")
+    (row,) = run_tetherball_degeneration(tmp_path / "learned", tmp_path / "out", 1, 4, 1, quiet=True)
     faster = 1 if FIXTURES["left"]["speed"] > FIXTURES["right"]["speed"] else -1
     assert row["blocked"] == faster  # the best option's side is blocked ...
     assert row["wound_after"] and row["direction_after"] == -faster  # ... and the other option is chosen

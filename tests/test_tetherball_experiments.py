@@ -106,7 +106,9 @@ def test_cli_rejects_unknown_method(tmp_path: Path) -> None:
     assert main(["tetherball", "--out", str(tmp_path), "--methods", "nope", "--iterations", "1"]) == 2
 
 
-def test_degeneration_cli_smoke(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_degeneration_cli_smoke(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
     learned, out = tmp_path / "learned", tmp_path / "deg"
     tiny = ["--iterations", "2", "--samples-per-iteration", "6", "--keep-samples", "12", "--options", "3"]
     assert (
@@ -138,9 +140,20 @@ def test_degeneration_cli_smoke(tmp_path: Path, capsys: pytest.CaptureFixture[st
     assert rows[1]["selection_episodes"] == "1" and rows[0]["selection_episodes"] == "3"
     summary = json.loads((out / "summary.json").read_text())
     assert summary["hireps"]["trials"] == 1 and "samples to recover" in capsys.readouterr().out
-    with pytest.raises(SystemExit):
-        main(["reproduce", "tetherball-degeneration", "--out", str(out)])  # --learned is required
+    assert (
+        main(["reproduce", "tetherball-degeneration", "--out", str(out), "--overwrite"]) == 2
+    )  # no --learned
+    assert "--learned DIR is required" in capsys.readouterr().err
     assert main(["reproduce", "tetherball-degeneration", "--learned", str(tmp_path), "--out", str(out)]) == 2
+
+    # Interrupted before its second trial finished and before its files: --resume (from another working
+    # directory: --learned was made absolute) runs only that trial, to the same files.
+    ref = {name: (out / name).read_bytes() for name in ("degeneration.csv", "config.json")}
+    for name in ("trials/reps-0.ckpt.npz", "degeneration.csv", "summary.json"):
+        (out / name).unlink()
+    monkeypatch.chdir(tmp_path / "learned")
+    assert main(["reproduce", "tetherball-degeneration", "--resume", str(out), "--quiet"]) == 0
+    assert {name: (out / name).read_bytes() for name in ref} == ref
 
 
 class _Interrupt(Exception):

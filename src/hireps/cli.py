@@ -572,7 +572,9 @@ def _tetherball(args: argparse.Namespace, command: str) -> Command:
 
 
 def _tetherball_degeneration(args: argparse.Namespace) -> Command:
-    learned = Path(os.path.abspath(args.learned))
+    if args.learned is None:
+        raise ValueError("--learned DIR is required: the output directory of hireps reproduce fig8")
+    learned = args.learned = Path(os.path.abspath(args.learned))
     if learned == args.out:
         raise ValueError(f"--out {args.out} is the --learned directory: give another --out")
     saved = [p for p in (learned / "trials").glob("*.npz") if not p.name.endswith(".ckpt.npz")]
@@ -585,7 +587,8 @@ def _tetherball_degeneration(args: argparse.Namespace) -> Command:
     ):
         if value < least:
             raise ValueError(f"{flag} must be >= {least}, got {value}")
-    return lambda: tetherball_degeneration.run_from_args(args)
+    run_args = _run_args(args)
+    return lambda: tetherball_degeneration.run_from_args(args, run_args)
 
 
 def _command(args: argparse.Namespace) -> Command:

@@ -98,7 +98,8 @@ class Trial(Protocol):
     columns: ClassVar[Mapping[str, str]]
 
     def step(self, i: int) -> Mapping[str, float]:
-        """Run iteration ``i`` (0-based) and return its records."""
+        """Run iteration ``i`` (0-based) and return its records. (A trial with a true ``done`` attribute
+        before an iteration ends there: its later records stay NaN.)"""
         ...
 
     def state(self) -> tuple[dict[str, Any], dict[str, NDArray[Any]]]:
@@ -319,7 +320,7 @@ class _TrialFiles:
                 "start a fresh run (without --resume) or remove the file"
             )
         n = meta.get("iteration")
-        if not isinstance(n, int) or not 0 < n <= iterations:
+        if not isinstance(n, int) or not 0 <= n <= iterations:
             raise ValueError(f"{self.npz}: {n!r} iterations done, the trial has {iterations}")
         for c in self.columns:
             if arrays.get(f"record/{c}", np.zeros(0)).shape != (n,):
@@ -405,8 +406,8 @@ def run_trial(
             if saved is not None:
                 meta, arrays = saved
                 if "result" in meta:
-                    if meta["iteration"] != n_iter or result_type is None:
-                        raise ValueError(f"{files.npz}: a finished trial's checkpoint of another length")
+                    if result_type is None:
+                        raise ValueError(f"{files.npz}: a finished trial, and no result type to read it")
                     return result_from_arrays(result_type, meta["result"], _sub(arrays, "result/"), files.npz)
                 first = meta["iteration"]
                 warnings_before, seconds_before = int(meta["constraint_warnings"]), float(meta["seconds"])
@@ -424,8 +425,12 @@ def run_trial(
             def n_warnings() -> int:
                 return warnings_before + sum(issubclass(w.category, ConstraintWarning) for w in caught)
 
+            done = first
             for i in range(first, n_iter):
+                if getattr(trial, "done", False):  # a trial may end early (e.g. once it has recovered)
+                    break
                 row = trial.step(i)
+                done = i + 1
                 for c in columns:
                     records[c][i] = row[c]
                 stop = stop_requested()  # read once: a stop always finds its checkpoint written
@@ -442,7 +447,7 @@ def run_trial(
         seconds = seconds_before + time.perf_counter() - start
         result = trial.finish(records, n_warnings(), seconds, None if files is None else files.npz.parent)
         if files is not None:
-            files.save(n_iter, records, trial, n_warnings(), seconds, result)
+            files.save(done, records, trial, n_warnings(), seconds, result)
         return result
     finally:
         if files is not None:

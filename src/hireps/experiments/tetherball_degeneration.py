@@ -22,79 +22,148 @@ Files (``--out DIR``): ``degeneration.csv`` (one row per method and trial), ``su
 from __future__ import annotations
 
 import argparse
-import csv
 import dataclasses
-import sys
+import os
 import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
+from numpy.typing import NDArray
 
 from ..hireps import HiREPS
-from ..io import load
+from ..io import load, to_arrays
+from ..reps import REPS
 from ..sampling import SampleBuffer
 from ..tasks.tetherball import Scene, Tetherball, load_demonstration
 from ..versatile import VersatileHiREPS
-from .results import write_json
+from . import engine
+from .engine import Job, start_run, write_json
+from .executors import add_resume_argument
+from .methods import MethodConfig
+from .runner import restore_optimiser
 
-__all__ = ["add_arguments", "run_from_args", "run_tetherball_degeneration"]
-
-_FIELDS = [
-    "method",
-    "trial",
-    "blocked",
-    "options",
-    "reward_before",
-    "reward_after",
-    "wound_after",
-    "direction_after",
-    "selection_episodes",
-    "samples_to_recover",
+__all__ = [
+    "TetherballDegenerationResult",
+    "TetherballDegenerationSettings",
+    "add_arguments",
+    "run_from_args",
+    "run_tetherball_degeneration",
 ]
 
+Array = NDArray[np.float64]
 
-def degenerate_trial(
-    opt: HiREPS | VersatileHiREPS,
-    method: str,
-    trial: int,
-    iterations: int,
-    samples_per_iteration: int,
-    eval_every: int,
-) -> dict[str, Any]:
-    """Steps 1–4 of the module docstring for one learned optimiser (changed in place)."""
-    demo = load_demonstration()
-    means = np.array(opt.policy_.means_)
-    before = Tetherball(demonstration=demo).simulate(means)
-    best = int(np.argmax(before.reward))
-    blocked = int(before.direction[best]) or 1  # nothing winds: block left, there is nothing to lose
-    changed = Tetherball(dataclasses.replace(Scene(), blocked=blocked), demonstration=demo)
-    after = changed.simulate(means)
-    chosen = int(np.argmax(after.reward))
-    row: dict[str, Any] = {
-        "method": method,
-        "trial": trial,
-        "blocked": blocked,
-        "options": len(means),
-        "reward_before": float(before.reward[best]),
-        "reward_after": float(after.reward[chosen]),
-        "wound_after": bool(after.wound[chosen]),
-        "direction_after": int(after.direction[chosen]),
-        "selection_episodes": len(means),
-        "samples_to_recover": 0 if after.wound.any() else None,
-    }
-    if row["samples_to_recover"] == 0:
+
+@dataclass(frozen=True)
+class TetherballDegenerationSettings:
+    """One tetherball-degeneration run: where the learned optimisers are, and the recovery budget."""
+
+    learned: str
+    iterations: int = 40
+    samples_per_iteration: int = 50
+    eval_every: int = 5
+
+    def optimiser_path(self, method: str, trial: int) -> Path:
+        return Path(self.learned) / "trials" / f"{method}-{trial}.npz"
+
+    def start(
+        self, method: MethodConfig, trial: int, seed: np.random.SeedSequence, threads: int | None = None
+    ) -> _Trial:
+        """Trial ``trial`` of ``method`` for the engine, from its saved optimiser (``seed`` is unused)."""
+        return _Trial(self, method, trial, threads)
+
+
+@dataclass(frozen=True)
+class TetherballDegenerationResult:
+    """One trial, as a row of ``degeneration.csv`` (see the module docstring)."""
+
+    method: str
+    trial: int
+    blocked: int
+    options: int
+    reward_before: float
+    reward_after: float
+    wound_after: bool
+    direction_after: int
+    selection_episodes: int
+    samples_to_recover: int | None
+
+
+_FIELDS = [f.name for f in dataclasses.fields(TetherballDegenerationResult)]
+
+
+class _Trial:
+    """Steps 1–3 of the module docstring when built, step 4 (recovery) one update per iteration."""
+
+    columns: ClassVar[Mapping[str, str]] = {"samples": "int", "winding_options": "int"}
+
+    def __init__(
+        self, settings: TetherballDegenerationSettings, method: MethodConfig, trial: int, threads: int | None
+    ):
+        self.settings, self.method, self.trial = settings, method, trial
+        self.iterations = settings.iterations
+        opt = load(settings.optimiser_path(method.name, trial))
+        if not isinstance(opt, HiREPS | VersatileHiREPS):
+            raise ValueError(f"{settings.optimiser_path(method.name, trial)}: not a saved optimiser")
+        self.opt: HiREPS | VersatileHiREPS = opt
+        demo = load_demonstration()
+        means = np.array(opt.policy_.means_)
+        before = Tetherball(demonstration=demo, threads=threads).simulate(means)
+        best = int(np.argmax(before.reward))
+        blocked = int(before.direction[best]) or 1  # nothing winds: block left, there is nothing to lose
+        scene = dataclasses.replace(Scene(), blocked=blocked)
+        self.changed = Tetherball(scene, demonstration=demo, threads=threads)
+        after = self.changed.simulate(means)
+        chosen = int(np.argmax(after.reward))
+        self.row: dict[str, Any] = {
+            "method": method.name,
+            "trial": trial,
+            "blocked": blocked,
+            "options": len(means),
+            "reward_before": float(before.reward[best]),
+            "reward_after": float(after.reward[chosen]),
+            "wound_after": bool(after.wound[chosen]),
+            "direction_after": int(after.direction[chosen]),
+            "selection_episodes": len(means),
+            "samples_to_recover": 0 if after.wound.any() else None,
+        }
+        if self.row["samples_to_recover"] is None and isinstance(opt, HiREPS):
+            opt.buffer_ = SampleBuffer(opt.keep_samples)  # reused rewards belong to the old scene
+
+    @property
+    def done(self) -> bool:
+        """Recovered (by selection alone, or by learning): no more iterations."""
+        return self.row["samples_to_recover"] is not None
+
+    def step(self, i: int) -> dict[str, float]:
+        s = self.settings
+        actions = self.opt.ask(s.samples_per_iteration)
+        self.opt.tell(actions, self.changed.evaluate(actions))
+        row = {"samples": (i + 1) * s.samples_per_iteration, "winding_options": np.nan}
+        if (i + 1) % s.eval_every == 0 or i == s.iterations - 1:
+            wound = self.changed.simulate(np.array(self.opt.policy_.means_)).wound
+            row["winding_options"] = int(wound.sum())
+            if wound.any():
+                self.row["samples_to_recover"] = (i + 1) * s.samples_per_iteration
         return row
-    if isinstance(opt, HiREPS):
-        opt.buffer_ = SampleBuffer(opt.keep_samples)  # reused rewards belong to the old scene
-    for i in range(iterations):
-        actions = opt.ask(samples_per_iteration)
-        opt.tell(actions, changed.evaluate(actions))
-        if (i + 1) % eval_every == 0 or i == iterations - 1:
-            if changed.simulate(np.array(opt.policy_.means_)).wound.any():
-                row["samples_to_recover"] = (i + 1) * samples_per_iteration
-                break
-    return row
+
+    def state(self) -> tuple[dict[str, Any], dict[str, NDArray[Any]]]:
+        return {"samples_to_recover": self.row["samples_to_recover"]}, to_arrays(self.opt)
+
+    def restore(self, meta: dict[str, Any], arrays: dict[str, NDArray[Any]]) -> None:
+        self.opt = restore_optimiser(arrays, self.opt)
+        self.row["samples_to_recover"] = meta["samples_to_recover"]
+
+    def finish(
+        self, records: dict[str, Array], warnings: int, seconds: float, directory: Path | None
+    ) -> TetherballDegenerationResult:
+        return TetherballDegenerationResult(**self.row)
+
+
+_KINDS: dict[type, Any] = {REPS: "reps", HiREPS: "hireps", VersatileHiREPS: "versatile"}
 
 
 def run_tetherball_degeneration(
@@ -104,28 +173,32 @@ def run_tetherball_degeneration(
     samples_per_iteration: int,
     eval_every: int,
     quiet: bool = False,
+    config: dict[str, Any] | None = None,
+    resume: bool = False,
 ) -> list[dict[str, Any]]:
-    """Every optimiser saved under ``learned/trials``; writes ``out/degeneration.csv`` and the summary."""
+    """Every optimiser saved under ``learned/trials``, one engine trial each (checkpointed in
+    ``out/trials``; ``resume`` continues them); writes ``out/config.json`` (``config``),
+    ``out/degeneration.csv`` and ``out/summary.json``; returns the rows."""
     files = sorted(p for p in (learned / "trials").glob("*.npz") if not p.name.endswith(".ckpt.npz"))
     if not files:
         raise ValueError(f"{learned}/trials holds no saved optimisers (run hireps reproduce fig8 first)")
-    out.mkdir(parents=True, exist_ok=True)
-    rows = []
+    settings = TetherballDegenerationSettings(
+        os.path.abspath(learned), iterations, samples_per_iteration, eval_every
+    )
+    jobs = []
+    for path in files:
+        method, _, trial = path.stem.rpartition("-")
+        kind = _KINDS.get(type(load(path)))
+        if kind is None:
+            raise ValueError(f"{path}: not a saved optimiser")
+        jobs.append(Job(MethodConfig(method, kind), settings, int(trial), np.random.SeedSequence(0)))
+    directory = start_run(out, config or {"command": "reproduce tetherball-degeneration"}, resume)
     start = time.perf_counter()
-    with open(out / "degeneration.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, _FIELDS)
-        writer.writeheader()
-        for path in files:
-            method, _, trial = path.stem.rpartition("-")
-            opt = load(path)
-            if not isinstance(opt, HiREPS | VersatileHiREPS):
-                raise ValueError(f"{path}: not a saved optimiser")
-            row = degenerate_trial(opt, method, int(trial), iterations, samples_per_iteration, eval_every)
-            writer.writerow(row)
-            f.flush()
-            rows.append(row)
-            if not quiet:
-                print(f"{method} trial {trial}: {row}", file=sys.stderr, flush=True)
+    func = partial(engine.run_trial, directory=directory, result_type=TetherballDegenerationResult)
+    results = engine.run_jobs(func, jobs, workers=1, progress=not quiet)
+    rows = [dataclasses.asdict(r) for r in results]
+    lines = [",".join(_FIELDS)] + [",".join("" if r[k] is None else str(r[k]) for k in _FIELDS) for r in rows]
+    (out / "degeneration.csv").write_text("\r\n".join(lines) + "\r\n")
     summary: dict[str, Any] = {"learned_from": str(learned), "seconds": round(time.perf_counter() - start, 1)}
     for method in dict.fromkeys(r["method"] for r in rows):
         rs = [r for r in rows if r["method"] == method]
@@ -182,17 +255,29 @@ TABLE_NOTE = (
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--learned", type=Path, required=True, help="output directory of hireps reproduce fig8")
+    p.add_argument("--learned", type=Path, help="output directory of hireps reproduce fig8 (required)")
     p.add_argument("--out", type=Path, default=Path("results/tetherball-degeneration"))
     p.add_argument("--iterations", type=int, default=40, help="most recovery updates (default: 40)")
     p.add_argument("--samples-per-iteration", type=int, default=50, help="(default: 50)")
     p.add_argument("--eval-every", type=int, default=5, help="updates between evaluations (default: 5)")
     p.add_argument("--quiet", action="store_true")
+    add_resume_argument(p, "keeping its finished trials and running the others")
 
 
-def run_from_args(args: argparse.Namespace) -> None:
+def run_from_args(args: argparse.Namespace, run_args: dict[str, Any] | None = None) -> None:
+    """Run ``hireps reproduce tetherball-degeneration`` from checked flags; ``run_args`` go into
+    ``config.json`` (for ``--resume``)."""
+    config = {"command": "reproduce tetherball-degeneration", "args": run_args}
+    resume = getattr(args, "resume", None) is not None
     run_tetherball_degeneration(
-        args.learned, args.out, args.iterations, args.samples_per_iteration, args.eval_every, args.quiet
+        args.learned,
+        args.out,
+        args.iterations,
+        args.samples_per_iteration,
+        args.eval_every,
+        args.quiet,
+        config,
+        resume,
     )
     import json
 
