@@ -72,7 +72,7 @@ def _checkpointed(out: Path) -> dict[str, int]:
     done = {}
     for path in sorted(out.glob("trials/*.ckpt.npz")):
         with np.load(path) as data:
-            done[path.stem] = json.loads(str(data["meta"][()]))["iteration"]
+            done[path.name.removesuffix(".ckpt.npz")] = json.loads(str(data["meta"][()]))["iteration"]
     return done
 
 

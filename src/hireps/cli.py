@@ -34,7 +34,6 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import math
 import os
 import shlex
 import sys
@@ -44,11 +43,8 @@ from pathlib import Path
 from typing import Any
 
 from .experiments import (
-    CONFIGS,
-    RunSettings,
     TrialResult,
     curves_from_results,
-    get_config,
     read_curves,
     run_trials,
     summarise,
@@ -57,274 +53,44 @@ from .experiments import (
 from .experiments import contextual as contextual_experiment
 from .experiments import degeneration as degeneration_experiment
 from .experiments import tetherball as tetherball_experiment
-from .experiments.executors import (
-    add_executor_arguments,
-    add_resume_argument,
-    executor_from_args,
-    method_names,
-    positive_int,
-)
-from .experiments.figures import fig2_experiment, fig3_experiment, kappa_label
-from .experiments.methods import MethodConfig, check_methods
+from .experiments.commands import COMMANDS, FREE_FLAGS, RunFlags, add_options, from_args
+from .experiments.executors import executor_from_args
+from .experiments.methods import MethodConfig
 from .experiments.results import TABLE_NOTE, Curves, format_table, write_curves, write_json
 from .tasks.viapoint import ViaPoint
 
 __all__ = ["main"]
 
-_DEFAULT_METHODS = ("versatile", "reps", "cmaes")
-
-
-def _non_negative_int(text: str) -> int:
-    value = int(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
-    return value
-
-
-def _kappa(text: str) -> float | None:
-    return None if text.lower() in ("none", "inf") else float(text)
-
-
-def _add_overwrite(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    p.add_argument(
-        "--overwrite",
-        action="store_true",
-        help="replace the run that --out DIR already holds (its files are removed first); without it, "
-        "such a DIR is refused: continue its run with --resume DIR instead",
-    )
-    return p
-
-
-def _common(p: argparse.ArgumentParser, out: str, trials: int) -> None:
-    p.add_argument("--out", type=Path, default=Path(out), help=f"output directory (default: {out})")
-    p.add_argument(
-        "--seed", type=int, default=0, help="root seed of SeedSequence(seed).spawn(trials) (default: 0)"
-    )
-    p.add_argument(
-        "--trials",
-        type=positive_int,
-        default=trials,
-        help=f"independent trials per method (default: {trials})",
-    )
-    p.add_argument(
-        "--workers",
-        type=positive_int,
-        default=None,
-        help="worker processes (default: every core); 1 runs in this process. Results do not depend on it",
-    )
-    p.add_argument(
-        "--init-std", type=float, default=500.0, help="initial std of every DMP weight (default: 500)"
-    )
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    add_executor_arguments(p)
-    add_resume_argument(p)
-    _add_overwrite(p)
-
 
 def _parser() -> argparse.ArgumentParser:
+    """The parser of every command: its flags are the fields of the command's config dataclass
+    (`hireps.experiments.commands`) and the `RunFlags` it takes."""
+    from . import __version__
+
     parser = argparse.ArgumentParser(
         prog="hireps",
         description="HiREPS (Daniel, Neumann & Peters, IROS 2012): via-point and tetherball experiments and "
         "figures.",
     )
-    from . import __version__
-
     parser.add_argument("--version", action="version", version=f"hireps {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-
-    vp = sub.add_parser(
-        "viapoint",
-        help="HiREPS vs REPS vs CMA-ES on the via-point task (the main job, < 1 min)",
-        description=(
-            "Run HiREPS, REPS and CMA-ES on the via-point task for a few independent trials and print, "
-            "per method, the final sampling-average reward and, for each of the four modes, the best option "
-            "mean's reward, its gap to the mode's exact optimum and in how many trials it came within 2.0. "
-            "Writes DIR/curves.csv, DIR/summary.json, DIR/config.json and DIR/curves.png. Methods: "
-            + "; ".join(f"{c.name}: {c.description}" for c in CONFIGS.values())
-        ),
-    )
-    _common(vp, "results/viapoint", 10)
-    vp.add_argument(
-        "--samples-per-iteration",
-        type=positive_int,
-        default=30,
-        help="new samples N per iteration (default: 30)",
-    )
-    vp.add_argument(
-        "--total-samples", type=positive_int, default=6200, help="budget of new samples (default: 6200)"
-    )
-    vp.add_argument(
-        "--keep-samples",
-        type=_non_negative_int,
-        default=200,
-        help="last samples reused with importance weights by HiREPS and REPS; 0 = none (default: 200)",
-    )
-    vp.add_argument(
-        "--methods",
-        default=",".join(_DEFAULT_METHODS),
-        help=f"comma-separated configurations among {', '.join(CONFIGS)} "
-        f"(default: {','.join(_DEFAULT_METHODS)})",
-    )
-    vp.add_argument(
-        "--faithful",
-        action="store_true",
-        help="also run hireps (improved), hireps-faithful and reps-faithful",
-    )
-
-    tb = sub.add_parser(
-        "tetherball",
-        help="learn robot tetherball (MuJoCo WAM) with the versatile optimiser (about a minute)",
-        description="Learn the 29 meta-parameters of the two chained hitting DMPs with the versatile "
-        "optimiser (--methods hireps: the paper's HiREPS, 30 options, reusing the last 400), 50 episodes "
-        "per iteration; prints per iteration the "
-        "reward, the winding episodes and their directions, at the end a table (trials whose "
-        "options wind, in both directions, best speeds) and writes CSV, JSON, the learning curves, "
-        "a top view with the best left and right option's ball paths and their swings.",
-    )
-    tetherball_experiment.add_arguments(
-        tb, "results/tetherball", trials=1, iterations=60, methods="versatile"
-    )
-    _add_overwrite(tb)
-
-    rep = sub.add_parser(
-        "reproduce",
-        help="the paper's figures and the versatility experiments (long: minutes)",
-        description="Reproduce Fig 2, 3, 5 (via-point), 8, 9 (tetherball) of the paper, or run the "
-        "degeneration and contextual experiments.",
-    )
-    figs = rep.add_subparsers(dest="figure", required=True, metavar="FIGURE")
-
-    f3 = figs.add_parser(
-        "fig3",
-        help="entropy bounds κ against REPS",
-        description="Fig 3: HiREPS with several entropy bounds κ (κ × current responsibility entropy; "
-        "'none' = no bound) against REPS; 200 samples per iteration, no importance sampling; "
-        "learning curves: median over trials and 25–75% band.",
-    )
-    _common(f3, "results/fig3", 20)
-    f3.add_argument("--samples-per-iteration", type=positive_int, default=200, help="(default: 200)")
-    f3.add_argument("--iterations", type=positive_int, default=100, help="updates per trial (default: 100)")
-    f3.add_argument(
-        "--kappas",
-        type=_kappa,
-        nargs="+",
-        default=[None, 0.5, 0.9, 1.0],
-        help="κ values, 'none' for no bound (default: none 0.5 0.9 1.0)",
-    )
-    f3.add_argument(
-        "--method", default="hireps-faithful", help="HiREPS configuration (default: hireps-faithful)"
-    )
-    f3.add_argument("--baseline", default="reps-faithful", help="REPS configuration (default: reps-faithful)")
-    f3.add_argument(
-        "--extra",
-        default="versatile",
-        help="comma-separated configurations run beside the κ sweep ('' for none; default: versatile)",
-    )
-
-    f2 = figs.add_parser(
-        "fig2",
-        help="samples per iteration, with and without importance sampling",
-        description="Fig 2: HiREPS with N new samples per iteration, each with reuse of the last KEEP "
-        "samples by importance sampling and without reuse, until the sample budget is spent.",
-    )
-    _common(f2, "results/fig2", 10)
-    f2.add_argument(
-        "--sizes",
-        type=positive_int,
-        nargs="+",
-        default=[30, 50, 100, 200],
-        help="values of N (default: 30 50 100 200)",
-    )
-    f2.add_argument("--total-samples", type=positive_int, default=6200, help="(default: 6200)")
-    f2.add_argument(
-        "--keep-samples", type=positive_int, default=200, help="samples reused with IS (default: 200)"
-    )
-    f2.add_argument(
-        "--method", default="hireps-faithful", help="HiREPS configuration (default: hireps-faithful)"
-    )
-
-    f5 = figs.add_parser(
-        "fig5",
-        help="option trajectories of one trial",
-        description="Fig 5: the mean trajectories of the options of one HiREPS trial against the via points, "
-        "coloured by mode, with each mode's exact optimal trajectory dashed.",
-    )
-    _common(f5, "results/fig5", 1)
-    f5.add_argument("--samples-per-iteration", type=positive_int, default=200, help="(default: 200)")
-    f5.add_argument("--total-samples", type=positive_int, default=20000, help="(default: 20000)")
-    f5.add_argument("--keep-samples", type=_non_negative_int, default=0, help="(default: 0)")
-    f5.add_argument(
-        "--method",
-        default="versatile",
-        help="configuration (default: versatile; the paper's: hireps-faithful)",
-    )
-
-    degeneration_experiment.add_arguments(
-        figs.add_parser(
-            "degeneration",
-            help="remove a via point after learning: select among options, then recover",
-            description="Learn as hireps viapoint does, remove the via point at 0.25 s on one side, evaluate "
-            "the learned policy on the changed task without learning (HiREPS: best option mean, each "
-            "evaluated once), then learn on and count the samples to get within 2.0 of the new optimum.",
-        )
-    )
-    _add_overwrite(figs.choices["degeneration"])
-    contextual_experiment.add_arguments(
-        figs.add_parser(
-            "contextual",
-            help="the contextual versatile optimiser vs contextual HiREPS and REPS where the best mode "
-            "switches with the context",
-            description="Learn ContextualViaPoint with the contextual versatile optimiser, contextual HiREPS "
-            "and contextual REPS and compare the greedy policies' expected reward over the contexts with the "
-            "exact per-context optimum.",
-        )
-    )
-    _add_overwrite(figs.choices["contextual"])
-
-    tetherball_experiment.add_arguments(
-        figs.add_parser(
-            "fig8",
-            help="tetherball: the versatile optimiser against REPS (--methods hireps,reps: the paper's)",
-            description="Fig 8: the versatile optimiser (--methods hireps,reps: the paper's HiREPS from 30 "
-            "options, deleting down to no fewer than 5, reusing the last 400) against REPS, 50 new "
-            "episodes per iteration, 200 iterations; learning curves (median over trials, 25–75% band) "
-            "and, per trial, which directions its options wind.",
-        ),
-        "results/fig8",
-        trials=5,
-        iterations=200,
-        methods="versatile,reps",
-    )
-    _add_overwrite(figs.choices["fig8"])
-    tetherball_degeneration.add_arguments(
-        figs.add_parser(
-            "tetherball-degeneration",
-            help="block the side a learned tetherball policy winds: select another option, or re-learn",
-            description="From the optimisers saved by hireps reproduce fig8 (--learned DIR): block the side "
-            "each trial's best option winds, evaluate the option means on the changed scene without "
-            "learning (HiREPS picks its best option), then learn on until an option winds again.",
-        )
-    )
-    _add_overwrite(figs.choices["tetherball-degeneration"])
-    tetherball_experiment.add_arguments(
-        figs.add_parser(
-            "fig9",
-            help="tetherball, the real-robot protocol: 15 episodes per iteration, noisy reward",
-            description="Fig 9 in simulation with the versatile optimiser (--methods hireps: the paper's "
-            "HiREPS with 15 options), 15 episodes per iteration, reward noise of std "
-            f"{tetherball_experiment.FIG9_NOISE} m/s (a Kinect-like speed estimate).",
-        ),
-        "results/fig9",
-        trials=5,
-        iterations=100,
-        samples=15,
-        keep=120,
-        options=15,
-        noise=tetherball_experiment.FIG9_NOISE,
-        methods="versatile",
-    )
-    _add_overwrite(figs.choices["fig9"])
-
+    figures = None
+    for c in COMMANDS.values():
+        if c.name.startswith("reproduce "):
+            if figures is None:
+                rep = sub.add_parser(
+                    "reproduce",
+                    help="the paper's figures and the versatility experiments (long: minutes)",
+                    description="Reproduce Fig 2, 3, 5 (via-point), 8, 9 (tetherball) of the paper, or run "
+                    "the degeneration and contextual experiments.",
+                )
+                figures = rep.add_subparsers(dest="figure", required=True, metavar="FIGURE")
+            p = figures.add_parser(c.name.removeprefix("reproduce "), help=c.help, description=c.description)
+        else:
+            p = sub.add_parser(c.name, help=c.help, description=c.description)
+        skip = tuple(name for name in FREE_FLAGS if name not in c.flags)
+        add_options(p, RunFlags, {"out": Path(c.out)}, skip=skip, help_texts=c.flag_help)
+        add_options(p, c.config, c.defaults)
     pl = sub.add_parser(
         "plot",
         help="redraw the figures of a results directory from its files (PNG and PDF)",
@@ -374,240 +140,103 @@ def _seconds(results: Sequence[TrialResult]) -> dict[str, float]:
     return seconds
 
 
-def _run(
-    args: argparse.Namespace,
-    config: dict[str, Any],
-    methods: Sequence[MethodConfig],
-    settings: RunSettings | Sequence[RunSettings],
-) -> list[TrialResult]:
-    """Start (or resume) the run in ``args.out`` and run every trial, checkpointing as it goes."""
-    with executor_from_args(args) as executor:
-        checkpoints = _start(args, config)
-        return run_trials(
-            methods,
-            settings,
-            args.trials,
-            args.seed,
-            args.workers,
-            executor=executor,
-            progress=not args.quiet,
-            checkpoint_dir=checkpoints,
-        )
-
-
 Command = Callable[[], None]
 """A command whose flags have all been checked: calling it runs it (and only then writes)."""
 
 
-def _check_runs(methods: Sequence[MethodConfig], settings: Sequence[RunSettings]) -> None:
-    """ValueError unless `run_trials` can run ``methods`` (at least one, distinct names), each building on
-    its settings' task (``settings``: one for all methods, or one each)."""
-    first = settings[0]
-    if not (math.isfinite(first.init_std) and first.init_std > 0):
-        raise ValueError(f"--init-std must be a positive number, got {first.init_std}")
-    check_methods(methods, first.task(), first.samples_per_iteration, first.keep_samples)
-    if len(settings) > 1:
-        for m, s in zip(methods, settings, strict=True):
-            check_methods([m], s.task(), s.samples_per_iteration, s.keep_samples)
-
-
-def _viapoint(args: argparse.Namespace) -> Command:
-    names = [] if args.faithful and not args.methods.strip() else method_names(args.methods, CONFIGS)
-    if args.faithful:
-        names += [n for n in ("hireps", "hireps-faithful", "reps-faithful") if n not in names]
-    methods = [get_config(n) for n in names]
-    settings = RunSettings(args.samples_per_iteration, args.total_samples, args.keep_samples, args.init_std)
-    _check_runs(methods, [settings])
-    config = {
-        "command": "viapoint",
-        "seed": args.seed,
-        "trials": args.trials,
-        **vars(settings),
-        "methods": names,
-    }
+def _viapoint(command: str, config: Any, args: argparse.Namespace) -> Command:
+    """``viapoint`` and ``reproduce fig2|fig3|fig5``: the via-point runs (checked now, run when called)."""
+    methods, settings = config.plan()
+    record: dict[str, Any] = {"command": command, "seed": config.seed, "trials": config.trials}
+    if command == "reproduce fig2":
+        record.update(
+            (k, getattr(config, k)) for k in ("sizes", "keep_samples", "total_samples", "method", "init_std")
+        )
+    else:
+        record.update(vars(settings[0]))
+    if command == "viapoint":
+        record["methods"] = [m.name for m in methods]
+    elif command == "reproduce fig3":
+        kappas = [m.name for m in methods if m.name.startswith("kappa=")]
+        extra = [m.name for m in methods[len(kappas) + 1 :]]
+        record.update(kappas=kappas, method=config.method, baseline=config.baseline, extra=extra)
+    elif command == "reproduce fig5":
+        record["method"] = config.method
 
     def run() -> None:
         start = time.perf_counter()
-        results = _run(args, config, methods, settings)
-        wall = time.perf_counter() - start
-        summary, curves = _write(args.out, results, settings.task(), config)
-        used = settings.iterations * settings.samples_per_iteration
-        print(
-            f"via-point task: {args.trials} trials, {settings.iterations} iterations of N = "
-            f"{settings.samples_per_iteration} ({used} samples), reuse of the last {settings.keep_samples}"
-        )
-        print(format_table(summary, curves, _seconds(results)))
-        print(TABLE_NOTE)
-        print(_TIME_NOTE)
-        print(f"{wall:.1f} s wall clock; results in {args.out}/")
-
-    return run
-
-
-def _fig3(args: argparse.Namespace) -> Command:
-    extra = method_names(args.extra, CONFIGS) if args.extra.strip() else []
-    labels = [kappa_label(k) for k in args.kappas]
-    twice = sorted({k for k in labels if labels.count(k) > 1})
-    if twice:
-        raise ValueError(f"--kappas: {twice[0].removeprefix('kappa=')} given twice")
-    methods = fig3_experiment(args.kappas, args.method, args.baseline, extra)
-    total = args.iterations * args.samples_per_iteration
-    settings = RunSettings(args.samples_per_iteration, total, 0, args.init_std)
-    _check_runs(methods, [settings])
-    config = {
-        "command": "reproduce fig3",
-        "seed": args.seed,
-        "trials": args.trials,
-        **vars(settings),
-        "kappas": labels,
-        "method": args.method,
-        "baseline": args.baseline,
-        "extra": extra,
-    }
-
-    def run() -> None:
-        results = _run(args, config, methods, settings)
-        summary, curves = _write(args.out, results, settings.task(), config)
-        print(format_table(summary, curves, _seconds(results)))
-        print(TABLE_NOTE)
-        print(_TIME_NOTE)
-        print(f"results in {args.out}/")
-
-    return run
-
-
-def _fig2(args: argparse.Namespace) -> Command:
-    twice = sorted({n for n in args.sizes if args.sizes.count(n) > 1})
-    if twice:
-        raise ValueError(f"--sizes: {twice[0]} given twice")
-    runs = fig2_experiment(args.sizes, args.keep_samples, args.total_samples, args.method, args.init_std)
-    methods, settings = [m for m, _ in runs], [s for _, s in runs]
-    _check_runs(methods, settings)
-    config = {
-        "command": "reproduce fig2",
-        "seed": args.seed,
-        "trials": args.trials,
-        "sizes": args.sizes,
-        "keep_samples": args.keep_samples,
-        "total_samples": args.total_samples,
-        "method": args.method,
-        "init_std": args.init_std,
-    }
-
-    def run() -> None:
-        results = _run(args, config, methods, settings)
-        summary, curves = _write(args.out, results, settings[0].task(), config)
-        print(format_table(summary, curves, _seconds(results)))
-        print(TABLE_NOTE)
-        print(_TIME_NOTE)
-        print(f"results in {args.out}/")
-
-    return run
-
-
-def _fig5(args: argparse.Namespace) -> Command:
-    settings = RunSettings(args.samples_per_iteration, args.total_samples, args.keep_samples, args.init_std)
-    method: MethodConfig = get_config(args.method)
-    _check_runs([method], [settings])
-    task = settings.task()
-    config = {
-        "command": "reproduce fig5",
-        "seed": args.seed,
-        "trials": args.trials,
-        **vars(settings),
-        "method": args.method,
-    }
-
-    def run() -> None:
-        from .experiments.plotting import plot_trajectories
-
-        results = _run(args, config, [method], settings)
-        summary, curves = _write(args.out, results, task, config)
-        for r in results:
-            path = args.out / f"trajectories_trial{r.trial}.png"
-            title = f"hireps reproduce fig5 — {method.name}, trial {r.trial}: the option means at the end"
-            plot_trajectories(task, r.final_means, r.final_priors, path, title)
-            modes = ", ".join(
-                f"{m} (reward {task.evaluate(w)[0]:.1f}, prior {p:.2f})"
-                for m, w, p in zip(task.mode_of(r.final_means), r.final_means, r.final_priors, strict=True)
+        with executor_from_args(args) as executor:
+            checkpoints = _start(args, record)
+            results = run_trials(
+                methods,
+                settings[0] if len(settings) == 1 else settings,
+                config.trials,
+                config.seed,
+                args.workers,
+                executor=executor,
+                progress=not args.quiet,
+                checkpoint_dir=checkpoints,
             )
-            print(f"trial {r.trial}: options {modes} -> {path}")
-        print(format_table(summary, curves))
+        wall = time.perf_counter() - start
+        task = settings[0].task()
+        summary, curves = _write(args.out, results, task, record)
+        if command == "viapoint":
+            s = settings[0]
+            print(
+                f"via-point task: {config.trials} trials, {s.iterations} iterations of N = "
+                f"{s.samples_per_iteration} ({s.iterations * s.samples_per_iteration} samples), reuse of the "
+                f"last {s.keep_samples}"
+            )
+        if command == "reproduce fig5":
+            _fig5_trajectories(task, methods[0], results, args.out)
+            print(format_table(summary, curves))
+            print(TABLE_NOTE)
+            return
+        print(format_table(summary, curves, _seconds(results)))
         print(TABLE_NOTE)
+        print(_TIME_NOTE)
+        print(
+            f"{wall:.1f} s wall clock; results in {args.out}/"
+            if command == "viapoint"
+            else f"results in {args.out}/"
+        )
 
     return run
 
 
-def _tetherball(args: argparse.Namespace, command: str) -> Command:
-    """Check the flags of ``tetherball`` / ``reproduce fig8|fig9`` (`tetherball_experiment.run_command`
-    builds the run from them once they hold)."""
-    method_names(args.methods, tetherball_experiment.TETHERBALL_CONFIGS)
-    tetherball_experiment.TetherballSettings(
-        iterations=args.iterations,
-        samples_per_iteration=args.samples_per_iteration,
-        keep_samples=args.keep_samples,
-        reward_noise=args.reward_noise,
-    )
-    for flag, value, least in (
-        ("--trials", args.trials, 1),
-        ("--options", args.options, 1),
-        ("--min-options", args.min_options, 1),
-        ("--workers", 1 if args.workers is None else args.workers, 1),
-    ):
-        if value < least:
-            raise ValueError(f"{flag} must be >= {least}, got {value}")
-    if not (math.isfinite(args.epsilon) and args.epsilon > 0):
-        raise ValueError(f"--epsilon must be a positive number, got {args.epsilon}")
-    if not (math.isfinite(args.cov_shrinkage) and args.cov_shrinkage >= 0):
-        raise ValueError(f"--cov-shrinkage must be >= 0, got {args.cov_shrinkage}")
-    loss = args.max_entropy_loss
-    if loss is not None and not (math.isfinite(loss) and loss > 0):
-        raise ValueError(f"--max-entropy-loss must be a positive number, got {loss}")
-    run_args = _run_args(args)
+def _fig5_trajectories(
+    task: ViaPoint, method: MethodConfig, results: Sequence[TrialResult], out: Path
+) -> None:
+    from .experiments.plotting import plot_trajectories
 
-    def run() -> None:
-        tetherball_experiment.run_command(args, command, run_args)
-
-    return run
-
-
-def _tetherball_degeneration(args: argparse.Namespace) -> Command:
-    if args.learned is None:
-        raise ValueError("--learned DIR is required: the output directory of hireps reproduce fig8")
-    learned = args.learned = Path(os.path.abspath(args.learned))
-    if learned == args.out:
-        raise ValueError(f"--out {args.out} is the --learned directory: give another --out")
-    saved = [p for p in (learned / "trials").glob("*.npz") if not p.name.endswith(".ckpt.npz")]
-    if not saved:
-        raise ValueError(f"{args.learned}/trials holds no saved optimisers (run hireps reproduce fig8 first)")
-    for flag, value, least in (
-        ("--iterations", args.iterations, 1),
-        ("--samples-per-iteration", args.samples_per_iteration, 2),
-        ("--eval-every", args.eval_every, 1),
-    ):
-        if value < least:
-            raise ValueError(f"{flag} must be >= {least}, got {value}")
-    run_args = _run_args(args)
-    return lambda: tetherball_degeneration.run_from_args(args, run_args)
+    for r in results:
+        path = out / f"trajectories_trial{r.trial}.png"
+        title = f"hireps reproduce fig5 — {method.name}, trial {r.trial}: the option means at the end"
+        plot_trajectories(task, r.final_means, r.final_priors, path, title)
+        modes = ", ".join(
+            f"{m} (reward {task.evaluate(w)[0]:.1f}, prior {p:.2f})"
+            for m, w, p in zip(task.mode_of(r.final_means), r.final_means, r.final_priors, strict=True)
+        )
+        print(f"trial {r.trial}: options {modes} -> {path}")
 
 
 def _command(args: argparse.Namespace) -> Command:
     """The command of ``args``, every flag checked (ValueError otherwise); nothing written yet."""
-    if args.command == "viapoint":
-        return _viapoint(args)
-    if args.command == "tetherball":
-        return _tetherball(args, "tetherball")
-    figure = args.figure
-    if figure in ("fig8", "fig9"):
-        return _tetherball(args, f"reproduce {figure}")
-    if figure == "tetherball-degeneration":
-        return _tetherball_degeneration(args)
-    if figure in ("degeneration", "contextual"):
-        module = degeneration_experiment if figure == "degeneration" else contextual_experiment
-        module.check_args(args)
+    name = _command_name(args)
+    config = from_args(COMMANDS[name].config, args)
+    run_args = _run_args(args)
+    if name in ("viapoint", "reproduce fig2", "reproduce fig3", "reproduce fig5"):
+        return _viapoint(name, config, args)
+    if name in ("tetherball", "reproduce fig8", "reproduce fig9"):
+        methods, settings = config.plan()
+        return lambda: tetherball_experiment.run_command(methods, settings, config, args, name, run_args)
+    if name == "reproduce tetherball-degeneration":
+        args.learned = config.plan(args.out)  # absolute: in config.json, for --resume
         run_args = _run_args(args)
-        return lambda: module.run_from_args(args, run_args)
-    return {"fig3": _fig3, "fig2": _fig2, "fig5": _fig5}[figure](args)
+        return lambda: tetherball_degeneration.run_from_args(args, run_args)
+    module = degeneration_experiment if name == "reproduce degeneration" else contextual_experiment
+    methods, settings = config.plan()
+    return lambda: module.run(methods, settings, config, args, run_args)
 
 
 _PLOT_FORMATS = ("png", "pdf", "svg")
@@ -738,7 +367,7 @@ def _plot(args: argparse.Namespace) -> None:
 
 
 # Arguments that do not change any result: they may differ between a run and its resumption.
-_FREE_ARGS = ("command", "figure", "out", "resume", "overwrite", "workers", "quiet", "executor", "address")
+_FREE_ARGS = ("command", "figure", *FREE_FLAGS)
 
 
 def _json(value: Any) -> Any:

@@ -36,14 +36,9 @@ from ..versatile import VersatileHiREPS
 from . import engine
 from .engine import Job, start_run, write_records
 from .executors import (
-    add_executor_arguments,
-    add_resume_argument,
     executor_from_args,
-    method_list,
-    method_names,
-    positive_int,
 )
-from .methods import MethodConfig, check_methods
+from .methods import MethodConfig
 from .results import write_json
 from .runner import restore_optimiser
 
@@ -55,17 +50,15 @@ __all__ = [
     "ContextualJob",
     "ContextualResult",
     "ContextualSettings",
-    "add_arguments",
-    "check_args",
     "contextual_figure",
     "contextual_title",
     "draw_contextual",
     "greedy_actions",
     "plot_contextual",
     "read_contextual",
+    "run",
     "run_contextual",
     "run_contextual_trial",
-    "run_from_args",
     "summarise_contextual",
 ]
 
@@ -552,65 +545,13 @@ def contextual_figure(
 # ------------------------------------------------------------------------------------------------------
 
 
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    """The options of ``hireps reproduce contextual``."""
-    d = ContextualSettings()
-    p.add_argument("--out", type=Path, default=Path("results/contextual"), help="output directory")
-    p.add_argument("--seed", type=int, default=0, help="root seed of SeedSequence(seed).spawn (default: 0)")
-    p.add_argument("--trials", type=positive_int, default=10, help="trials per method (default: 10)")
-    p.add_argument(
-        "--workers", type=positive_int, default=None, help="worker processes (default: every core)"
-    )
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument(
-        "--samples-per-iteration",
-        type=positive_int,
-        default=d.samples_per_iteration,
-        help=f"(default: {d.samples_per_iteration})",
-    )
-    p.add_argument(
-        "--total-samples", type=positive_int, default=d.total_samples, help=f"(default: {d.total_samples})"
-    )
-    p.add_argument("--keep-samples", type=int, default=d.keep_samples, help=f"(default: {d.keep_samples})")
-    p.add_argument(
-        "--shift", type=float, default=d.shift, help=f"via-point shift per context (default: {d.shift})"
-    )
-    p.add_argument(
-        "--grid", type=positive_int, default=d.grid, help=f"evaluation contexts (default: {d.grid})"
-    )
-    p.add_argument(
-        "--methods",
-        type=method_list(CONTEXTUAL_CONFIGS),
-        default=",".join(CONTEXTUAL_CONFIGS),
-        help=f"comma-separated, among {', '.join(CONTEXTUAL_CONFIGS)} (default: all, in this order)",
-    )
-    add_executor_arguments(p)
-    add_resume_argument(p, "keeping its finished trials and running the others")
-
-
-def _plan(args: argparse.Namespace) -> tuple[list[MethodConfig], ContextualSettings]:
-    """The methods and settings of ``args``; ValueError (writing nothing) if a flag is wrong."""
-    names = getattr(args, "methods", None)
-    names = ",".join(CONTEXTUAL_CONFIGS) if names is None else names
-    methods = [
-        CONTEXTUAL_CONFIGS[n]
-        for n in method_names(names if isinstance(names, str) else ",".join(names), CONTEXTUAL_CONFIGS)
-    ]
-    settings = ContextualSettings(
-        args.samples_per_iteration, args.total_samples, args.keep_samples, args.shift, args.grid
-    )
-    if args.trials < 1:
-        raise ValueError(f"--trials must be >= 1, got {args.trials}")
-    check_methods(methods, settings.task(), settings.samples_per_iteration, settings.keep_samples)
-    return methods, settings
-
-
-def check_args(args: argparse.Namespace) -> None:
-    """ValueError unless `run_from_args` can run ``args``; reads and writes nothing."""
-    _plan(args)
-
-
-def run_from_args(args: argparse.Namespace, run_args: dict[str, Any] | None = None) -> dict[str, Any]:
+def run(
+    methods: Sequence[MethodConfig],
+    settings: ContextualSettings,
+    config: Any,
+    args: argparse.Namespace,
+    run_args: dict[str, Any] | None = None,
+) -> dict[str, Any]:
     """Run the experiment of ``args`` (from `add_arguments`), write its files, print the table.
 
     ``config.json`` is written first, with ``run_args`` (the flags that define the results) under
@@ -619,11 +560,10 @@ def run_from_args(args: argparse.Namespace, run_args: dict[str, Any] | None = No
     there, to the files of an uninterrupted run (``wall_seconds`` aside). Every flag is checked before
     anything is written.
     """
-    methods, settings = _plan(args)
-    config = {
+    record = {
         "command": "reproduce contextual",
-        "seed": args.seed,
-        "trials": args.trials,
+        "seed": config.seed,
+        "trials": config.trials,
         "methods": {m.name: dict(m.params) for m in methods},
         **vars(settings),
     }
@@ -631,12 +571,12 @@ def run_from_args(args: argparse.Namespace, run_args: dict[str, Any] | None = No
     resume = getattr(args, "resume", None) is not None
     start = time.perf_counter()
     with executor_from_args(args) as executor:
-        checkpoints = start_run(out, config if run_args is None else {**config, "args": run_args}, resume)
+        checkpoints = start_run(out, record if run_args is None else {**record, "args": run_args}, resume)
         results = run_contextual(
             methods,
             settings,
-            args.trials,
-            args.seed,
+            config.trials,
+            config.seed,
             args.workers,
             executor=executor,
             progress=not args.quiet,
@@ -644,13 +584,13 @@ def run_from_args(args: argparse.Namespace, run_args: dict[str, Any] | None = No
         )
     wall = time.perf_counter() - start
     summary = summarise_contextual(results, settings)
-    write_json(out / "summary.json", {"config": config, **summary, "wall_seconds": wall})
+    write_json(out / "summary.json", {"config": record, **summary, "wall_seconds": wall})
     _write_csv(out / "contexts.csv", results, settings)
     _write_curves(out / "curves.csv", results, settings.samples_per_iteration)
     plot_contextual(results, settings, out / "contextual.png")
     n = settings.samples_per_iteration
     print(
-        f"contextual via-point task (shift {settings.shift}, s ~ U(-1, 1)): {args.trials} trials, "
+        f"contextual via-point task (shift {settings.shift}, s ~ U(-1, 1)): {config.trials} trials, "
         f"{settings.iterations} iterations of N = {n} ({settings.iterations * n} episodes)"
     )
     print(format_contextual_table(summary))

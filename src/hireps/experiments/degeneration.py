@@ -55,13 +55,9 @@ from ..versatile import VersatileHiREPS
 from . import engine
 from .engine import Job, start_run
 from .executors import (
-    add_executor_arguments,
-    add_resume_argument,
     executor_from_args,
-    method_names,
-    positive_int,
 )
-from .methods import CONFIGS, MethodConfig, check_methods, get_config
+from .methods import MethodConfig
 from .results import FOUND_WITHIN, write_json
 from .runner import restore_optimiser
 
@@ -73,9 +69,7 @@ __all__ = [
     "DegenerationJob",
     "DegenerationResult",
     "DegenerationSettings",
-    "add_arguments",
     "blocked_via_points",
-    "check_args",
     "degeneration_curves",
     "degeneration_figure",
     "degeneration_title",
@@ -83,9 +77,9 @@ __all__ = [
     "format_degeneration_table",
     "plot_degeneration",
     "read_degeneration_curves",
+    "run",
     "run_degeneration",
     "run_degeneration_trial",
-    "run_from_args",
     "select_option",
     "summarise_degeneration",
 ]
@@ -667,76 +661,23 @@ def degeneration_figure(curves: Mapping[str, DegenerationCurves], title: str = "
 # ------------------------------------------------------------------------------------------------------
 
 
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    """The options of ``hireps reproduce degeneration``."""
-    p.add_argument("--out", type=Path, default=Path("results/degeneration"), help="output directory")
-    p.add_argument("--seed", type=int, default=0, help="root seed of SeedSequence(seed).spawn (default: 0)")
-    p.add_argument("--trials", type=positive_int, default=10, help="trials per method (default: 10)")
-    p.add_argument(
-        "--workers", type=positive_int, default=None, help="worker processes (default: every core)"
-    )
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument("--init-std", type=float, default=500.0, help="initial std of every DMP weight")
-    p.add_argument("--samples-per-iteration", type=positive_int, default=30, help="(default: 30)")
-    p.add_argument("--total-samples", type=positive_int, default=6200, help="learning budget (default: 6200)")
-    p.add_argument(
-        "--recover-samples",
-        type=positive_int,
-        default=6200,
-        help="budget on the changed task (default: 6200)",
-    )
-    p.add_argument("--keep-samples", type=int, default=200, help="samples reused with IS (default: 200)")
-    p.add_argument(
-        "--blocked",
-        choices=("used", "+", "-"),
-        default="used",
-        help="side whose via point at 0.25 s is removed: the side of each method's selected solution "
-        "('used', default) or a fixed side",
-    )
-    p.add_argument(
-        "--methods",
-        default=",".join(DEFAULT_METHODS),
-        help=f"comma-separated method configurations (default: {','.join(DEFAULT_METHODS)})",
-    )
-    add_executor_arguments(p)
-    add_resume_argument(p, "keeping its finished trials and running the others")
-
-
-def _plan(args: argparse.Namespace) -> tuple[list[MethodConfig], DegenerationSettings]:
-    """The methods and settings of ``args``; ValueError (writing nothing) if a flag is wrong."""
-    methods = [get_config(name) for name in method_names(args.methods, CONFIGS)]
-    settings = DegenerationSettings(
-        args.samples_per_iteration,
-        args.total_samples,
-        args.recover_samples,
-        args.keep_samples,
-        args.init_std,
-        args.blocked,
-    )
-    if args.trials < 1:
-        raise ValueError(f"--trials must be >= 1, got {args.trials}")
-    task = ViaPoint(init_std=settings.init_std)
-    check_methods(methods, task, settings.samples_per_iteration, settings.keep_samples)
-    return methods, settings
-
-
-def check_args(args: argparse.Namespace) -> None:
-    """ValueError unless `run_from_args` can run ``args``; reads and writes nothing."""
-    _plan(args)
-
-
-def run_from_args(args: argparse.Namespace, run_args: dict[str, Any] | None = None) -> dict[str, Any]:
+def run(
+    methods: Sequence[MethodConfig],
+    settings: DegenerationSettings,
+    config: Any,
+    args: argparse.Namespace,
+    run_args: dict[str, Any] | None = None,
+) -> dict[str, Any]:
     """Run the experiment of ``args`` (from `add_arguments`), write its files, print the table.
 
     ``config.json`` is written first, with ``run_args`` (the flags that define the results) under
     ``args`` for ``--resume``; finished trials are stored in ``OUT/trials`` (see the module docstring).
     Every flag is checked before anything is written.
     """
-    methods, settings = _plan(args)
-    config = {
+    record = {
         "command": "reproduce degeneration",
-        "seed": args.seed,
-        "trials": args.trials,
+        "seed": config.seed,
+        "trials": config.trials,
         "methods": [m.name for m in methods],
         **vars(settings),
     }
@@ -744,12 +685,12 @@ def run_from_args(args: argparse.Namespace, run_args: dict[str, Any] | None = No
     resume = getattr(args, "resume", None) is not None
     start = time.perf_counter()
     with executor_from_args(args) as executor:
-        checkpoints = start_run(out, config if run_args is None else {**config, "args": run_args}, resume)
+        checkpoints = start_run(out, record if run_args is None else {**record, "args": run_args}, resume)
         results = run_degeneration(
             methods,
             settings,
-            args.trials,
-            args.seed,
+            config.trials,
+            config.seed,
             args.workers,
             executor=executor,
             progress=not args.quiet,
@@ -757,15 +698,15 @@ def run_from_args(args: argparse.Namespace, run_args: dict[str, Any] | None = No
         )
     wall = time.perf_counter() - start
     summary = summarise_degeneration(results)
-    write_json(out / "summary.json", {"config": config, "methods": summary, "wall_seconds": wall})
+    write_json(out / "summary.json", {"config": record, "methods": summary, "wall_seconds": wall})
     _write_trials(out / "trials.csv", results)
     _write_curves(out / "curves.csv", results)
-    plot_degeneration(results, out / "degeneration.png", degeneration_title(config, args.trials))
+    plot_degeneration(results, out / "degeneration.png", degeneration_title(record, config.trials))
     n = settings.samples_per_iteration
     print(
         textwrap.fill(
-            f"degeneration: {args.trials} trials; learn {settings.learn_samples // n * n} samples, then the "
-            f"via point at 0.25 s on the {settings.blocked} side is removed; recover up to "
+            f"degeneration: {config.trials} trials; learn {settings.learn_samples // n * n} samples, then "
+            f"the via point at 0.25 s on the {settings.blocked} side is removed; recover up to "
             f"{settings.recover_samples // n * n} samples",
             100,
         )

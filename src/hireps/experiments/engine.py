@@ -191,7 +191,7 @@ def format_cell(value: float, kind: str) -> str:
 
 
 def write_records(
-    path: Path, columns: Mapping[str, str], rows: Sequence[tuple[str, int, Mapping[str, Array]]]
+    path: Path, columns: Mapping[str, str], rows: Sequence[tuple[str, int, Mapping[str, NDArray[Any]]]]
 ) -> None:
     """Write per-iteration records as CSV: ``method, trial, iteration, *columns``, one row per iteration of
     each ``(method, trial, records)``."""

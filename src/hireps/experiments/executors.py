@@ -42,10 +42,9 @@ import sys
 import threading
 import time
 import warnings
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Iterator
 from concurrent.futures import Executor, ProcessPoolExecutor
 from contextlib import contextmanager
-from pathlib import Path
 from types import FrameType
 from typing import Any, Literal
 
@@ -54,17 +53,12 @@ __all__ = [
     "EXECUTORS",
     "STOP_GRACE",
     "THREAD_ENV",
-    "add_executor_arguments",
-    "add_resume_argument",
     "blas_threads",
     "dask_executor",
     "executor_from_args",
     "graceful_interrupts",
     "local_cluster",
-    "method_list",
-    "method_names",
     "open_executor",
-    "positive_int",
     "process_pool",
     "stop_pool",
     "stop_requested",
@@ -335,79 +329,6 @@ def dask_executor(
                 stacklevel=3,
             )
         yield client.get_executor()
-
-
-def positive_int(text: str) -> int:
-    """An argparse ``type``: an integer >= 1."""
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
-
-
-def method_names(text: str, known: Iterable[str]) -> list[str]:
-    """The names of a comma-separated ``--methods`` value, in its order; ValueError unless each is one of
-    ``known`` and none is empty or given twice."""
-    known = list(known)
-    names = [name.strip() for name in text.split(",")]
-    if not text.strip():
-        raise ValueError(f"no method given; choose among {', '.join(known)}")
-    if "" in names:
-        raise ValueError(f"{text!r} holds an empty method name")
-    unknown = [name for name in names if name not in known]
-    if unknown:
-        raise ValueError(f"unknown method {unknown[0]!r}; known: {', '.join(known)}")
-    twice = sorted({name for name in names if names.count(name) > 1})
-    if twice:
-        raise ValueError(f"method {twice[0]!r} given twice")
-    return names
-
-
-def method_list(known: Iterable[str]) -> Callable[[str], list[str]]:
-    """An argparse ``type`` for ``--methods``: `method_names` against ``known``, its ValueError an argparse
-    error (exit status 2, before anything runs)."""
-    known = list(known)
-
-    def parse(text: str) -> list[str]:
-        try:
-            return method_names(text, known)
-        except ValueError as exc:
-            raise argparse.ArgumentTypeError(str(exc)) from None
-
-    return parse
-
-
-def add_resume_argument(parser: argparse.ArgumentParser, what: str = "from its checkpoints") -> None:
-    """Add ``--resume DIR`` to the parser of a command whose runs continue after an interruption."""
-    parser.add_argument(
-        "--resume",
-        type=Path,
-        default=None,
-        metavar="DIR",
-        help=f"continue the interrupted run in DIR {what} (its settings come from DIR/config.json; only "
-        "--workers, --quiet, --executor and --address may be given besides)",
-    )
-
-
-def add_executor_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add ``--executor`` and ``--address`` to the parser of a command that runs trials.
-
-    Use with `executor_from_args`, and leave both out of a run's saved settings: they never change results.
-    """
-    parser.add_argument(
-        "--executor",
-        choices=EXECUTORS,
-        default="local",
-        help="where trials run: 'local' process pool, or 'dask' (pip install 'hireps[dask]'): a local "
-        "Dask cluster of --workers processes, or the cluster at --address (default: local)",
-    )
-    parser.add_argument(
-        "--address",
-        default=None,
-        metavar="ADDR",
-        help="scheduler of an existing Dask cluster, e.g. tcp://10.0.0.5:8786 (with --executor dask; "
-        "unreachable: an error, never local work)",
-    )
 
 
 @contextmanager

@@ -50,8 +50,6 @@ from ..versatile import VersatileHiREPS
 from . import engine
 from .engine import Job, start_run, write_json, write_records
 from .executors import (
-    add_executor_arguments,
-    add_resume_argument,
     executor_from_args,
 )
 from .methods import MethodConfig
@@ -273,7 +271,12 @@ class _TetherballTrial:
             self.trial,
             records["samples"].astype(np.intp),
             records["mean_reward"].copy(),
-            *(counts[k] for k in _COUNTS),
+            counts["wound"],
+            counts["left"],
+            counts["right"],
+            counts["n_options"],
+            counts["options_left"],
+            counts["options_right"],
             final.direction.astype(np.intp),
             final.speed,
             priors,
@@ -480,59 +483,20 @@ def best_options(results: Sequence[TetherballResult], method: str) -> dict[int, 
     return out
 
 
-# ---------------------------------------------------------------------------------------------- CLI
+# ---------------------------------------------------------------------------------------------- command
 
 
-def add_arguments(
-    p: argparse.ArgumentParser, out: str, trials: int, iterations: int, **defaults: Any
+def run_command(
+    methods: Sequence[MethodConfig],
+    settings: TetherballSettings,
+    config: Any,
+    args: argparse.Namespace,
+    command: str,
+    run_args: dict[str, Any] | None = None,
 ) -> None:
-    """Flags shared by the three tetherball commands."""
-    p.add_argument("--out", type=Path, default=Path(out), help=f"output directory (default: {out})")
-    p.add_argument("--seed", type=int, default=0, help="root seed (default: 0)")
-    p.add_argument("--trials", type=int, default=trials, help=f"trials per method (default: {trials})")
-    p.add_argument(
-        "--iterations", type=int, default=iterations, help=f"updates per trial (default: {iterations})"
-    )
-    n = defaults.get("samples", 50)
-    p.add_argument("--samples-per-iteration", type=int, default=n, help=f"(default: {n})")
-    k = defaults.get("keep", 400)
-    p.add_argument("--keep-samples", type=int, default=k, help=f"episodes reused with IS (default: {k})")
-    o = defaults.get("options", 30)
-    p.add_argument("--options", type=int, default=o, help=f"initial HiREPS options (default: {o})")
-    p.add_argument("--min-options", type=int, default=5, help="(default: 5)")
-    p.add_argument("--epsilon", type=float, default=1.0, help="KL bound ε (default: 1.0)")
-    p.add_argument(
-        "--cov-shrinkage",
-        type=float,
-        default=0.0,
-        help="pseudo-samples of the previous covariance in each weighted-ML fit, 0 = the paper's plain "
-        "weighted ML (default: 0)",
-    )
-    p.add_argument(
-        "--max-entropy-loss",
-        type=float,
-        default=None,
-        help="bound each option fit's entropy loss to this many nats per dimension and update "
-        "(not in the paper; default: no bound)",
-    )
-    noise = defaults.get("noise", 0.0)
-    p.add_argument(
-        "--reward-noise", type=float, default=noise, help=f"std of the reward noise (default: {noise})"
-    )
-    methods = defaults.get("methods", "hireps,reps")
-    p.add_argument(
-        "--methods", default=methods, help=f"comma-separated: hireps, reps, versatile (default: {methods})"
-    )
-    p.add_argument(
-        "--workers", type=int, default=None, help="run trials in N processes (default: one by one)"
-    )
-    p.add_argument("--quiet", action="store_true", help="no progress lines")
-    add_executor_arguments(p)
-    add_resume_argument(p)
-
-
-def run_command(args: argparse.Namespace, command: str, run_args: dict[str, Any] | None = None) -> int:
-    """Run ``hireps tetherball`` / ``reproduce fig8`` / ``reproduce fig9`` from parsed flags.
+    """Run ``hireps tetherball`` / ``reproduce fig8`` / ``reproduce fig9``: ``methods`` and ``settings``
+    from the checked ``config`` (`hireps.experiments.commands.TetherballConfig`: seed, trials), where and how
+    from ``args`` (out, workers, quiet, executor, address, resume).
 
     ``run_args`` (the flags that define the results, JSON-normalised) go into ``config.json`` for
     ``--resume``. Without ``args.resume`` the checkpoints a previous run left in ``args.out`` are removed
@@ -541,37 +505,10 @@ def run_command(args: argparse.Namespace, command: str, run_args: dict[str, Any]
     from .tetherball_plots import plot_swings, plot_tetherball_curves, plot_topview
 
     out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
-    settings = TetherballSettings(
-        iterations=args.iterations,
-        samples_per_iteration=args.samples_per_iteration,
-        keep_samples=args.keep_samples,
-        reward_noise=args.reward_noise,
-    )
-    methods = []
-    for name in args.methods.split(","):
-        if name not in TETHERBALL_CONFIGS:
-            raise SystemExit(f"hireps: unknown method {name!r}; known: {', '.join(TETHERBALL_CONFIGS)}")
-        config = TETHERBALL_CONFIGS[name]
-        if config.kind == "versatile":  # its own defaults; the HiREPS flags do not apply
-            methods.append(config)
-            continue
-        config = config.with_params(epsilon=args.epsilon)
-        if args.cov_shrinkage:
-            config = config.with_params(cov_shrinkage=args.cov_shrinkage)
-        if args.max_entropy_loss is not None:
-            config = config.with_params(max_entropy_loss=args.max_entropy_loss)
-        if config.kind == "hireps":
-            config = config.with_params(
-                n_options=args.options, min_options=min(args.min_options, args.options)
-            )
-        methods.append(config)
-    if args.trials < 1:
-        raise SystemExit("hireps: --trials must be >= 1")
     run_config = {
         "command": command,
-        "seed": args.seed,
-        "trials": args.trials,
+        "seed": config.seed,
+        "trials": config.trials,
         "settings": asdict(settings),
         "methods": [{"name": m.name, "kind": m.kind, "params": dict(m.params)} for m in methods],
     }
@@ -592,7 +529,7 @@ def run_command(args: argparse.Namespace, command: str, run_args: dict[str, Any]
     start = time.perf_counter()
     with executor_from_args(args) as executor:  # None: a local pool of --workers, or this process
         results = run_tetherball_trials(
-            methods, settings, args.trials, args.seed, out, executor, progress, args.workers or 1
+            methods, settings, config.trials, config.seed, out, executor, progress, args.workers or 1
         )
     seconds = time.perf_counter() - start
     write_tetherball_curves(out / "curves.csv", results)
@@ -613,4 +550,3 @@ def run_command(args: argparse.Namespace, command: str, run_args: dict[str, Any]
     if films:
         print(f"no filmstrip or animation: {films}")
     print(f"{seconds:.0f} s; files in {out}")
-    return 0

@@ -42,14 +42,12 @@ from ..tasks.tetherball import Scene, Tetherball, load_demonstration
 from ..versatile import VersatileHiREPS
 from . import engine
 from .engine import Job, start_run, write_json
-from .executors import add_resume_argument
 from .methods import MethodConfig
 from .runner import restore_optimiser
 
 __all__ = [
     "TetherballDegenerationResult",
     "TetherballDegenerationSettings",
-    "add_arguments",
     "run_from_args",
     "run_tetherball_degeneration",
 ]
@@ -252,16 +250,6 @@ TABLE_NOTE = (
     "std over the recovered trials."
 )
 """What the columns of `format_table` mean (printed under it)."""
-
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--learned", type=Path, help="output directory of hireps reproduce fig8 (required)")
-    p.add_argument("--out", type=Path, default=Path("results/tetherball-degeneration"))
-    p.add_argument("--iterations", type=int, default=40, help="most recovery updates (default: 40)")
-    p.add_argument("--samples-per-iteration", type=int, default=50, help="(default: 50)")
-    p.add_argument("--eval-every", type=int, default=5, help="updates between evaluations (default: 5)")
-    p.add_argument("--quiet", action="store_true")
-    add_resume_argument(p, "keeping its finished trials and running the others")
 
 
 def run_from_args(args: argparse.Namespace, run_args: dict[str, Any] | None = None) -> None:
