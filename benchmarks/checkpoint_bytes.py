@@ -24,7 +24,7 @@ from pathlib import Path
 _CHILD = """
 import os, sys
 import hireps.io
-from hireps.experiments import runner, store, tetherball
+from hireps.experiments import engine
 from hireps import cli
 
 log, real = sys.argv[1], hireps.io.write_npz_atomic
@@ -34,7 +34,7 @@ def counted(path, arrays):
     with open(log, "a") as f:
         f.write(f"{os.path.getsize(path)}\\n")
 
-for module in (hireps.io, runner, store, tetherball):
+for module in (hireps.io, engine):
     module.write_npz_atomic = counted
 sys.exit(cli.main(sys.argv[2:]))
 """

@@ -133,50 +133,29 @@ class _Reached(Exception):
     pass
 
 
-# command line (without --out) -> (module, function that receives the directory, its keyword or position)
+# command line (without --out); every command runs its trials through `engine.run_trials`, whose 7th
+# argument is the directory its workers write into
 WORKER_DIRS = {
-    "viapoint": (["viapoint", *TINY], "hireps.cli", "run_trials", "checkpoint_dir"),
-    "fig2": (
-        ["reproduce", "fig2", "--sizes", "30", "--total-samples", "60", "--trials", "1", "--quiet"],
-        "hireps.cli",
-        "run_trials",
-        "checkpoint_dir",
-    ),
-    "degeneration": (
-        ["reproduce", "degeneration", "--methods", "reps", "--trials", "1", "--quiet"],
-        "hireps.experiments.degeneration",
-        "run_degeneration",
-        "checkpoint_dir",
-    ),
-    "contextual": (
-        ["reproduce", "contextual", "--methods", "reps", "--trials", "1", "--quiet"],
-        "hireps.experiments.contextual",
-        "run_contextual",
-        "checkpoint_dir",
-    ),
-    "tetherball": (
-        ["tetherball", "--iterations", "1", "--quiet"],
-        "hireps.experiments.tetherball",
-        "run_tetherball_trials",
-        4,
-    ),
+    "viapoint": ["viapoint", *TINY],
+    "fig2": ["reproduce", "fig2", "--sizes", "30", "--total-samples", "60", "--trials", "1", "--quiet"],
+    "degeneration": ["reproduce", "degeneration", "--methods", "reps", "--trials", "1", "--quiet"],
+    "contextual": ["reproduce", "contextual", "--methods", "reps", "--trials", "1", "--quiet"],
+    "tetherball": ["tetherball", "--iterations", "1", "--quiet"],
 }
 
 
 @pytest.mark.parametrize("name", list(WORKER_DIRS))
 def test_a_relative_out_reaches_the_workers_as_an_absolute_path(name, tmp_path, monkeypatch):
-    import importlib
+    from hireps.experiments import engine
 
-    argv, module_name, function, where = WORKER_DIRS[name]
-    module = importlib.import_module(module_name)
-    seen = []
+    argv, seen = WORKER_DIRS[name], []
 
     def capture(*args, **kwargs):
-        seen.append(kwargs[where] if isinstance(where, str) else args[where])
+        seen.append(args[6])
         raise _Reached
 
     monkeypatch.chdir(tmp_path)
-    monkeypatch.setattr(module, function, capture)
+    monkeypatch.setattr(engine, "run_trials", capture)
     with pytest.raises(_Reached):
         main([*argv, "--out", "rel"])
     with pytest.raises(_Reached):  # and so does a relative --resume

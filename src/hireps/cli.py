@@ -37,7 +37,6 @@ import json
 import os
 import shlex
 import sys
-import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -45,8 +44,8 @@ from typing import Any
 from .experiments import (
     TrialResult,
     curves_from_results,
+    engine,
     read_curves,
-    run_trials,
     summarise,
     tetherball_degeneration,
 )
@@ -54,7 +53,6 @@ from .experiments import contextual as contextual_experiment
 from .experiments import degeneration as degeneration_experiment
 from .experiments import tetherball as tetherball_experiment
 from .experiments.commands import COMMANDS, FREE_FLAGS, RunFlags, add_options, from_args
-from .experiments.executors import executor_from_args
 from .experiments.methods import MethodConfig
 from .experiments.results import TABLE_NOTE, Curves, format_table, write_curves, write_json
 from .tasks.viapoint import ViaPoint
@@ -164,20 +162,11 @@ def _viapoint(command: str, config: Any, args: argparse.Namespace) -> Command:
         record["method"] = config.method
 
     def run() -> None:
-        start = time.perf_counter()
-        with executor_from_args(args) as executor:
-            checkpoints = _start(args, record)
-            results = run_trials(
-                methods,
-                settings[0] if len(settings) == 1 else settings,
-                config.trials,
-                config.seed,
-                args.workers,
-                executor=executor,
-                progress=not args.quiet,
-                checkpoint_dir=checkpoints,
-            )
-        wall = time.perf_counter() - start
+        runs = list(zip(methods, settings * len(methods) if len(settings) == 1 else settings, strict=True))
+        record["args"] = _run_args(args)
+        results, wall = engine.run_experiment(
+            runs, config.trials, config.seed, args, record, TrialResult, args.workers, not args.quiet
+        )
         task = settings[0].task()
         summary, curves = _write(args.out, results, task, record)
         if command == "viapoint":
@@ -384,16 +373,6 @@ def _write_config(out: Path, config: dict[str, Any]) -> None:
     tmp = out / "config.json.tmp"
     write_json(tmp, config)
     os.replace(tmp, out / "config.json")
-
-
-def _start(args: argparse.Namespace, config: dict[str, Any]) -> Path:
-    """Write ``OUT/config.json`` now (not at the end) and return the checkpoint directory.
-
-    `main` has made sure that OUT holds no other run (refused, or removed with ``--overwrite``).
-    """
-    config["args"] = _run_args(args)
-    _write_config(args.out, config)
-    return args.out / "trials"
 
 
 def _explicit_args(argv: Sequence[str]) -> dict[str, Any]:

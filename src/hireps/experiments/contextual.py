@@ -19,7 +19,6 @@ import argparse
 import csv
 import os
 import textwrap
-import time
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Executor
 from dataclasses import dataclass
@@ -34,10 +33,7 @@ from ..io import to_arrays
 from ..tasks.contextual_viapoint import ContextualViaPoint
 from ..versatile import VersatileHiREPS
 from . import engine
-from .engine import Job, start_run, write_records
-from .executors import (
-    executor_from_args,
-)
+from .engine import Job, write_records
 from .methods import MethodConfig
 from .results import write_json
 from .runner import restore_optimiser
@@ -552,14 +548,11 @@ def run(
     args: argparse.Namespace,
     run_args: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Run the experiment of ``args`` (from `add_arguments`), write its files, print the table.
-
-    ``config.json`` is written first, with ``run_args`` (the flags that define the results) under
-    ``args`` for ``--resume``; every finished trial is stored in ``OUT/trials/{method}-{trial}.npz``
-    (`hireps.experiments.store`), and a resumed run (``args.resume``) runs only the trials not stored
-    there, to the files of an uninterrupted run (``wall_seconds`` aside). Every flag is checked before
-    anything is written.
-    """
+    """Run ``methods`` on ``settings`` (checked by `hireps.experiments.commands.ContextualConfig`, whose
+    ``config`` gives seed and trials; ``args``: out, workers, quiet, executor, resume), write the files,
+    print the table. ``config.json`` is written first, with ``run_args`` under ``args`` for ``--resume``;
+    every trial checkpoints itself in ``OUT/trials`` (`hireps.experiments.engine`), so a resumed run ends
+    with the files of an uninterrupted one (``wall_seconds`` aside)."""
     record = {
         "command": "reproduce contextual",
         "seed": config.seed,
@@ -568,21 +561,16 @@ def run(
         **vars(settings),
     }
     out: Path = args.out
-    resume = getattr(args, "resume", None) is not None
-    start = time.perf_counter()
-    with executor_from_args(args) as executor:
-        checkpoints = start_run(out, record if run_args is None else {**record, "args": run_args}, resume)
-        results = run_contextual(
-            methods,
-            settings,
-            config.trials,
-            config.seed,
-            args.workers,
-            executor=executor,
-            progress=not args.quiet,
-            checkpoint_dir=checkpoints,
-        )
-    wall = time.perf_counter() - start
+    results, wall = engine.run_experiment(
+        [(m, settings) for m in methods],
+        config.trials,
+        config.seed,
+        args,
+        record if run_args is None else {**record, "args": run_args},
+        ContextualResult,
+        args.workers,
+        not args.quiet,
+    )
     summary = summarise_contextual(results, settings)
     write_json(out / "summary.json", {"config": record, **summary, "wall_seconds": wall})
     _write_csv(out / "contexts.csv", results, settings)

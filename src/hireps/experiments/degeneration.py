@@ -23,11 +23,12 @@ solution space does not stop a robot that knows another solution. This experimen
 Trials run in parallel on any `concurrent.futures.Executor`; trial k of every method draws from
 ``SeedSequence(seed).spawn(n_trials)[k]``, so results never depend on the number of workers.
 
-Checkpoints: ``hireps reproduce degeneration`` stores every finished trial in
-``DIR/trials/{method}-{trial}.npz`` (`hireps.experiments.store`) and writes ``DIR/config.json`` when it
-starts; ``--resume DIR`` rebuilds the run from that file, takes the finished trials from their files and
-runs the others, and ends with the files of an uninterrupted run (``wall_seconds`` aside). The command
-refuses a DIR that holds a run unless ``--resume DIR`` or ``--overwrite`` is given (`hireps.cli`).
+Checkpoints: a trial is one `hireps.experiments.engine` trial of ``n_learn + n_recover`` iterations (the
+change happens at the start of iteration ``n_learn``), checkpointed in
+``DIR/trials/{method}-{trial}.ckpt.npz``; ``DIR/config.json`` is written when the run starts, and
+``--resume DIR`` rebuilds the run from it, takes the finished trials from their files, continues the
+others and ends with the files of an uninterrupted run (``wall_seconds`` aside). The command refuses a
+DIR that holds a run unless ``--resume DIR`` or ``--overwrite`` is given (`hireps.cli`).
 """
 
 from __future__ import annotations
@@ -36,7 +37,6 @@ import argparse
 import csv
 import os
 import textwrap
-import time
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Executor
 from dataclasses import dataclass
@@ -53,10 +53,7 @@ from ..sampling import SampleBuffer
 from ..tasks.viapoint import PAPER_VIA_POINTS, ViaPoint
 from ..versatile import VersatileHiREPS
 from . import engine
-from .engine import Job, start_run
-from .executors import (
-    executor_from_args,
-)
+from .engine import Job
 from .methods import MethodConfig
 from .results import FOUND_WITHIN, write_json
 from .runner import restore_optimiser
@@ -668,12 +665,9 @@ def run(
     args: argparse.Namespace,
     run_args: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Run the experiment of ``args`` (from `add_arguments`), write its files, print the table.
-
-    ``config.json`` is written first, with ``run_args`` (the flags that define the results) under
-    ``args`` for ``--resume``; finished trials are stored in ``OUT/trials`` (see the module docstring).
-    Every flag is checked before anything is written.
-    """
+    """Run ``methods`` on ``settings`` (checked by `hireps.experiments.commands.DegenerationConfig`, whose
+    ``config`` gives seed and trials; ``args``: out, workers, quiet, executor, resume), write the files,
+    print the table. ``config.json`` is written first, with ``run_args`` under ``args`` for ``--resume``."""
     record = {
         "command": "reproduce degeneration",
         "seed": config.seed,
@@ -682,21 +676,16 @@ def run(
         **vars(settings),
     }
     out: Path = args.out
-    resume = getattr(args, "resume", None) is not None
-    start = time.perf_counter()
-    with executor_from_args(args) as executor:
-        checkpoints = start_run(out, record if run_args is None else {**record, "args": run_args}, resume)
-        results = run_degeneration(
-            methods,
-            settings,
-            config.trials,
-            config.seed,
-            args.workers,
-            executor=executor,
-            progress=not args.quiet,
-            checkpoint_dir=checkpoints,
-        )
-    wall = time.perf_counter() - start
+    results, wall = engine.run_experiment(
+        [(m, settings) for m in methods],
+        config.trials,
+        config.seed,
+        args,
+        record if run_args is None else {**record, "args": run_args},
+        DegenerationResult,
+        args.workers,
+        not args.quiet,
+    )
     summary = summarise_degeneration(results)
     write_json(out / "summary.json", {"config": record, "methods": summary, "wall_seconds": wall})
     _write_trials(out / "trials.csv", results)

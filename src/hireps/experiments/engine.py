@@ -50,7 +50,7 @@ from numpy.typing import NDArray
 
 from ..hireps import ConstraintWarning
 from ..io import read_npz, write_npz_atomic
-from .executors import graceful_interrupts, process_pool, stop_requested
+from .executors import executor_from_args, graceful_interrupts, process_pool, stop_requested
 from .methods import MethodConfig
 
 __all__ = [
@@ -63,6 +63,7 @@ __all__ = [
     "format_cell",
     "job_identity",
     "lock_trial",
+    "run_experiment",
     "run_jobs",
     "run_trial",
     "run_trials",
@@ -436,7 +437,8 @@ def run_trial(
                 stop = stop_requested()  # read once: a stop always finds its checkpoint written
                 if files is not None:
                     files.append(i, records)
-                    if timer.due(stop or i == n_iter - 1):
+                    # (after the last iteration, the checkpoint with the result below is the one written)
+                    if timer.due(stop) and (stop or i < n_iter - 1):
                         elapsed = seconds_before + time.perf_counter() - start
                         files.save(i + 1, records, trial, n_warnings(), elapsed)
                 describe = getattr(trial, "describe", None)
@@ -531,6 +533,27 @@ def run_trials(
         progress=lines if local else None,
     )
     return run_jobs(func, jobs, workers, executor, progress)
+
+
+def run_experiment(
+    runs: Sequence[tuple[MethodConfig, Any]],
+    trials: int,
+    seed: int,
+    args: Any,
+    record: dict[str, Any],
+    result_type: type[Any],
+    workers: int | None = None,
+    progress: bool | Callable[[int], None] = True,
+    lines: Callable[[str], None] | None = None,
+) -> tuple[list[Any], float]:
+    """A command's run: `start_run` in ``args.out`` (``config.json`` = ``record``; ``args.resume``: continue
+    the checkpoints there) and `run_trials` on the executor of ``args`` (``--executor``, ``--address``,
+    ``--workers``). Returns the results and the wall time in seconds."""
+    start = time.perf_counter()
+    with executor_from_args(args) as executor:  # None: a local pool of `workers`, or this process
+        directory = start_run(args.out, record, getattr(args, "resume", None) is not None)
+        results = run_trials(runs, trials, seed, workers, executor, progress, directory, result_type, lines)
+    return results, time.perf_counter() - start
 
 
 def run_jobs(

@@ -21,19 +21,19 @@ it did), ``summary.json``, ``config.json``, the final optimiser of each trial (`
 `hireps.io` format), ``curves.png``, ``topview.png`` (Fig 7-like: ball paths of the best left and right
 option), ``swings.png`` (Fig 6-like: the paddle paths of those two options in three projections).
 
-Checkpoints: with ``--out``, every trial also replaces ``DIR/trials/{method}-{trial}.ckpt.npz`` atomically
-(the optimiser in `hireps.io` format, the records so far, the reward-noise generator's state) at most every
-`hireps.experiments.runner.CHECKPOINT_SECONDS`, after its last iteration and when it is asked to stop (an
-interrupt). ``--resume DIR`` rebuilds the run from ``DIR/config.json`` and continues every trial from its
-checkpoint, running the iterations after it again; the results are identical to an uninterrupted run's
-(``seconds`` aside). A DIR that holds a run is refused unless ``--resume`` or ``--overwrite`` (`hireps.cli`).
+Checkpoints: with ``--out``, every trial is checkpointed by `hireps.experiments.engine` in
+``DIR/trials/{method}-{trial}.ckpt.npz`` (the optimiser in `hireps.io` format, the records so far, the
+reward-noise generator's state) at most every `hireps.experiments.engine.CHECKPOINT_SECONDS`, after its
+last iteration and when it is asked to stop (an interrupt). ``--resume DIR`` rebuilds the run from
+``DIR/config.json`` and continues every trial from its checkpoint, running the iterations after it again;
+the results are identical to an uninterrupted run's (``seconds`` aside). A DIR that holds a run is
+refused unless ``--resume`` or ``--overwrite`` (`hireps.cli`).
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
-import time
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Executor
 from dataclasses import asdict, dataclass, field
@@ -48,10 +48,7 @@ from ..io import save, to_arrays
 from ..tasks.tetherball import Tetherball
 from ..versatile import VersatileHiREPS
 from . import engine
-from .engine import Job, start_run, write_json, write_records
-from .executors import (
-    executor_from_args,
-)
+from .engine import Job, write_json, write_records
 from .methods import MethodConfig
 from .runner import restore_optimiser
 
@@ -514,7 +511,6 @@ def run_command(
     }
     if run_args is not None:
         run_config["args"] = run_args
-    start_run(out, run_config, getattr(args, "resume", None) is not None)
 
     def progress(line: str) -> None:
         if not args.quiet:
@@ -526,12 +522,18 @@ def run_command(
         f"{settings.eval_every} iterations) how many of them wind left / right"
     )
 
-    start = time.perf_counter()
-    with executor_from_args(args) as executor:  # None: a local pool of --workers, or this process
-        results = run_tetherball_trials(
-            methods, settings, config.trials, config.seed, out, executor, progress, args.workers or 1
-        )
-    seconds = time.perf_counter() - start
+    runs = [(m, settings) for m in methods]
+    results, seconds = engine.run_experiment(
+        runs,
+        config.trials,
+        config.seed,
+        args,
+        run_config,
+        TetherballResult,
+        args.workers or 1,
+        False,
+        progress,
+    )
     write_tetherball_curves(out / "curves.csv", results)
     summary = summarise_tetherball(results, settings)
     summary["seconds"] = round(seconds, 1)
