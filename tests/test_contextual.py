@@ -259,10 +259,9 @@ def test_contextual_resume_refuses_conflicting_flags_and_changes_nothing(tmp_pat
 )
 def test_contextual_methods_are_checked_before_anything_is_written(tmp_path, capsys, methods, message):
     out = tmp_path / "out"
-    with pytest.raises(SystemExit) as exit_:
-        _ctx("--out", out, *CTX_FLAGS, "--methods", methods)
-    assert exit_.value.code == 2
-    assert message in capsys.readouterr().err
+    assert _ctx("--out", out, *CTX_FLAGS, "--methods", methods) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1  # one line
     assert not out.exists()
 
 

@@ -3,6 +3,7 @@ run is refused unless --resume or --overwrite, and --out reaches the workers as 
 
 import json
 import os
+import re
 from pathlib import Path
 
 import pytest
@@ -57,6 +58,18 @@ BAD = {
     "tetherball: --trials 0": ["tetherball", "--trials", "0"],
     "fig8: negative --epsilon": ["reproduce", "fig8", "--epsilon", "-1"],
     "fig9: negative --reward-noise": ["reproduce", "fig9", "--reward-noise", "-1"],
+    "a budget below one iteration": ["viapoint", "--total-samples", "10"],
+    "degeneration: a recovery budget below one iteration": [
+        "reproduce",
+        "degeneration",
+        "--recover-samples",
+        "5",
+    ],
+    "contextual: a grid of one context": ["reproduce", "contextual", "--grid", "1"],
+    "tetherball: --samples-per-iteration 1": ["tetherball", "--samples-per-iteration", "1"],
+    "tetherball: --keep-samples -1": ["tetherball", "--keep-samples", "-1"],
+    "tetherball: --workers 0 (argparse)": ["tetherball", "--workers", "0"],
+    "an unknown flag": ["viapoint", "--bogus"],
 }
 
 
@@ -66,8 +79,8 @@ def test_a_bad_flag_beside_a_finished_run_changes_no_file(finished, argv, overwr
     out, before = finished
     assert _status([*argv, "--out", out, *(["--overwrite"] if overwrite else [])]) == 2
     err = capsys.readouterr().err
-    assert "Traceback" not in err and "error: " in err.strip().splitlines()[-1]  # argparse: usage first
-    assert len(err.strip().splitlines()) == 1 or err.startswith("usage: ")
+    assert err.startswith("hireps: error: ") and err.count("\n") == 1  # one line, one style, argparse's too
+    assert not re.search(r"\b[a-z]+_[a-z_]+\b", err), err  # flags as the user types them, no field names
     assert "holds" not in err  # the flag's own error, found before the directory is looked at
     assert _snapshot(out) == before  # every file byte-identical, no mtime changed, none added
     if not overwrite:

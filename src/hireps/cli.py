@@ -39,7 +39,7 @@ import shlex
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 from .experiments import (
     TrialResult,
@@ -52,7 +52,7 @@ from .experiments import (
 from .experiments import contextual as contextual_experiment
 from .experiments import degeneration as degeneration_experiment
 from .experiments import tetherball as tetherball_experiment
-from .experiments.commands import COMMANDS, FREE_FLAGS, RunFlags, add_options, from_args
+from .experiments.commands import COMMANDS, FREE_FLAGS, RunFlags, add_options, flag_names, from_args
 from .experiments.methods import MethodConfig
 from .experiments.results import TABLE_NOTE, Curves, format_table, write_curves, write_json
 from .tasks.viapoint import ViaPoint
@@ -60,12 +60,20 @@ from .tasks.viapoint import ViaPoint
 __all__ = ["main"]
 
 
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose usage errors are ValueErrors: `main` prints them as every other usage error
+    (one line ``hireps: error: …``, exit status 2)."""
+
+    def error(self, message: str) -> NoReturn:
+        raise ValueError(f"{message} (see {self.prog} --help)")
+
+
 def _parser() -> argparse.ArgumentParser:
     """The parser of every command: its flags are the fields of the command's config dataclass
     (`hireps.experiments.commands`) and the `RunFlags` it takes."""
     from . import __version__
 
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="hireps",
         description="HiREPS (Daniel, Neumann & Peters, IROS 2012): via-point and tetherball experiments and "
         "figures.",
@@ -212,7 +220,13 @@ def _fig5_trajectories(
 def _command(args: argparse.Namespace) -> Command:
     """The command of ``args``, every flag checked (ValueError otherwise); nothing written yet."""
     name = _command_name(args)
-    config = from_args(COMMANDS[name].config, args)
+    try:
+        return _checked_command(name, from_args(COMMANDS[name].config, args), args)
+    except ValueError as exc:  # the settings' own names, as the flags that set them
+        raise ValueError(flag_names(str(exc), COMMANDS[name].config)) from None
+
+
+def _checked_command(name: str, config: Any, args: argparse.Namespace) -> Command:
     run_args = _run_args(args)
     if name in ("viapoint", "reproduce fig2", "reproduce fig3", "reproduce fig5"):
         return _viapoint(name, config, args)
@@ -490,7 +504,7 @@ def _claim(args: argparse.Namespace) -> Callable[[], None]:
     return remove
 
 
-def _resume_hint(args: argparse.Namespace, argv: Sequence[str]) -> str:
+def _resume_hint(args: argparse.Namespace | None, argv: Sequence[str]) -> str:
     """The one line printed when a run is interrupted."""
     out = getattr(args, "out", None)
     if not isinstance(out, Path) or not out.is_absolute():
@@ -518,8 +532,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     anything is written; an interrupt (Ctrl-C) exits with status 130 and one line saying how to continue.
     """
     argv = sys.argv[1:] if argv is None else list(argv)
-    args = _parser().parse_args(argv)
+    args: argparse.Namespace | None = None
     try:
+        args = _parser().parse_args(argv)
         if args.command == "plot":
             _plot(args)
             return 0

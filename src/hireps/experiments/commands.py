@@ -15,6 +15,7 @@ import argparse
 import dataclasses
 import math
 import os
+import re
 import typing
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
@@ -141,6 +142,22 @@ def method_list(known: Iterable[str]) -> Callable[[str], list[str]]:
             raise argparse.ArgumentTypeError(str(exc)) from None
 
     return parse
+
+
+_ALIASES = {"learn_samples": "total_samples"}  # settings fields that a differently named flag sets
+
+
+def flag_names(message: str, cls: type) -> str:
+    """``message`` (of a ValueError of the settings a config builds) with the names of the fields of
+    ``cls`` written as its flags: ``total_samples must be ...`` → ``--total-samples must be ...``."""
+    names = {f.name for f in dataclasses.fields(cls)}
+    for name in sorted(names | set(_ALIASES), key=len, reverse=True):
+        flag = "--" + _ALIASES.get(name, name).replace("_", "-")
+        if "_" in name:
+            message = re.sub(rf"(?<![-\w]){name}\b", flag, message)
+        elif message.startswith(f"{name} "):
+            message = flag + message[len(name) :]
+    return message
 
 
 def _at_least(flag: str, value: int, least: int) -> None:

@@ -117,10 +117,16 @@ class TetherballSettings:
         return _TetherballTrial(self, method, trial, seed, threads)
 
     def __post_init__(self) -> None:
-        if self.iterations < 1 or self.samples_per_iteration < 2 or self.eval_every < 1:
-            raise ValueError("need iterations >= 1, samples_per_iteration >= 2 and eval_every >= 1")
-        if self.keep_samples < 0 or not (np.isfinite(self.reward_noise) and self.reward_noise >= 0):
-            raise ValueError("keep_samples and reward_noise must be >= 0")
+        for name, least in (
+            ("iterations", 1),
+            ("samples_per_iteration", 2),
+            ("eval_every", 1),
+            ("keep_samples", 0),
+        ):
+            if getattr(self, name) < least:
+                raise ValueError(f"{name} must be >= {least}, got {getattr(self, name)}")
+        if not (np.isfinite(self.reward_noise) and self.reward_noise >= 0):
+            raise ValueError(f"reward_noise must be >= 0, got {self.reward_noise}")
 
 
 @dataclass(frozen=True)
