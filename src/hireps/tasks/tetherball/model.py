@@ -53,6 +53,9 @@ KD: NDArray[np.float64] = np.array([10.0, 20.0, 5.0, 2.0, 0.5, 0.5, 0.05])
 OBSTACLE_LENGTH = 1.6
 ARMATURE: NDArray[np.float64] = np.array([0.1, 0.1, 0.05, 0.05, 0.005, 0.005, 0.001])
 
+# Scene.integrator -> MuJoCo's keyword in the MJCF (which spells two of them in capitals)
+_MJCF_INTEGRATORS = {"implicitfast": "implicitfast", "implicit": "implicit", "euler": "Euler", "rk4": "RK4"}
+
 
 @dataclass(frozen=True)
 class Scene:
@@ -94,7 +97,7 @@ class Scene:
     def __post_init__(self) -> None:
         if self.blocked not in (-1, 0, 1):
             raise ValueError(f"blocked must be -1, 0 or 1, got {self.blocked!r}")
-        if self.integrator not in ("implicitfast", "implicit", "euler", "rk4"):
+        if self.integrator not in _MJCF_INTEGRATORS:
             raise ValueError(f"integrator must be implicitfast, implicit, euler or rk4: {self.integrator!r}")
 
     base_height: float = 0.6
@@ -183,7 +186,7 @@ def scene_xml(scene: Scene | None = None) -> str:
         obstacle_pair = f'    <pair geom1="ball" geom2="obstacle" solref="{s.contact_timeconst:g} 0.5"/>\n'
     return f"""<mujoco model="hireps-tetherball">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="{s.timestep:g}" integrator="{s.integrator}" gravity="0 0 -9.81"/>
+  <option timestep="{s.timestep:g}" integrator="{_MJCF_INTEGRATORS[s.integrator]}" gravity="0 0 -9.81"/>
   <default>
     <geom contype="0" conaffinity="0" condim="3" friction="0.4 0.005 0.0001"/>
   </default>
