@@ -7,16 +7,8 @@ import pytest
 from scipy.optimize import minimize
 
 from hireps.cli import main
-from hireps.experiments import get_config
-from hireps.experiments.degeneration import (
-    DegenerationJob,
-    DegenerationSettings,
-    blocked_via_points,
-    run_degeneration,
-    run_degeneration_trial,
-    select_option,
-)
-from hireps.experiments.runner import RunSettings, TrialJob, run_trial
+from hireps.experiments import RunSettings, TrialJob, get_config, run_trial, run_trials
+from hireps.experiments.degeneration import DegenerationSettings, blocked_via_points, select_option
 from hireps.tasks import MODES, ViaPoint
 
 SCALE = 1e3  # weights are ~1e3–1e4: SLSQP works on w / SCALE
@@ -148,7 +140,7 @@ TINY = DegenerationSettings(samples_per_iteration=20, learn_samples=100, recover
 def test_learning_phase_is_that_of_hireps_viapoint(method):
     seed = np.random.SeedSequence(3).spawn(2)[1]
     config = get_config(method)
-    ours = run_degeneration_trial(DegenerationJob(config, TINY, 1, seed))
+    ours = run_trial(TrialJob(config, TINY, 1, seed))
     theirs = run_trial(TrialJob(config, RunSettings(20, 100, 40), 1, seed))
     np.testing.assert_array_equal(ours.learn_mean, theirs.mean_reward)
     assert ours.before == np.nanmax(theirs.best_mode_reward[-1])
@@ -159,8 +151,8 @@ def test_learning_phase_is_that_of_hireps_viapoint(method):
 
 def test_degeneration_results_do_not_depend_on_the_workers():
     methods = [get_config("hireps"), get_config("reps")]
-    one = run_degeneration(methods, TINY, 2, seed=5, workers=1, progress=False)
-    two = run_degeneration(methods, TINY, 2, seed=5, workers=2, progress=False)
+    one = run_trials(methods, TINY, 2, seed=5, workers=1, progress=False)
+    two = run_trials(methods, TINY, 2, seed=5, workers=2, progress=False)
     assert [(r.method, r.trial) for r in one] == [("hireps", 0), ("hireps", 1), ("reps", 0), ("reps", 1)]
     for a, b in zip(one, two, strict=True):
         np.testing.assert_array_equal(a.recover_greedy, b.recover_greedy)

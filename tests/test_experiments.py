@@ -17,8 +17,9 @@ from hireps.experiments import (
     run_trials,
     summarise,
 )
+from hireps.experiments.engine import ProgressBar
 from hireps.experiments.results import format_table, write_curves, write_json
-from hireps.experiments.runner import ProgressBar, best_mode_rewards
+from hireps.experiments.runner import best_mode_rewards
 from hireps.tasks import MODES, ViaPoint
 
 TINY = RunSettings(samples_per_iteration=20, total_samples=200, keep_samples=40)
@@ -125,7 +126,9 @@ def test_progress_bar_counts_to_the_total():
     bar = ProgressBar(4, stream=stream)
     for _ in range(4):
         bar.update()
-    assert stream.getvalue().splitlines()[-1].startswith("[" + "#" * 30 + "] 4/4 trials")
+    lines = stream.getvalue().splitlines()
+    assert lines[-1].startswith("[" + "#" * 30 + "] 4/4 trials") and "left" not in lines[-1]
+    assert all(", about " in line and line.endswith(" s left") for line in lines[:-1])  # the ETA
 
 
 def test_cma_leaves_the_global_rng_alone_and_is_reproducible():

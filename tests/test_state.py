@@ -265,7 +265,7 @@ def test_a_runner_checkpoint_of_the_previous_code_keeps_its_optimiser_and_is_ref
     """The checkpoint format of the one trial engine replaced the runner's: an old checkpoint's optimiser
     still loads bit for bit, and the engine refuses the old file with a clear error (nothing resumes it
     wrongly)."""
-    from hireps.experiments.runner import run_trial
+    from hireps.experiments import run_trial
 
     stored = _stored(DATA / "io_v1" / "checkpoints" / "hireps-0.npz")
     opt = hireps.io.from_arrays({k[4:]: v for k, v in stored.items() if k.startswith("opt/")})

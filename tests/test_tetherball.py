@@ -222,11 +222,14 @@ def test_option_selection_switches_to_the_other_direction(tmp_path) -> None:
 def test_every_documented_integrator_builds_and_runs(integrator) -> None:
     """Scene's integrator names are MuJoCo's (which spells two in capitals: Euler, RK4)."""
     scene = dataclasses.replace(Scene(), integrator=integrator)
-    assert mujoco.MjModel.from_xml_string(scene_xml(scene)).opt.integrator == {
-        "euler": mujoco.mjtIntegrator.mjINT_EULER,
-        "rk4": mujoco.mjtIntegrator.mjINT_RK4,
-        "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
-        "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
-    }[integrator]
+    assert (
+        mujoco.MjModel.from_xml_string(scene_xml(scene)).opt.integrator
+        == {
+            "euler": mujoco.mjtIntegrator.mjINT_EULER,
+            "rk4": mujoco.mjtIntegrator.mjINT_RK4,
+            "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
+            "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+        }[integrator]
+    )
     with pytest.raises(ValueError, match="integrator"):
         dataclasses.replace(Scene(), integrator="RK4")

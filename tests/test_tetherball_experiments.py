@@ -13,12 +13,12 @@ import pytest
 
 from hireps import VersatileHiREPS, load
 from hireps.cli import main
+from hireps.experiments import run_trials
 from hireps.experiments.tetherball import (
     TETHERBALL_CONFIGS,
     TetherballResult,
     TetherballSettings,
     run_tetherball_trial,
-    run_tetherball_trials,
 )
 
 TINY = TetherballSettings(iterations=2, samples_per_iteration=6, keep_samples=12, eval_every=1)
@@ -45,9 +45,9 @@ def test_same_seed_same_trial_and_threads_do_not_matter() -> None:
 
 def test_executor_gives_the_serial_results() -> None:
     methods = [SMALL_HIREPS, TETHERBALL_CONFIGS["reps"]]
-    serial = run_tetherball_trials(methods, TINY, 2, seed=3)
+    serial = run_trials(methods, TINY, 2, seed=3, workers=1, progress=False)
     with ProcessPoolExecutor(2) as pool:
-        parallel = run_tetherball_trials(methods, TINY, 2, seed=3, executor=pool)
+        parallel = run_trials(methods, TINY, 2, seed=3, executor=pool, progress=False)
     assert [(r.method, r.trial) for r in parallel] == [(r.method, r.trial) for r in serial]
     for a, b in zip(serial, parallel, strict=True):
         assert_same(a, b)

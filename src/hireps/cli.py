@@ -170,10 +170,9 @@ def _viapoint(command: str, config: Any, args: argparse.Namespace) -> Command:
         record["method"] = config.method
 
     def run() -> None:
-        runs = list(zip(methods, settings * len(methods) if len(settings) == 1 else settings, strict=True))
         record["args"] = _run_args(args)
         results, wall = engine.run_experiment(
-            runs, config.trials, config.seed, args, record, TrialResult, args.workers, not args.quiet
+            methods, settings, config.trials, config.seed, args, record, args.workers, not args.quiet
         )
         task = settings[0].task()
         summary, curves = _write(args.out, results, task, record)

@@ -17,10 +17,8 @@ from __future__ import annotations
 
 import argparse
 import csv
-import os
 import textwrap
-from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import Executor
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
@@ -53,8 +51,6 @@ __all__ = [
     "plot_contextual",
     "read_contextual",
     "run",
-    "run_contextual",
-    "run_contextual_trial",
     "summarise_contextual",
 ]
 
@@ -264,30 +260,6 @@ class _ContextualTrial:
             constraint_warnings=warnings,
             seconds=seconds,
         )
-
-
-def run_contextual_trial(job: Job) -> ContextualResult:
-    """Learn one contextual trial and measure its greedy policy (`engine.run_trial`, no checkpoint)."""
-    result: ContextualResult = engine.run_trial(job, None, ContextualResult)
-    return result
-
-
-def run_contextual(
-    methods: Sequence[MethodConfig],
-    settings: ContextualSettings,
-    n_trials: int,
-    seed: int = 0,
-    workers: int | None = None,
-    executor: Executor | None = None,
-    progress: bool | Callable[[int], None] = True,
-    checkpoint_dir: str | os.PathLike[str] | None = None,
-) -> list[ContextualResult]:
-    """Run ``n_trials`` trials of every method in parallel (`engine.run_trials`); ordered by method, then
-    trial. With ``checkpoint_dir`` every trial checkpoints itself there and a resumed run continues it."""
-    runs = [(m, settings) for m in methods]
-    return engine.run_trials(
-        runs, n_trials, seed, workers, executor, progress, checkpoint_dir, ContextualResult
-    )
 
 
 def summarise_contextual(results: Sequence[ContextualResult], settings: ContextualSettings) -> dict[str, Any]:
@@ -561,15 +533,9 @@ def run(
         **vars(settings),
     }
     out: Path = args.out
+    record_args = record if run_args is None else {**record, "args": run_args}
     results, wall = engine.run_experiment(
-        [(m, settings) for m in methods],
-        config.trials,
-        config.seed,
-        args,
-        record if run_args is None else {**record, "args": run_args},
-        ContextualResult,
-        args.workers,
-        not args.quiet,
+        methods, settings, config.trials, config.seed, args, record_args, args.workers, not args.quiet
     )
     summary = summarise_contextual(results, settings)
     write_json(out / "summary.json", {"config": record, **summary, "wall_seconds": wall})

@@ -35,10 +35,8 @@ from __future__ import annotations
 
 import argparse
 import csv
-import os
 import textwrap
-from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import Executor
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar, Literal
@@ -75,8 +73,6 @@ __all__ = [
     "plot_degeneration",
     "read_degeneration_curves",
     "run",
-    "run_degeneration",
-    "run_degeneration_trial",
     "select_option",
     "summarise_degeneration",
 ]
@@ -323,31 +319,6 @@ class _DegenerationTrial:
             seconds=seconds,
             **self.change,
         )
-
-
-def run_degeneration_trial(job: Job) -> DegenerationResult:
-    """Learn, change the task, select, recover: one trial (`engine.run_trial`, no checkpoint)."""
-    result: DegenerationResult = engine.run_trial(job, None, DegenerationResult)
-    return result
-
-
-def run_degeneration(
-    methods: Sequence[MethodConfig],
-    settings: DegenerationSettings,
-    n_trials: int,
-    seed: int = 0,
-    workers: int | None = None,
-    executor: Executor | None = None,
-    progress: bool | Callable[[int], None] = True,
-    checkpoint_dir: str | os.PathLike[str] | None = None,
-) -> list[DegenerationResult]:
-    """Run ``n_trials`` degeneration trials of every method in parallel (`engine.run_trials`: trial k of
-    every method uses ``SeedSequence(seed).spawn(n_trials)[k]``); ordered by method, then trial. With
-    ``checkpoint_dir`` every trial checkpoints itself there and a resumed run continues it."""
-    runs = [(m, settings) for m in methods]
-    return engine.run_trials(
-        runs, n_trials, seed, workers, executor, progress, checkpoint_dir, DegenerationResult
-    )
 
 
 # ------------------------------------------------------------------------------------------------------
@@ -676,15 +647,9 @@ def run(
         **vars(settings),
     }
     out: Path = args.out
+    record_args = record if run_args is None else {**record, "args": run_args}
     results, wall = engine.run_experiment(
-        [(m, settings) for m in methods],
-        config.trials,
-        config.seed,
-        args,
-        record if run_args is None else {**record, "args": run_args},
-        DegenerationResult,
-        args.workers,
-        not args.quiet,
+        methods, settings, config.trials, config.seed, args, record_args, args.workers, not args.quiet
     )
     summary = summarise_degeneration(results)
     write_json(out / "summary.json", {"config": record, "methods": summary, "wall_seconds": wall})

@@ -93,10 +93,13 @@ class Trial(Protocol):
     columns : mapping of str to {"int", "float"}
         The per-iteration records `step` returns, in the order of the CSV columns (ints are written as
         integers, NaN as ``nan``).
+    result_type : type
+        The dataclass `finish` returns.
     """
 
     iterations: int
     columns: ClassVar[Mapping[str, str]]
+    result_type: ClassVar[type]
 
     def step(self, i: int) -> Mapping[str, float]:
         """Run iteration ``i`` (0-based) and return its records. (A trial with a true ``done`` attribute
@@ -380,15 +383,14 @@ class _TrialFiles:
 def run_trial(
     job: Job,
     directory: str | os.PathLike[str] | None = None,
-    result_type: type[Any] | None = None,
     threads: int | None = None,
     progress: Callable[[str], None] | None = None,
 ) -> Any:
     """Run one trial to its end (a top-level function, so process pools can call it).
 
     With ``directory`` the trial checkpoints itself there and, if it finds its own checkpoint, continues
-    from it — or, if that trial had finished, returns the stored result (of ``result_type``, required
-    then). The result is the same either way (``seconds`` aside, which adds up every session's time).
+    from it — or, if that trial had finished, returns the stored result (of the trial's ``result_type``).
+    The result is the same either way (``seconds`` aside, which adds up every session's time).
     ``progress`` receives the trial's ``describe(i, row)`` line after every iteration, if it has one.
     Asked to stop (an interrupt, `stop_requested`), the trial checkpoints at the end of its current
     iteration and raises KeyboardInterrupt.
@@ -407,9 +409,8 @@ def run_trial(
             if saved is not None:
                 meta, arrays = saved
                 if "result" in meta:
-                    if result_type is None:
-                        raise ValueError(f"{files.npz}: a finished trial, and no result type to read it")
-                    return result_from_arrays(result_type, meta["result"], _sub(arrays, "result/"), files.npz)
+                    result = _sub(arrays, "result/")
+                    return result_from_arrays(trial.result_type, meta["result"], result, files.npz)
                 first = meta["iteration"]
                 warnings_before, seconds_before = int(meta["constraint_warnings"]), float(meta["seconds"])
                 for c in columns:
@@ -501,47 +502,63 @@ class ProgressBar:
 
 
 def run_trials(
-    runs: Sequence[tuple[MethodConfig, Any]],
+    methods: Sequence[MethodConfig],
+    settings: Any,
     n_trials: int,
     seed: int = 0,
     workers: int | None = None,
     executor: Executor | None = None,
     progress: bool | Callable[[int], None] = True,
-    directory: str | os.PathLike[str] | None = None,
-    result_type: type[Any] | None = None,
+    checkpoint_dir: str | os.PathLike[str] | None = None,
     lines: Callable[[str], None] | None = None,
 ) -> list[Any]:
-    """Run ``n_trials`` independent trials of every ``(method, settings)`` of ``runs``, in parallel.
+    """Run ``n_trials`` independent trials of every method, in parallel: the one way every experiment runs.
 
-    Trial k of every run draws from ``numpy.random.SeedSequence(seed).spawn(n_trials)[k]``, so results
-    depend on the seed only. ``workers``, ``executor`` and ``progress`` as in `run_jobs`; ``directory`` and
-    ``result_type`` as in `run_trial`; ``lines`` receives each trial's per-iteration line when the trials
-    run in this process. Returns the results ordered by run, then trial.
+    Parameters
+    ----------
+    methods : sequence of MethodConfig
+        Names must be distinct.
+    settings : an experiment's settings (e.g. `RunSettings`, `TetherballSettings`), or a list of one per
+        method
+    n_trials : int
+    seed : int
+        Root of ``numpy.random.SeedSequence(seed).spawn(n_trials)``; trial k of every method uses child k,
+        so the results depend on the seed only (never on workers or the order in which trials finish).
+    workers, executor, progress
+        As in `run_jobs`: in this process (``workers=1``, no executor; each trial's per-iteration line goes
+        to ``lines``), on any `concurrent.futures.Executor` (e.g. a Dask ``Client.get_executor()``), or a
+        default pool of ``workers`` processes (every core).
+    checkpoint_dir : path, optional
+        Every trial checkpoints itself there and continues from its checkpoint (`run_trial`).
+
+    Returns
+    -------
+    list
+        The trials' results, ordered by method, then trial.
     """
     if n_trials < 1:
         raise ValueError("n_trials must be >= 1")
-    if len({m.name for m, _ in runs}) != len(runs):
+    per_method = list(settings) if isinstance(settings, list | tuple) else [settings] * len(methods)
+    if len(per_method) != len(methods):
+        raise ValueError("give one settings, or one per method")
+    if len({m.name for m in methods}) != len(methods):
         raise ValueError("method names must be distinct")
     seeds = np.random.SeedSequence(seed).spawn(n_trials)
-    jobs = [Job(m, s, k, seeds[k]) for m, s in runs for k in range(n_trials)]
+    jobs = [Job(m, s, k, seeds[k]) for m, s in zip(methods, per_method, strict=True) for k in range(n_trials)]
     local = executor is None and workers == 1
     func = partial(
-        run_trial,
-        directory=directory,
-        result_type=result_type,
-        threads=None if local else 1,
-        progress=lines if local else None,
+        run_trial, directory=checkpoint_dir, threads=None if local else 1, progress=lines if local else None
     )
     return run_jobs(func, jobs, workers, executor, progress)
 
 
 def run_experiment(
-    runs: Sequence[tuple[MethodConfig, Any]],
+    methods: Sequence[MethodConfig],
+    settings: Any,
     trials: int,
     seed: int,
     args: Any,
     record: dict[str, Any],
-    result_type: type[Any],
     workers: int | None = None,
     progress: bool | Callable[[int], None] = True,
     lines: Callable[[str], None] | None = None,
@@ -552,7 +569,7 @@ def run_experiment(
     start = time.perf_counter()
     with executor_from_args(args) as executor:  # None: a local pool of `workers`, or this process
         directory = start_run(args.out, record, getattr(args, "resume", None) is not None)
-        results = run_trials(runs, trials, seed, workers, executor, progress, directory, result_type, lines)
+        results = run_trials(methods, settings, trials, seed, workers, executor, progress, directory, lines)
     return results, time.perf_counter() - start
 
 

@@ -9,9 +9,7 @@ whole in `hireps.io` format, CMA-ES by replay (`hireps.baselines.CMAES.to_state`
 
 from __future__ import annotations
 
-import os
-from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import Executor
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
@@ -23,19 +21,15 @@ from ..hireps import HiREPS
 from ..io import from_arrays, to_arrays
 from ..tasks.viapoint import MODES, ViaPoint
 from ..versatile import VersatileHiREPS
-from . import engine
-from .engine import Job, ProgressBar
+from .engine import Job
 from .methods import MethodConfig
 
 __all__ = [
-    "ProgressBar",
     "RunSettings",
     "TrialJob",
     "TrialResult",
     "best_mode_rewards",
     "restore_optimiser",
-    "run_trial",
-    "run_trials",
 ]
 
 Array = NDArray[np.float64]
@@ -152,6 +146,7 @@ _BEST = tuple(f"best_{m}" for m in MODES)
 class _ViaPointTrial:
     """One via-point trial for the engine: ask N, evaluate, tell; records the curve of `TrialResult`."""
 
+    result_type: ClassVar[type] = TrialResult
     columns: ClassVar[Mapping[str, str]] = {
         "samples": "int",
         "mean_reward": "float",
@@ -198,28 +193,3 @@ class _ViaPointTrial:
             warnings,
             seconds,
         )
-
-
-def run_trial(job: Job, checkpoint_dir: str | os.PathLike[str] | None = None) -> TrialResult:
-    """Run one via-point trial (`engine.run_trial`), checkpointing in ``checkpoint_dir`` if given."""
-    result: TrialResult = engine.run_trial(job, checkpoint_dir, TrialResult)
-    return result
-
-
-def run_trials(
-    methods: Sequence[MethodConfig],
-    settings: RunSettings | Sequence[RunSettings],
-    n_trials: int,
-    seed: int = 0,
-    workers: int | None = None,
-    executor: Executor | None = None,
-    progress: bool | Callable[[int], None] = True,
-    checkpoint_dir: str | os.PathLike[str] | None = None,
-) -> list[TrialResult]:
-    """`engine.run_trials` of ``methods`` on the via-point task: ``settings`` shared by every method, or
-    one per method. Returns the results ordered by method, then trial."""
-    per_method = [settings] * len(methods) if isinstance(settings, RunSettings) else list(settings)
-    if len(per_method) != len(methods):
-        raise ValueError("give one RunSettings, or one per method")
-    runs = list(zip(methods, per_method, strict=True))
-    return engine.run_trials(runs, n_trials, seed, workers, executor, progress, checkpoint_dir, TrialResult)

@@ -35,7 +35,6 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import Executor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
@@ -58,7 +57,6 @@ __all__ = [
     "TetherballResult",
     "TetherballSettings",
     "run_tetherball_trial",
-    "run_tetherball_trials",
 ]
 
 Array = NDArray[np.float64]
@@ -177,6 +175,7 @@ class _TetherballTrial:
     """One tetherball trial for the engine (see the module docstring): its records are the columns of
     ``curves.csv``; ``options_left`` / ``options_right`` are NaN where the option means were not simulated."""
 
+    result_type: ClassVar[type] = TetherballResult
     columns: ClassVar[Mapping[str, str]] = {
         "samples": "int",
         "mean_reward": "float",
@@ -306,29 +305,8 @@ def run_tetherball_trial(
     from its own checkpoint there, and saves its final optimiser there."""
     job = Job(method, settings, trial, seed)
     directory = None if out_dir is None else out_dir / "trials"
-    result: TetherballResult = engine.run_trial(job, directory, TetherballResult, threads, progress)
+    result: TetherballResult = engine.run_trial(job, directory, threads, progress)
     return result
-
-
-def run_tetherball_trials(
-    methods: Sequence[MethodConfig],
-    settings: TetherballSettings,
-    n_trials: int,
-    seed: int,
-    out_dir: Path | None = None,
-    executor: Executor | None = None,
-    progress: Callable[[str], None] | None = None,
-    workers: int | None = 1,
-) -> list[TetherballResult]:
-    """Every method for ``n_trials`` trials (`engine.run_trials`); method m's trial k uses
-    ``SeedSequence(seed).spawn(n)[k]``. In this process (no executor, one worker) each simulation batch
-    runs on every core and ``progress`` gets a line per iteration; in a pool each trial runs on one
-    simulation thread. The results are the same either way."""
-    runs = [(m, settings) for m in methods]
-    directory = None if out_dir is None else out_dir / "trials"
-    return engine.run_trials(
-        runs, n_trials, seed, workers, executor, False, directory, TetherballResult, progress
-    )
 
 
 # ---------------------------------------------------------------------------------------------- reports
@@ -528,17 +506,8 @@ def run_command(
         f"{settings.eval_every} iterations) how many of them wind left / right"
     )
 
-    runs = [(m, settings) for m in methods]
     results, seconds = engine.run_experiment(
-        runs,
-        config.trials,
-        config.seed,
-        args,
-        run_config,
-        TetherballResult,
-        args.workers or 1,
-        False,
-        progress,
+        methods, settings, config.trials, config.seed, args, run_config, args.workers or 1, False, progress
     )
     write_tetherball_curves(out / "curves.csv", results)
     summary = summarise_tetherball(results, settings)

@@ -96,6 +96,7 @@ _FIELDS = [f.name for f in dataclasses.fields(TetherballDegenerationResult)]
 class _Trial:
     """Steps 1–3 of the module docstring when built, step 4 (recovery) one update per iteration."""
 
+    result_type: ClassVar[type] = TetherballDegenerationResult
     columns: ClassVar[Mapping[str, str]] = {"samples": "int", "winding_options": "int"}
 
     def __init__(
@@ -192,7 +193,7 @@ def run_tetherball_degeneration(
         jobs.append(Job(MethodConfig(method, kind), settings, int(trial), np.random.SeedSequence(0)))
     directory = start_run(out, config or {"command": "reproduce tetherball-degeneration"}, resume)
     start = time.perf_counter()
-    func = partial(engine.run_trial, directory=directory, result_type=TetherballDegenerationResult)
+    func = partial(engine.run_trial, directory=directory)
     results = engine.run_jobs(func, jobs, workers=1, progress=not quiet)
     rows = [dataclasses.asdict(r) for r in results]
     lines = [",".join(_FIELDS)] + [",".join("" if r[k] is None else str(r[k]) for k in _FIELDS) for r in rows]
