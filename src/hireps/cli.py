@@ -171,8 +171,9 @@ def _viapoint(command: str, config: Any, args: argparse.Namespace) -> Command:
 
     def run() -> None:
         record["args"] = _run_args(args)
+        shared = settings[0] if len(settings) == 1 else settings  # one for all methods, or one each
         results, wall = engine.run_experiment(
-            methods, settings, config.trials, config.seed, args, record, args.workers, not args.quiet
+            methods, shared, config.trials, config.seed, args, record, args.workers, not args.quiet
         )
         task = settings[0].task()
         summary, curves = _write(args.out, results, task, record)
