@@ -146,7 +146,7 @@ class _Reached(Exception):
     pass
 
 
-# command line (without --out); every command runs its trials through `engine.run_trials`, whose 7th
+# command line (without --out); every command runs its trials through `engine.run_trials`, whose 8th
 # argument is the directory its workers write into
 WORKER_DIRS = {
     "viapoint": ["viapoint", *TINY],
@@ -164,7 +164,7 @@ def test_a_relative_out_reaches_the_workers_as_an_absolute_path(name, tmp_path, 
     argv, seen = WORKER_DIRS[name], []
 
     def capture(*args, **kwargs):
-        seen.append(args[6])
+        seen.append(args[7])
         raise _Reached
 
     monkeypatch.chdir(tmp_path)

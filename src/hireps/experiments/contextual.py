@@ -204,6 +204,7 @@ def greedy_actions(opt: HiREPS | VersatileHiREPS, contexts: Array) -> tuple[Arra
 class _ContextualTrial:
     """One contextual trial for the engine: draw N contexts, ask, evaluate, tell; then the greedy policy."""
 
+    result_type: ClassVar[type] = ContextualResult
     columns: ClassVar[Mapping[str, str]] = {
         "samples": "int",
         "mean_reward": "float",

@@ -229,6 +229,7 @@ class _DegenerationTrial:
     """One degeneration trial for the engine: ``n_learn`` iterations on the task, the change (with the
     selection, at the start of iteration ``n_learn``), ``n_recover`` iterations on the changed task."""
 
+    result_type: ClassVar[type] = DegenerationResult
     columns: ClassVar[Mapping[str, str]] = {
         "selected_reward": "float",
         "mean_reward": "float",
