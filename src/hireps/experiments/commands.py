@@ -476,7 +476,7 @@ class TetherballConfig:
 class TetherballDegenerationConfig:
     """``hireps reproduce tetherball-degeneration``: block the side a learned policy winds."""
 
-    learned: Path | None = option(None, "output directory of hireps reproduce fig8 (required)")
+    learned: Path | None = option(None, "output directory of hireps reproduce fig8 (required)", metavar="DIR")
     iterations: int = option(40, "most recovery updates")
     samples_per_iteration: int = option(50, "new episodes per update")
     eval_every: int = option(5, "updates between evaluations")
@@ -614,6 +614,10 @@ COMMANDS: dict[str, Command] = {
             "best option winds, evaluate the option means on the changed scene without learning (HiREPS "
             "picks its best option), then learn on until an option winds again.",
             flags=("out", "quiet", "resume", "overwrite"),
+            flag_help={
+                "resume": "continue the interrupted run in DIR, keeping its finished trials (its settings "
+                "come from DIR/config.json; only --quiet may be given besides)"
+            },
         ),
         Command(
             "reproduce fig9",
