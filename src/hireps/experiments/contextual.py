@@ -27,14 +27,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..hireps import HiREPS
-from ..io import to_arrays
 from ..tasks.contextual_viapoint import ContextualViaPoint
 from ..versatile import VersatileHiREPS
 from . import engine
 from .engine import Job, write_records
 from .methods import MethodConfig
 from .results import write_json
-from .runner import restore_optimiser
 
 if TYPE_CHECKING:  # matplotlib is imported where a figure is drawn, not by every worker
     from matplotlib.figure import Figure
@@ -237,12 +235,6 @@ class _ContextualTrial:
         self.opt.tell(actions, rewards, contexts=contexts)
         greedy = self.task.evaluate(greedy_actions(self.opt, self.grid)[0], self.grid).mean()
         return {"samples": (i + 1) * self.n, "mean_reward": rewards.mean(), "greedy_reward": greedy}
-
-    def state(self) -> tuple[dict[str, Any], dict[str, NDArray[Any]]]:
-        return {}, to_arrays(self.opt)
-
-    def restore(self, meta: dict[str, Any], arrays: dict[str, NDArray[Any]]) -> None:
-        self.opt = restore_optimiser(arrays, self.opt)
 
     def finish(
         self, records: dict[str, Array], warnings: int, seconds: float, directory: Path | None

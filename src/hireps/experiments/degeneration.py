@@ -46,7 +46,6 @@ from numpy.typing import NDArray
 
 from ..baselines import CMAES
 from ..hireps import HiREPS
-from ..io import to_arrays
 from ..sampling import SampleBuffer
 from ..tasks.viapoint import PAPER_VIA_POINTS, ViaPoint
 from ..versatile import VersatileHiREPS
@@ -54,7 +53,6 @@ from . import engine
 from .engine import Job
 from .methods import MethodConfig
 from .results import FOUND_WITHIN, write_json
-from .runner import restore_optimiser
 
 if TYPE_CHECKING:  # matplotlib is imported where a figure is drawn, not by every worker
     from matplotlib.figure import Figure
@@ -282,10 +280,9 @@ class _DegenerationTrial:
         return {"selected_reward": selected, "mean_reward": rewards.mean(), "n_options": len(means)}
 
     def state(self) -> tuple[dict[str, Any], dict[str, NDArray[Any]]]:
-        return {"change": self.change}, to_arrays(self.opt)
+        return {"change": self.change}, {}
 
     def restore(self, meta: dict[str, Any], arrays: dict[str, NDArray[Any]]) -> None:
-        self.opt = restore_optimiser(arrays, self.opt)
         if meta["change"] is not None:
             self.change = meta["change"]
             blocked = self.change["blocked"]

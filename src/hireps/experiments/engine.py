@@ -49,7 +49,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..hireps import ConstraintWarning
-from ..io import read_npz, write_npz_atomic
+from ..io import from_arrays, read_npz, to_arrays, write_npz_atomic
 from .executors import executor_from_args, graceful_interrupts, process_pool, stop_requested
 from .methods import MethodConfig
 
@@ -95,23 +95,20 @@ class Trial(Protocol):
         integers, NaN as ``nan``).
     result_type : type
         The dataclass `finish` returns.
+    opt : optimiser
+        The trial's optimiser (`hireps.io` saves it whole, CMA-ES by replay). A trial whose future also
+        depends on more (a generator, a phase) has ``state() -> (JSON-able meta, arrays)`` and
+        ``restore(meta, arrays)`` for it.
     """
 
     iterations: int
     columns: ClassVar[Mapping[str, str]]
     result_type: ClassVar[type]
+    opt: Any
 
     def step(self, i: int) -> Mapping[str, float]:
         """Run iteration ``i`` (0-based) and return its records. (A trial with a true ``done`` attribute
         before an iteration ends there: its later records stay NaN.)"""
-        ...
-
-    def state(self) -> tuple[dict[str, Any], dict[str, NDArray[Any]]]:
-        """(JSON-able meta, arrays): everything beyond the records that the trial's future depends on."""
-        ...
-
-    def restore(self, meta: dict[str, Any], arrays: dict[str, NDArray[Any]]) -> None:
-        """Continue from what `state` returned (``arrays`` without their ``state/`` prefix)."""
         ...
 
     def finish(self, records: dict[str, Array], warnings: int, seconds: float, directory: Path | None) -> Any:
@@ -283,6 +280,14 @@ def result_from_arrays(
     return result_type(**values)
 
 
+def restore_optimiser(arrays: dict[str, NDArray[Any]], like: object) -> Any:
+    """The optimiser stored in ``arrays`` (`hireps.io.to_arrays`); ValueError unless of ``like``'s type."""
+    restored = from_arrays(arrays)
+    if type(restored) is not type(like):
+        raise ValueError(f"holds a {type(restored).__name__}, not a {type(like).__name__}")
+    return restored
+
+
 def _sub(arrays: Mapping[str, NDArray[Any]], prefix: str) -> dict[str, NDArray[Any]]:
     return {k[len(prefix) :]: v for k, v in arrays.items() if k.startswith(prefix)}
 
@@ -355,7 +360,7 @@ class _TrialFiles:
         result: Any = None,
     ) -> None:
         """Replace the checkpoint: ``done`` iterations, their records, the trial's state (and result)."""
-        state_meta, state_arrays = trial.state()
+        state_meta, state_arrays = trial.state() if hasattr(trial, "state") else ({}, {})
         meta: dict[str, Any] = {
             "format": CHECKPOINT_FORMAT,
             "version": CHECKPOINT_VERSION,
@@ -366,6 +371,7 @@ class _TrialFiles:
             "state": state_meta,
         }
         arrays: dict[str, NDArray[Any]] = {f"record/{c}": records[c][:done] for c in self.columns}
+        arrays.update({f"opt/{k}": v for k, v in to_arrays(trial.opt).items()})
         arrays.update({f"state/{k}": v for k, v in state_arrays.items()})
         if result is not None:
             meta["result"], fields = result_to_arrays(result)
@@ -416,7 +422,9 @@ def run_trial(
                 for c in columns:
                     records[c][:first] = arrays[f"record/{c}"]
                 try:
-                    trial.restore(meta["state"], _sub(arrays, "state/"))
+                    trial.opt = restore_optimiser(_sub(arrays, "opt/"), trial.opt)
+                    if hasattr(trial, "restore"):
+                        trial.restore(meta["state"], _sub(arrays, "state/"))
                 except (KeyError, TypeError, ValueError) as exc:
                     raise ValueError(f"{files.npz}: {exc}") from exc
             files.open_csv(first, records)

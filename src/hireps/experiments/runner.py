@@ -12,13 +12,12 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ..hireps import HiREPS
-from ..io import from_arrays, to_arrays
 from ..tasks.viapoint import MODES, ViaPoint
 from ..versatile import VersatileHiREPS
 from .engine import Job
@@ -29,7 +28,6 @@ __all__ = [
     "TrialJob",
     "TrialResult",
     "best_mode_rewards",
-    "restore_optimiser",
 ]
 
 Array = NDArray[np.float64]
@@ -132,14 +130,6 @@ def best_mode_rewards(task: ViaPoint, means: Array) -> Array:
     return np.array([rewards[modes == m].max() if np.any(modes == m) else np.nan for m in MODES])
 
 
-def restore_optimiser(arrays: dict[str, NDArray[Any]], like: object) -> Any:
-    """The optimiser stored in ``arrays`` (`hireps.io.to_arrays`); ValueError unless of ``like``'s type."""
-    restored = from_arrays(arrays)
-    if type(restored) is not type(like):
-        raise ValueError(f"holds a {type(restored).__name__}, not a {type(like).__name__}")
-    return restored
-
-
 _BEST = tuple(f"best_{m}" for m in MODES)
 
 
@@ -170,12 +160,6 @@ class _ViaPointTrial:
         best = best_mode_rewards(self.task, means)
         row = {"samples": (i + 1) * self.n, "mean_reward": rewards.mean(), "n_options": len(means)}
         return {**row, **dict(zip(_BEST, best, strict=True))}
-
-    def state(self) -> tuple[dict[str, Any], dict[str, NDArray[Any]]]:
-        return {}, to_arrays(self.opt)
-
-    def restore(self, meta: dict[str, Any], arrays: dict[str, NDArray[Any]]) -> None:
-        self.opt = restore_optimiser(arrays, self.opt)
 
     def finish(
         self, records: dict[str, Array], warnings: int, seconds: float, directory: Path | None

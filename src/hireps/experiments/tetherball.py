@@ -43,13 +43,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..hireps import HiREPS
-from ..io import save, to_arrays
+from ..io import save
 from ..tasks.tetherball import Tetherball
 from ..versatile import VersatileHiREPS
 from . import engine
 from .engine import Job, write_json, write_records
 from .methods import MethodConfig
-from .runner import restore_optimiser
 
 __all__ = [
     "FIG9_NOISE",
@@ -250,12 +249,9 @@ class _TetherballTrial:
         )
 
     def state(self) -> tuple[dict[str, Any], dict[str, NDArray[Any]]]:
-        return {"diverged": self.diverged, "noise_rng": self.noise_rng.bit_generator.state}, to_arrays(
-            self.opt
-        )
+        return {"diverged": self.diverged, "noise_rng": self.noise_rng.bit_generator.state}, {}
 
     def restore(self, meta: dict[str, Any], arrays: dict[str, NDArray[Any]]) -> None:
-        self.opt = restore_optimiser(arrays, self.opt)
         self.diverged = int(meta["diverged"])
         self.noise_rng.bit_generator.state = meta["noise_rng"]
 

@@ -35,7 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..hireps import HiREPS
-from ..io import load, to_arrays
+from ..io import load
 from ..reps import REPS
 from ..sampling import SampleBuffer
 from ..tasks.tetherball import Scene, Tetherball, load_demonstration
@@ -43,7 +43,6 @@ from ..versatile import VersatileHiREPS
 from . import engine
 from .engine import Job, start_run, write_json
 from .methods import MethodConfig
-from .runner import restore_optimiser
 
 __all__ = [
     "TetherballDegenerationResult",
@@ -150,10 +149,9 @@ class _Trial:
         return row
 
     def state(self) -> tuple[dict[str, Any], dict[str, NDArray[Any]]]:
-        return {"samples_to_recover": self.row["samples_to_recover"]}, to_arrays(self.opt)
+        return {"samples_to_recover": self.row["samples_to_recover"]}, {}
 
     def restore(self, meta: dict[str, Any], arrays: dict[str, NDArray[Any]]) -> None:
-        self.opt = restore_optimiser(arrays, self.opt)
         self.row["samples_to_recover"] = meta["samples_to_recover"]
 
     def finish(
