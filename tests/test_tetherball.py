@@ -13,6 +13,7 @@ import pytest
 
 from hireps.tasks.tetherball import FAILURE_REWARD, Scene, Tetherball, load_demonstration, synthesise, winding
 from hireps.tasks.tetherball.model import JOINT_LIMITS, dh_forward, scene_xml
+from hireps.tasks.tetherball.task import CHUNK_DURATION
 
 FIXTURES = json.loads((Path(__file__).parent / "data" / "tetherball_fixtures.json").read_text())
 
@@ -90,7 +91,9 @@ def test_winding_test_on_synthetic_paths() -> None:
     assert direction.tolist() == [1, -1, 0, 0]
     # First step at or beyond π: step k turns 1.5π k / 399, so k = ceil(399 / 1.5) = 266.
     np.testing.assert_allclose(speed, [2.66, 2.66, 0, 0])
-    np.testing.assert_allclose(max_angle, [1.5 * np.pi, 1.5 * np.pi, 0.9 * np.pi, 0.0], atol=1e-12)
+    # How far the ball got: up to the winding step for a wound ball, over the whole path otherwise.
+    at_wind = 1.5 * np.pi * 266 / 399
+    np.testing.assert_allclose(max_angle, [at_wind, at_wind, 0.9 * np.pi, 0.0], atol=1e-12)
     # Going past π and back still counts once wound; unwrapping handles the atan2 jump at ±π.
     back = np.concatenate([_circle(1.2 * np.pi, 200), _circle(1.2 * np.pi, 200)[::-1]])
     assert winding(back[None], np.zeros((1, 400, 3)), (1.1, 0.0))[0].tolist() == [True]
@@ -126,14 +129,16 @@ def test_bad_actions_are_rejected(task: Tetherball, bad: np.ndarray) -> None:
 
 def test_divergence_is_flagged_and_never_nan(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.chdir(tmp_path)
-    unstable = dataclasses.replace(Scene(), string_stiffness=1e8)  # explicit spring far too stiff for 1 ms
+    unstable = dataclasses.replace(Scene(), string_stiffness=1e9)  # explicit spring far too stiff for 0.5 ms
     task = Tetherball(unstable, threads=2, demonstration=load_demonstration())
     actions = np.vstack([fixture_actions(), task.init_mean[None]])
-    ep = task.simulate(actions)
-    assert ep.diverged.all()
-    assert np.all(ep.reward == FAILURE_REWARD)
-    assert not ep.wound.any() and not ep.direction.any()
-    assert np.isfinite(ep.reward).all() and np.isfinite(ep.speed).all()
+    for keep_paths in (False, True):  # stopped when flagged, or simulated to the end
+        ep = task.simulate(actions, keep_paths=keep_paths)
+        assert ep.diverged.all()
+        assert np.all(ep.reward == FAILURE_REWARD)
+        assert not ep.wound.any() and not ep.direction.any()
+        assert np.isfinite(ep.reward).all() and np.isfinite(ep.speed).all()
+    # Simulated to the end, the blown-up state makes MuJoCo warn.
     assert any("unstable" in w for w in task.warnings_), "MuJoCo's instability warnings are collected"
     assert not (tmp_path / "MUJOCO_LOG.TXT").exists(), "and not written to the working directory"
 
@@ -144,12 +149,16 @@ def test_batched_equals_serial_and_any_thread_count(task: Tetherball) -> None:
     states = task.rollout(task.controls(actions))
     one = Tetherball(threads=1)
     np.testing.assert_array_equal(one.rollout(one.controls(actions)), states)
-    # A plain mj_step loop gives the same states, bit for bit.
+    # A plain mj_step loop gives the same states, bit for bit, when it starts the constraint solver cold
+    # at every chunk boundary, as each mujoco.rollout call does.
     m, data = task.model, mujoco.MjData(task.model)
     controls = task.controls(actions)[1]
     mujoco.mj_setState(m, data, task.initial_state, mujoco.mjtState.mjSTATE_FULLPHYSICS)
     serial = np.empty_like(states[1])
+    chunk = round(CHUNK_DURATION / task.dt)
     for k in range(task.episode_steps):
+        if k % chunk == 0:
+            data.qacc_warmstart[:] = 0
         data.ctrl[:] = controls[k]
         mujoco.mj_step(m, data)
         mujoco.mj_getState(m, data, serial[k], mujoco.mjtState.mjSTATE_FULLPHYSICS)
@@ -171,7 +180,7 @@ def test_stored_demonstration_is_its_recipe() -> None:
 def test_public_names(task: Tetherball) -> None:
     assert task.action_dim == 29
     assert isinstance(task.model, mujoco.MjModel)
-    assert task.episode_steps == round(4.5 / 0.001)
+    assert task.episode_steps == round(4.5 / 0.0005)
     assert task.init_mean.shape == (29,) and task.init_cov.shape == (29, 29)
     np.testing.assert_array_equal(task.init_mean, load_demonstration().params)
     assert np.all(np.linalg.eigvalsh(task.init_cov) > 0)

@@ -83,8 +83,10 @@ class Scene:
         step, and the outcome of a hit depended on the step — the main reason simulated verdicts did not
         converge (``docs/tetherball.md``, "Convergence").
     timestep : float
-        Simulation step [s] (see ``benchmarks/tetherball_convergence.py`` and ``docs/tetherball.md`` for the
-        convergence study that chose it).
+        Simulation step [s]. 0.5 ms: its wound/direction verdict agrees with the converged reference
+        (`REFERENCE_TIMESTEP`) in 98–99% of episodes, against 94–95% at 1 ms, whose errors learning
+        exploited (fast, deep paddle hits; ``benchmarks/tetherball_convergence.py`` and
+        ``docs/tetherball.md``, "Convergence").
     integrator : {"implicitfast", "implicit", "euler", "rk4"}
         MuJoCo's integrator.
     blocked : {0, 1, -1}
@@ -113,7 +115,7 @@ class Scene:
     paddle_radius: float = 0.08
     paddle_offset: float = 0.15
     contact_timeconst: float = 0.03
-    timestep: float = 0.001
+    timestep: float = 0.0005
     integrator: str = "implicitfast"
     blocked: int = 0
 

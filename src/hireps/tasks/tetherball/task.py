@@ -29,8 +29,12 @@ stops increasing: MuJoCo reset the simulation after a bad acceleration), when th
 `MAX_BALL_SPEED` or further than twice the string's length from the pivot. Its reward is `FAILURE_REWARD`,
 so no NaN ever reaches an optimiser.
 
-Batches are simulated by ``mujoco.rollout`` on native threads (all cores by default); the results are
-bit-identical to a serial loop of ``mj_step`` and do not depend on the number of threads.
+Batches are simulated by ``mujoco.rollout`` on native threads (all cores by default), in chunks of
+`CHUNK_DURATION`: after each chunk the episodes that have wound (or diverged) stop, since their verdict and
+reward are decided. The results do not depend on the number of threads or on the batch, and equal a serial
+loop of ``mj_step`` that clears the constraint solver's warm start at every chunk boundary (``mujoco.rollout``
+starts each call from a cold solver; `rollout` simulates every episode to its end in the same chunks, so its
+states are the ones `simulate` judges).
 """
 
 from __future__ import annotations
@@ -69,6 +73,8 @@ MAX_WAITING_TIME = 2.0
 ACTION_PENALTY = 1.0
 FAILURE_REWARD = -2 * np.pi
 MAX_BALL_SPEED = 30.0
+CHUNK_DURATION = 0.05
+"""Seconds simulated per ``mujoco.rollout`` call; wound and diverged episodes stop at the end of a chunk."""
 REFERENCE_TIMESTEP = 0.0000625
 """Step [s] of the converged reference (`Tetherball.reference`, implicitfast): halving the step from 0.5 ms,
 the last two steps (0.125 and 0.0625 ms) give the same wound/direction verdict in 99.7% of 300 episodes
@@ -125,20 +131,61 @@ def winding(
 
     Returns
     -------
-    wound (bool), direction (+1/−1/0), speed at the winding step, max |θ − θ0| — each shape (n,).
+    wound (bool), direction (+1/−1/0), speed at the winding step, and max |θ − θ0| up to the winding step
+    (over the whole path if the ball does not wind) — each shape (n,).
     """
     p = np.asarray(paths, dtype=float)
     v = np.asarray(velocities, dtype=float)
-    pole = np.asarray(pole_xy, dtype=float)
-    theta = np.unwrap(np.arctan2(p[..., 1] - pole[1], p[..., 0] - pole[0]), axis=1)
-    turned = theta - theta[:, :1]
-    beyond = np.abs(turned) >= np.pi
-    wound = beyond.any(axis=1)
-    step = np.argmax(beyond, axis=1)
-    rows = np.arange(p.shape[0])
-    direction = np.where(wound, np.sign(turned[rows, step]), 0).astype(int)
-    speed = np.where(wound, np.linalg.norm(v[rows, step], axis=-1), 0.0)
-    return wound, direction, speed, np.abs(turned).max(axis=1)
+    judge = _Judge(p[:, 0, :2], pole_xy)
+    judge.update(np.arange(p.shape[0]), p, v, np.zeros(p.shape[:2], dtype=bool))
+    return judge.wound, judge.direction, judge.speed, judge.max_angle
+
+
+class _Judge:
+    """The winding test and the divergence flags, fed chunk by chunk (the same verdicts for any chunking).
+
+    An episode is decided at its first winding step or its first bad step (non-finite, too fast, too far,
+    time not advancing), whichever comes first; nothing after that step counts.
+    """
+
+    def __init__(self, start_xy: Array, pole_xy: ArrayLike) -> None:
+        n = start_xy.shape[0]
+        self.pole = np.asarray(pole_xy, dtype=float)
+        self.theta0 = np.arctan2(start_xy[:, 1] - self.pole[1], start_xy[:, 0] - self.pole[0])
+        self.theta = self.theta0.copy()  # unwrapped angle at the last step seen
+        self.max_angle = np.zeros(n)
+        self.wound = np.zeros(n, dtype=bool)
+        self.diverged = np.zeros(n, dtype=bool)
+        self.direction = np.zeros(n, dtype=int)
+        self.speed = np.zeros(n)
+
+    @property
+    def decided(self) -> NDArray[np.bool_]:
+        return self.wound | self.diverged
+
+    def update(self, rows: NDArray[np.int_], path: Array, vel: Array, bad: NDArray[np.bool_]) -> None:
+        """Steps (len(rows), m, …) of the undecided episodes ``rows``: ball centre, velocity, bad-step flags."""
+        with np.errstate(invalid="ignore"):
+            raw = np.arctan2(path[..., 1] - self.pole[1], path[..., 0] - self.pole[0])
+            theta = np.unwrap(np.concatenate([self.theta[rows, None], raw], axis=1), axis=1)[:, 1:]
+            turned = np.abs(theta - self.theta0[rows, None])
+            beyond = turned >= np.pi
+        m = path.shape[1]
+        first_wind = np.where(beyond.any(axis=1), np.argmax(beyond, axis=1), m)
+        first_bad = np.where(bad.any(axis=1), np.argmax(bad, axis=1), m)
+        wind = first_wind < first_bad
+        diverge = first_bad <= first_wind
+        diverge &= first_bad < m
+        last = np.minimum(first_wind, first_bad)  # the deciding step, or m: every step counts
+        counted = np.arange(m) <= np.minimum(last, m - 1)[:, None]
+        seen = np.where(counted & np.isfinite(turned), turned, 0.0).max(axis=1)
+        self.max_angle[rows] = np.maximum(self.max_angle[rows], seen)
+        self.theta[rows] = theta[:, -1]
+        k, r = first_wind[wind], rows[wind]
+        self.wound[r] = True
+        self.direction[r] = np.sign(theta[wind, k] - self.theta0[r]).astype(int)
+        self.speed[r] = np.linalg.norm(vel[wind, k], axis=-1)
+        self.diverged[rows[diverge]] = True
 
 
 class Tetherball:
@@ -262,30 +309,66 @@ class Tetherball:
         ctrl[..., 7:] = ref.velocities[..., :-1].transpose(0, 2, 1)
         return ctrl
 
-    def rollout(self, controls: Array) -> Array:
-        """Raw simulation of control arrays: full physics states (n, episode_steps, nstate)."""
-        n = controls.shape[0]
-        initial = np.broadcast_to(self._initial_state, (n, self._initial_state.size))
+    def _chunk(self, state: Array, controls: Array) -> Array:
+        """``mujoco.rollout`` of one chunk from full physics states (m, nstate): states (m, steps, nstate)."""
+        out, _ = mj_rollout.rollout(
+            self.model,
+            self._datas,
+            np.ascontiguousarray(state),
+            np.ascontiguousarray(controls),
+            persistent_pool=self.threads > 1,
+        )
+        return np.asarray(out)
+
+    def _run(self, controls: Array, stop: bool) -> tuple[_Judge, Array | None]:
+        """Simulate, judging every chunk; ``stop``: decided episodes stop, else all states are returned."""
+        n, steps = controls.shape[:2]
+        qpos0, qvel0 = 1 + self._ball_qpos, 1 + self.model.nq + self._ball_qvel
+        start = np.broadcast_to(self._initial_state[qpos0 : qpos0 + 2], (n, 2))
+        judge = _Judge(np.ascontiguousarray(start), self.scene.pole_xy)
+        pivot, reach = np.asarray(self.scene.pivot), 2 * self.scene.string_length
+        state = np.array(np.broadcast_to(self._initial_state, (n, self._initial_state.size)))
+        states = None if stop else np.empty((n, steps, state.shape[1]))
+        rows = np.arange(n)
+        chunk = max(1, round(CHUNK_DURATION / self.dt))
         messages: list[str] = []
         # MuJoCo's warnings (e.g. "Nan, Inf or huge value in QACC") would go to MUJOCO_LOG.TXT in the
         # working directory; collect them instead. The divergence flags do not rely on them (a warned
-        # episode is reset by MuJoCo, which `simulate` detects as padding).
+        # episode is reset by MuJoCo, which shows as time not advancing).
         mujoco.set_mju_user_warning(messages.append)
         try:
-            state, _ = mj_rollout.rollout(
-                self.model,
-                self._datas,
-                np.ascontiguousarray(initial),
-                np.ascontiguousarray(controls),
-                persistent_pool=self.threads > 1,
-            )
+            for k0 in range(0, steps, chunk):
+                if rows.size == 0:
+                    break
+                out = self._chunk(state[rows], controls[rows, k0 : k0 + chunk])
+                if states is not None:
+                    states[:, k0 : k0 + chunk] = out
+                path, vel = out[..., qpos0 : qpos0 + 3], out[..., qvel0 : qvel0 + 3]
+                time = np.concatenate([state[rows, :1], out[..., 0]], axis=1)
+                with np.errstate(invalid="ignore"):
+                    bad = ~np.isfinite(out).all(axis=2) | ~(np.diff(time, axis=1) > 0)
+                    bad |= ~(np.linalg.norm(vel, axis=-1) <= MAX_BALL_SPEED)
+                    bad |= ~(np.linalg.norm(path - pivot, axis=-1) <= reach)
+                undecided = ~judge.decided[rows]
+                judge.update(rows[undecided], path[undecided], vel[undecided], bad[undecided])
+                state[rows] = out[:, -1]
+                if stop:
+                    rows = rows[~judge.decided[rows]]
         finally:
             mujoco.set_mju_user_warning(None)
         self.warnings_ = messages
-        return np.asarray(state)
+        return judge, states
+
+    def rollout(self, controls: Array) -> Array:
+        """Raw simulation of control arrays (n, episode_steps, 14), every episode to its end, in the chunks
+        that `simulate` uses: full physics states (n, episode_steps, nstate)."""
+        states = self._run(np.asarray(controls, dtype=float), stop=False)[1]
+        assert states is not None
+        return states
 
     def simulate(self, actions: ArrayLike, keep_paths: bool = False) -> Episodes:
-        """Run one episode per action; ``keep_paths`` also returns the ball paths."""
+        """Run one episode per action; ``keep_paths`` also returns the ball paths (and simulates every
+        episode to its end; otherwise an episode stops within `CHUNK_DURATION` of its verdict)."""
         clipped, penalty = self.clip(actions)
         n = clipped.shape[0]
         if n == 0:
@@ -293,47 +376,24 @@ class Tetherball:
             return Episodes(
                 empty, empty.astype(bool), empty.astype(int), empty, empty, empty.astype(bool), empty
             )
-        state = self.rollout(self.controls(clipped))
-        qpos0, qvel0 = 1 + self._ball_qpos, 1 + self.model.nq + self._ball_qvel
-        path = np.concatenate(
-            [
-                np.broadcast_to(self._initial_state[qpos0 : qpos0 + 3], (n, 1, 3)),
-                state[:, :, qpos0 : qpos0 + 3],
-            ],
-            axis=1,
-        )
-        vel = np.concatenate(
-            [
-                np.broadcast_to(self._initial_state[qvel0 : qvel0 + 3], (n, 1, 3)),
-                state[:, :, qvel0 : qvel0 + 3],
-            ],
-            axis=1,
-        )
-        finite = np.isfinite(state).all(axis=(1, 2))
-        padded = ~(np.diff(state[:, :, 0], axis=1) > 0).all(axis=1)
-        with np.errstate(invalid="ignore"):
-            too_fast = ~(np.linalg.norm(vel, axis=-1) <= MAX_BALL_SPEED).all(axis=1)
-            too_far = ~(
-                np.linalg.norm(path - np.asarray(self.scene.pivot), axis=-1) <= 2 * self.scene.string_length
-            ).all(axis=1)
-        diverged = ~finite | padded | too_fast | too_far
-        safe_path = np.where(diverged[:, None, None], 0.0, path)
-        safe_vel = np.where(diverged[:, None, None], 0.0, vel)
-        wound, direction, speed, max_angle = winding(safe_path, safe_vel, self.scene.pole_xy)
-        reward = np.where(wound, speed, max_angle - np.pi) - ACTION_PENALTY * penalty
-        reward = np.where(diverged, FAILURE_REWARD, reward)
-        wound = wound & ~diverged
-        direction = np.where(diverged, 0, direction)
-        speed = np.where(wound, speed, 0.0)
+        judge, states = self._run(self.controls(clipped), stop=not keep_paths)
+        path = None
+        if states is not None:
+            qpos0 = 1 + self._ball_qpos
+            start = np.broadcast_to(self._initial_state[qpos0 : qpos0 + 3], (n, 1, 3))
+            path = np.concatenate([start, states[:, :, qpos0 : qpos0 + 3]], axis=1)
+        diverged = judge.diverged
+        wound = judge.wound & ~diverged
+        reward = np.where(wound, judge.speed, judge.max_angle - np.pi) - ACTION_PENALTY * penalty
         return Episodes(
-            reward,
+            np.where(diverged, FAILURE_REWARD, reward),
             wound,
-            direction,
-            speed,
-            np.where(diverged, 0.0, max_angle),
+            np.where(wound, judge.direction, 0),
+            np.where(wound, judge.speed, 0.0),
+            np.where(diverged, 0.0, judge.max_angle),
             diverged,
             penalty,
-            path if keep_paths else None,
+            path,
         )
 
     def evaluate(self, actions: ArrayLike) -> Array:
