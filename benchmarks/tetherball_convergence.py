@@ -43,7 +43,10 @@ MODELS: dict[str, tuple[dict[str, float], dict[str, float]]] = {
     "contacts-20ms+elastic": ({"contact_timeconst": 0.02, "string_stiffness": 1000.0}, {}),
     "contacts-10ms+solver": ({"contact_timeconst": 0.01}, {"iterations": 200, "tolerance": 1e-12}),
 }
-CANDIDATES = [(i, dt) for i in ("implicitfast", "rk4", "euler") for dt in (0.001, 0.002, 0.004)]
+CANDIDATES = [
+    *[("implicitfast", dt) for dt in (0.00025, 0.0005, 0.001, 0.002)],
+    *[(i, dt) for i in ("rk4", "euler") for dt in (0.0005, 0.001, 0.002)],
+]
 
 
 def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -124,9 +127,14 @@ def pick_actions(n: int, seed: int, learned: Path | None, threads: int | None) -
     base = Tetherball(threads=threads)
     rng = np.random.default_rng(seed)
     pool = rng.multivariate_normal(base.init_mean, base.init_cov, size=40 * n)
-    outcome = base.simulate(pool)
-    wound = np.flatnonzero(outcome.wound)[: n // 2]
-    rest = np.flatnonzero(~outcome.wound)[: n - wound.size]
+    # In pool order, in batches, until half of n wind at the default step: the first n // 2 draws that
+    # wind and the first that do not (the same set as simulating the whole pool).
+    wound_flags: list[NDArray[np.bool_]] = []
+    while sum(int(w.sum()) for w in wound_flags) < n // 2 and 500 * len(wound_flags) < len(pool):
+        wound_flags.append(base.simulate(pool[500 * len(wound_flags) : 500 * (len(wound_flags) + 1)]).wound)
+    flags = np.concatenate(wound_flags)
+    wound = np.flatnonzero(flags)[: n // 2]
+    rest = np.flatnonzero(~flags)[: n - wound.size]
     actions = pool[np.concatenate([wound, rest])]
     what = f"{len(actions)} draws of the initial distribution (seed {seed}; {wound.size} wind)"
     if learned is not None:
@@ -155,8 +163,8 @@ def main() -> None:
     parser.add_argument(
         "--candidates",
         default=None,
-        help="integrator:ms pairs, e.g. implicitfast:2,rk4:2 (default: all for 'default', "
-        "implicitfast:2 and rk4:2 for the other models)",
+        help="integrator:ms pairs, e.g. implicitfast:0.5,rk4:1 (default: all for 'default', "
+        "implicitfast:0.5 and implicitfast:1 for the other models)",
     )
     args = parser.parse_args()
 
@@ -165,8 +173,15 @@ def main() -> None:
     n = len(actions)
     print(f"{what}: {n} actions")
     for model in args.models.split(","):
-        # Reference: halve the step until two successive references agree on >= `converged` of the verdicts.
-        dt, prev, ref_dt = 0.0005, None, None
+        if args.candidates:
+            chosen = [(c.split(":")[0], float(c.split(":")[1]) / 1e3) for c in args.candidates.split(",")]
+        elif model == "default":
+            chosen = CANDIDATES
+        else:
+            chosen = [("implicitfast", 0.0005), ("implicitfast", 0.001)]
+        # Reference: from half the finest candidate's step, halve it until two successive references agree
+        # on >= `converged` of the verdicts (so no candidate is its own reference).
+        dt, prev, ref_dt = min(c for _, c in chosen) / 2, None, None
         ref: Episodes | None = None
         while True:
             task = make_task(model, args.reference, dt, demo, args.threads)
@@ -187,12 +202,6 @@ def main() -> None:
             f"{'integrator':<13}{'dt [ms]':>8}{'verdict agrees':>16}{'95% interval':>16}{'|Δangle|':>10}"
             f"{'|Δspeed|':>10}{'eps/s':>8}   flips: why"
         )
-        if args.candidates:
-            chosen = [(c.split(":")[0], float(c.split(":")[1]) / 1e3) for c in args.candidates.split(",")]
-        elif model == "default":
-            chosen = CANDIDATES
-        else:
-            chosen = [("implicitfast", 0.002), ("rk4", 0.002)]
         for integrator, cdt in chosen:
             task = make_task(model, integrator, cdt, demo, args.threads)
             start = time.perf_counter()

@@ -26,7 +26,8 @@ range: the position servos' control range clamps it, and the joints' limits hold
 
 Divergence: an episode is flagged when its state goes non-finite, when `mujoco.rollout` padded it (time
 stops increasing: MuJoCo reset the simulation after a bad acceleration), when the ball flies faster than
-`MAX_BALL_SPEED` or further than twice the string's length from the pivot. Its reward is `FAILURE_REWARD`,
+`MAX_BALL_SPEED` or further than twice the string's length from the pivot — before it has wound (an
+episode is decided at its winding step; what comes after does not count). Its reward is `FAILURE_REWARD`,
 so no NaN ever reaches an optimiser.
 
 Batches are simulated by ``mujoco.rollout`` on native threads (all cores by default), in chunks of
@@ -164,7 +165,7 @@ class _Judge:
         return self.wound | self.diverged
 
     def update(self, rows: NDArray[np.int_], path: Array, vel: Array, bad: NDArray[np.bool_]) -> None:
-        """Steps (len(rows), m, …) of the undecided episodes ``rows``: ball centre, velocity, bad-step flags."""
+        """Steps (len(rows), m, …) of the undecided episodes ``rows``: ball centre, velocity, bad steps."""
         with np.errstate(invalid="ignore"):
             raw = np.arctan2(path[..., 1] - self.pole[1], path[..., 0] - self.pole[0])
             theta = np.unwrap(np.concatenate([self.theta[rows, None], raw], axis=1), axis=1)[:, 1:]
