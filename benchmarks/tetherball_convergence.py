@@ -158,6 +158,12 @@ def main() -> None:
     parser.add_argument("--models", default="default", help=f"comma-separated, of {', '.join(MODELS)}")
     parser.add_argument("--reference", default="implicitfast", help="integrator of the references")
     parser.add_argument("--converged", type=float, default=0.99)
+    parser.add_argument(
+        "--reference-from",
+        type=float,
+        default=None,
+        help="first reference step [ms] (default: half the finest candidate's)",
+    )
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--why", action="store_true", help="classify the flipped verdicts (slower)")
     parser.add_argument(
@@ -181,7 +187,8 @@ def main() -> None:
             chosen = [("implicitfast", 0.0005), ("implicitfast", 0.001)]
         # Reference: from half the finest candidate's step, halve it until two successive references agree
         # on >= `converged` of the verdicts (so no candidate is its own reference).
-        dt, prev, ref_dt = min(c for _, c in chosen) / 2, None, None
+        first = args.reference_from / 1e3 if args.reference_from else min(c for _, c in chosen) / 2
+        dt, prev, ref_dt = first, None, None
         ref: Episodes | None = None
         while True:
             task = make_task(model, args.reference, dt, demo, args.threads)
@@ -220,7 +227,7 @@ def main() -> None:
                 counts = Counter(why(task, sub, sub_ref, ref_dt, actions[flipped]))
                 reasons = ", ".join(f"{k} {v}" for k, v in counts.most_common())
             print(
-                f"{integrator:<13}{cdt * 1e3:>8.1f}{same.mean():>16.1%}{f'[{lo:.1%}, {hi:.1%}]':>16}"
+                f"{integrator:<13}{cdt * 1e3:>8g}{same.mean():>16.1%}{f'[{lo:.1%}, {hi:.1%}]':>16}"
                 f"{d_angle:>10.3f}{d_speed:>10.3f}{rate:>8.0f}   {int((~same).sum())}: {reasons}"
             )
 

@@ -170,6 +170,26 @@ def test_batched_equals_serial_and_any_thread_count(task: Tetherball) -> None:
     np.testing.assert_allclose(singles, task.evaluate(actions), rtol=0, atol=1e-9)
 
 
+def test_stopping_decided_episodes_changes_no_verdict(task: Tetherball) -> None:
+    """`simulate` stops wound episodes after their chunk; simulated to the end, the same verdicts, and the
+    winding test on the whole kept path agrees with the one fed chunk by chunk."""
+    rng = np.random.default_rng(11)
+    actions = np.vstack([fixture_actions(), rng.multivariate_normal(task.init_mean, task.init_cov, size=4)])
+    stopped, full = task.simulate(actions), task.simulate(actions, keep_paths=True)
+    for name in ("reward", "wound", "direction", "speed", "max_angle", "diverged"):
+        np.testing.assert_array_equal(getattr(stopped, name), getattr(full, name), err_msg=name)
+    assert stopped.wound.any() and not stopped.wound.all()
+    states = task.rollout(task.controls(actions))
+    v0 = 1 + task.model.nq + task.model.jnt_dofadr[task.model.joint("ball").id]
+    initial_velocity = np.broadcast_to(task.initial_state[v0 : v0 + 3], (len(actions), 1, 3))
+    velocities = np.concatenate([initial_velocity, states[:, :, v0 : v0 + 3]], axis=1)
+    assert full.ball_path is not None
+    wound, direction, speed, max_angle = winding(full.ball_path, velocities, Scene().pole_xy)
+    np.testing.assert_array_equal(direction, full.direction)
+    np.testing.assert_array_equal(speed, full.speed)
+    np.testing.assert_array_equal(max_angle, full.max_angle)
+
+
 def test_stored_demonstration_is_its_recipe() -> None:
     stored, fresh = load_demonstration(), synthesise()
     for name in ("start", "swing", "hit", "params", "swing_times", "hit_times"):
