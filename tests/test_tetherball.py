@@ -185,6 +185,7 @@ def test_stopping_decided_episodes_changes_no_verdict(task: Tetherball) -> None:
     velocities = np.concatenate([initial_velocity, states[:, :, v0 : v0 + 3]], axis=1)
     assert full.ball_path is not None
     wound, direction, speed, max_angle = winding(full.ball_path, velocities, Scene().pole_xy)
+    np.testing.assert_array_equal(wound, full.wound)
     np.testing.assert_array_equal(direction, full.direction)
     np.testing.assert_array_equal(speed, full.speed)
     np.testing.assert_array_equal(max_angle, full.max_angle)

@@ -18,6 +18,8 @@ from hireps.experiments.tetherball import (
     TETHERBALL_CONFIGS,
     TetherballResult,
     TetherballSettings,
+    format_reference_check,
+    reference_check,
     run_tetherball_trial,
 )
 
@@ -29,6 +31,35 @@ def assert_same(a: TetherballResult, b: TetherballResult) -> None:
     for f in fields(TetherballResult):
         if f.name != "seconds":
             np.testing.assert_array_equal(getattr(a, f.name), getattr(b, f.name), err_msg=f.name)
+
+
+def _final(direction, speed, ref_direction, ref_speed, bound) -> TetherballResult:
+    """A trial result with only the final options filled in."""
+    one, n = np.zeros(1, dtype=np.intp), len(direction)
+    return TetherballResult(
+        "reps", 0, one, np.zeros(1), one, one, one, one, one, one,
+        np.array(direction), np.array(speed, dtype=float), np.ones(n), np.zeros((n, 29)), 0, 0, 0.0,
+        reference_direction=np.array(ref_direction), reference_speed=np.array(ref_speed, dtype=float),
+        speed_bound=np.array(bound, dtype=float),
+    )  # fmt: skip
+
+
+def test_exploit_guard_counts() -> None:
+    """Of the winding option means: the same direction at the reference (and not faster than the physical
+    bound), and of those the ones whose speed there is within 25%."""
+    results = [
+        #       direction      speed                 at the reference            physical bound
+        _final([1, -1, 0, 1], [2.0, 3.0, 0.0, 9.0], [1, -1, 0, 1], [1.9, 1.0, 0.0, 9.0], [20, 20, 20, 8]),
+        _final([-1, 1], [4.0, 1.0], [1, 1], [4.0, 0.76], [20, 20]),
+    ]
+    check = reference_check(results)
+    assert check["winding_means"] == 5  # the 0-direction option does not count
+    assert check["still_wind_at_reference"] == 3  # not the one too fast for its bound, nor the flipped one
+    assert check["speed_agrees"] == 2  # 3.0 -> 1.0 m/s is not the same speed; 1.0 -> 0.76 is
+    assert check["implausible_speed"] == 1
+    assert check["fraction"] == pytest.approx(3 / 5)
+    line = format_reference_check({"reps": {"reference_check": check}})
+    assert "3 / 5" in line and "(60%)" in line and "2 of them within 25% of their speed" in line
 
 
 def test_same_seed_same_trial_and_threads_do_not_matter() -> None:

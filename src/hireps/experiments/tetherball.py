@@ -346,11 +346,18 @@ def summarise_tetherball(results: Sequence[TetherballResult], settings: Tetherba
     return summary
 
 
+SPEED_TOLERANCE = 0.25
+"""Relative difference of a winding speed at the reference step within which `reference_check` counts it
+as the same."""
+
+
 def reference_check(results: Sequence[TetherballResult]) -> dict[str, Any]:
     """The exploit guard over some trials: of the final option means that wind at the task's step, how many
     wind the same way at the converged reference step, their speeds at both, and how many wind faster than
-    the ball physically can (`Tetherball.speed_bound`: an integration artefact, counted as diverged)."""
-    winding = still = implausible = 0
+    the ball physically can (`Tetherball.speed_bound`: an integration artefact, counted as diverged). Of those
+    that still wind, ``speed_agrees`` counts the ones whose speed there is within `SPEED_TOLERANCE` of the
+    task's: a verdict can survive while the speed, the reward, does not."""
+    winding = still = implausible = agrees = 0
     speeds, speeds_ref = [], []
     for r in results:
         if not len(r.reference_direction):
@@ -358,8 +365,10 @@ def reference_check(results: Sequence[TetherballResult]) -> dict[str, Any]:
         wind = r.option_direction != 0
         same = wind & (r.reference_direction == r.option_direction)
         fast = wind & (r.option_speed > r.speed_bound)
+        close = np.abs(r.reference_speed - r.option_speed) <= SPEED_TOLERANCE * r.option_speed
         winding += int(wind.sum())
         still += int((same & ~fast).sum())
+        agrees += int((same & ~fast & close).sum())
         implausible += int(fast.sum())
         speeds += r.option_speed[wind].tolist()
         speeds_ref += r.reference_speed[same].tolist()
@@ -367,6 +376,7 @@ def reference_check(results: Sequence[TetherballResult]) -> dict[str, Any]:
         "winding_means": winding,
         "still_wind_at_reference": still,
         "fraction": still / winding if winding else None,
+        "speed_agrees": agrees,
         "implausible_speed": implausible,
         "mean_speed": float(np.mean(speeds)) if speeds else None,
         "mean_speed_at_reference": float(np.mean(speeds_ref)) if speeds_ref else None,
@@ -385,8 +395,13 @@ def format_reference_check(summary: dict[str, Any]) -> str:
         speed, ref = c["mean_speed"], c["mean_speed_at_reference"]
         lines.append(
             f"{name:<10} {c['still_wind_at_reference']:>4} / {c['winding_means']:<4} winding option means "
-            f"wind the same way at the {REFERENCE_TIMESTEP * 1e3:g} ms reference ({c['fraction']:.0%}); "
-            f"speed {speed:.2f} -> {ref if ref is None else round(ref, 2)} m/s; "
+            f"wind the same way at the {REFERENCE_TIMESTEP * 1e3:g} ms reference ({c['fraction']:.0%}), "
+            + (
+                f"{c['speed_agrees']} of them within {SPEED_TOLERANCE:.0%} of their speed; "
+                if "speed_agrees" in c
+                else ""
+            )
+            + f"speed {speed:.2f} -> {ref if ref is None else round(ref, 2)} m/s; "
             f"{c['implausible_speed']} faster than physically possible"
         )
     return "\n".join(lines)
