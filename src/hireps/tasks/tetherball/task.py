@@ -77,9 +77,9 @@ MAX_BALL_SPEED = 30.0
 CHUNK_DURATION = 0.05
 """Seconds simulated per ``mujoco.rollout`` call; wound and diverged episodes stop at the end of a chunk."""
 REFERENCE_TIMESTEP = 0.0000625
-"""Step [s] of the converged reference (`Tetherball.reference`, implicitfast): halving the step from 0.5 ms,
-the last two steps (0.125 and 0.0625 ms) give the same wound/direction verdict in 99.7% of 300 episodes
-of the default model (``benchmarks/tetherball_convergence.py --seed 5 --models softer``)."""
+"""Step [s] of the converged reference (`Tetherball.reference`, implicitfast): 0.125 and 0.0625 ms give the
+same wound/direction verdict in 99.0% of 300 episodes (seed 3, half of them winding at 0.5 ms) and 98.7% of
+300 others (seed 5, where 0.0625 and 0.03125 ms agree in 99.7%; ``benchmarks/tetherball_convergence.py``)."""
 N_BASIS = 10
 BRAKE_TIME = 0.1
 INIT_STD = (0.3, 0.03, 0.3, 0.5)
