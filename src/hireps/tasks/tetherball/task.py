@@ -383,14 +383,15 @@ class Tetherball:
             qpos0 = 1 + self._ball_qpos
             start = np.broadcast_to(self._initial_state[qpos0 : qpos0 + 3], (n, 1, 3))
             path = np.concatenate([start, states[:, :, qpos0 : qpos0 + 3]], axis=1)
-        diverged = judge.diverged
-        wound = judge.wound & ~diverged
+        # An episode is decided once: wound and diverged exclude each other, and direction and speed are
+        # 0 unless wound.
+        diverged, wound = judge.diverged, judge.wound
         reward = np.where(wound, judge.speed, judge.max_angle - np.pi) - ACTION_PENALTY * penalty
         return Episodes(
             np.where(diverged, FAILURE_REWARD, reward),
             wound,
-            np.where(wound, judge.direction, 0),
-            np.where(wound, judge.speed, 0.0),
+            judge.direction,
+            judge.speed,
             np.where(diverged, 0.0, judge.max_angle),
             diverged,
             penalty,
