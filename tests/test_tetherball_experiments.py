@@ -58,8 +58,12 @@ def test_exploit_guard_counts() -> None:
     assert check["speed_agrees"] == 2  # 3.0 -> 1.0 m/s is not the same speed; 1.0 -> 0.76 is
     assert check["implausible_speed"] == 1
     assert check["fraction"] == pytest.approx(3 / 5)
+    # At the reference trial 0 still winds both ways (its too-fast left option aside, another left one
+    # survives); trial 1 winds only left there (its right option flips).
+    assert check["trials_checked"] == 2 and check["trials_both_directions_at_reference"] == 1
     line = format_reference_check({"reps": {"reference_check": check}})
     assert "3 / 5" in line and "(60%)" in line and "2 of them within 25% of their speed" in line
+    assert "both directions at the reference in 1/2 trials" in line
 
 
 def test_same_seed_same_trial_and_threads_do_not_matter() -> None:

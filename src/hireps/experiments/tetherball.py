@@ -356,8 +356,12 @@ def reference_check(results: Sequence[TetherballResult]) -> dict[str, Any]:
     wind the same way at the converged reference step, their speeds at both, and how many wind faster than
     the ball physically can (`Tetherball.speed_bound`: an integration artefact, counted as diverged). Of those
     that still wind, ``speed_agrees`` counts the ones whose speed there is within `SPEED_TOLERANCE` of the
-    task's: a verdict can survive while the speed, the reward, does not."""
-    winding = still = implausible = agrees = 0
+    task's: a verdict can survive while the speed, the reward, does not.
+
+    ``trials_both_directions_at_reference`` recounts the table's "both dirs" with only the surviving option
+    means (those that wind the same way at the reference): the trials whose result does not rest on an
+    artefact. ``trials_checked`` is how many trials have the check."""
+    winding = still = implausible = agrees = checked = both = 0
     speeds, speeds_ref = [], []
     for r in results:
         if not len(r.reference_direction):
@@ -366,9 +370,13 @@ def reference_check(results: Sequence[TetherballResult]) -> dict[str, Any]:
         same = wind & (r.reference_direction == r.option_direction)
         fast = wind & (r.option_speed > r.speed_bound)
         close = np.abs(r.reference_speed - r.option_speed) <= SPEED_TOLERANCE * r.option_speed
+        survive = same & ~fast
+        checked += 1
+        kept = r.option_direction[survive]
+        both += int(bool((kept > 0).any() and (kept < 0).any()))
         winding += int(wind.sum())
-        still += int((same & ~fast).sum())
-        agrees += int((same & ~fast & close).sum())
+        still += int(survive.sum())
+        agrees += int((survive & close).sum())
         implausible += int(fast.sum())
         speeds += r.option_speed[wind].tolist()
         speeds_ref += r.reference_speed[same].tolist()
@@ -378,6 +386,8 @@ def reference_check(results: Sequence[TetherballResult]) -> dict[str, Any]:
         "fraction": still / winding if winding else None,
         "speed_agrees": agrees,
         "implausible_speed": implausible,
+        "trials_checked": checked,
+        "trials_both_directions_at_reference": both,
         "mean_speed": float(np.mean(speeds)) if speeds else None,
         "mean_speed_at_reference": float(np.mean(speeds_ref)) if speeds_ref else None,
     }
@@ -403,6 +413,12 @@ def format_reference_check(summary: dict[str, Any]) -> str:
             )
             + f"speed {speed:.2f} -> {ref if ref is None else round(ref, 2)} m/s; "
             f"{c['implausible_speed']} faster than physically possible"
+            + (
+                f"; both directions at the reference in {c['trials_both_directions_at_reference']}"
+                f"/{c['trials_checked']} trials"
+                if "trials_checked" in c
+                else ""
+            )
         )
     return "\n".join(lines)
 
