@@ -42,6 +42,7 @@ MODELS: dict[str, tuple[dict[str, float], dict[str, float]]] = {
     "contacts-20ms+damped": ({"contact_timeconst": 0.02, "string_damping": 10.0}, {}),
     "contacts-20ms+elastic": ({"contact_timeconst": 0.02, "string_stiffness": 1000.0}, {}),
     "contacts-10ms+solver": ({"contact_timeconst": 0.01}, {"iterations": 200, "tolerance": 1e-12}),
+    "wam-torque": ({"torque_limited": True}, {}),  # servo torques clipped to the WAM's (TORQUE_LIMITS)
 }
 CANDIDATES = [
     *[("implicitfast", dt) for dt in (0.00025, 0.0005, 0.001, 0.002)],

@@ -263,3 +263,28 @@ def test_every_documented_integrator_builds_and_runs(integrator) -> None:
     )
     with pytest.raises(ValueError, match="integrator"):
         dataclasses.replace(Scene(), integrator="RK4")
+
+
+def test_torque_limited_servos_stay_within_the_wams_limits() -> None:
+    """With ``torque_limited`` the servos' summed torque on each joint never exceeds `TORQUE_LIMITS`; the
+    default servos exceed them on the same movement (so the limit acts), and the default model is
+    unchanged by the option's existence."""
+    from hireps.tasks.tetherball.model import TORQUE_LIMITS
+
+    assert "actuatorfrcrange" not in scene_xml(Scene())
+    demo = load_demonstration()
+    action = fixture_actions()[:1]
+    peaks = {}
+    for limited in (False, True):
+        task = Tetherball(dataclasses.replace(Scene(), torque_limited=limited), threads=1, demonstration=demo)
+        controls = task.controls(task.clip(action)[0])[0]
+        data = mujoco.MjData(task.model)
+        mujoco.mj_setState(task.model, data, task.initial_state, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+        peak = np.zeros(7)
+        for u in controls:
+            data.ctrl[:] = u
+            mujoco.mj_step(task.model, data)
+            peak = np.maximum(peak, np.abs(data.qfrc_actuator[:7]))
+        peaks[limited] = peak
+    assert np.all(peaks[True] <= TORQUE_LIMITS + 1e-9)
+    assert np.any(peaks[False] > TORQUE_LIMITS)

@@ -27,7 +27,17 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["DH", "JOINT_LIMITS", "KD", "KP", "LINK_MASSES", "Scene", "dh_forward", "scene_xml"]
+__all__ = [
+    "DH",
+    "JOINT_LIMITS",
+    "KD",
+    "KP",
+    "LINK_MASSES",
+    "TORQUE_LIMITS",
+    "Scene",
+    "dh_forward",
+    "scene_xml",
+]
 
 # (α, a, d) per joint, libbarrett wam7w.conf; joint 1 sits BASE_TO_SHOULDER above the base.
 DH: NDArray[np.float64] = np.array(
@@ -48,6 +58,10 @@ JOINT_LIMITS: NDArray[np.float64] = np.array(
 LINK_MASSES: NDArray[np.float64] = np.array([10.77, 3.87, 1.80, 2.17, 0.357, 0.409, 0.0755])
 KP: NDArray[np.float64] = np.array([900.0, 2500.0, 600.0, 500.0, 50.0, 50.0, 8.0])
 KD: NDArray[np.float64] = np.array([10.0, 20.0, 5.0, 2.0, 0.5, 0.5, 0.05])
+TORQUE_LIMITS: NDArray[np.float64] = np.array([25.0, 20.0, 15.0, 15.0, 5.0, 5.0, 5.0])
+"""Most torque [N m] the real WAM's joint position controller commands per joint (libbarrett ``wam7w.conf``,
+``joint_position_control.control_signal_limit``); with ``Scene(torque_limited=True)`` the servos' summed
+torque on each joint is clipped to it."""
 # Reflected motor inertia [kg m²]: not published; the size of a geared WAM's, and it keeps the light wrist
 # stable under its servo gains at a 1–2 ms step.
 OBSTACLE_LENGTH = 1.6
@@ -89,6 +103,11 @@ class Scene:
         ``docs/tetherball.md``, "Convergence").
     integrator : {"implicitfast", "implicit", "euler", "rk4"}
         MuJoCo's integrator.
+    torque_limited : bool
+        Clip the servos' summed torque on each joint to the WAM's `TORQUE_LIMITS` (MuJoCo's joint
+        ``actuatorfrcrange``). Off by default (the shipped results): the servos are then as strong as their
+        gains ask, and a hit can move the paddle at 10–26 m/s, which no WAM reaches and where the paddle
+        contact is least converged (``docs/tetherball.md``, "Convergence").
     blocked : {0, 1, -1}
         A degenerate scene (issue 8's experiment): +1 puts a vertical plate (`OBSTACLE_LENGTH` long,
         floor to ceiling) on the pole's −y side, which a ball going anticlockwise (``left``, +1) meets
@@ -118,6 +137,7 @@ class Scene:
     timestep: float = 0.0005
     integrator: str = "implicitfast"
     blocked: int = 0
+    torque_limited: bool = False
 
     @property
     def ball_rest(self) -> NDArray[np.float64]:
@@ -131,8 +151,9 @@ def _quat_rx(alpha: float) -> str:
     return f"{np.cos(alpha / 2):.17g} {np.sin(alpha / 2):.17g} 0 0"
 
 
-def _link_xml(i: int, indent: str, inner: str) -> str:
+def _link_xml(i: int, indent: str, inner: str, torque_limited: bool = False) -> str:
     """Body of link i + 1 (0-based i): hinge, capsule to the next frame, then ``inner``."""
+    limit = f' actuatorfrcrange="{-TORQUE_LIMITS[i]:g} {TORQUE_LIMITS[i]:g}"' if torque_limited else ""
     alpha, a, d = DH[i]
     lo, hi = JOINT_LIMITS[i]
     mass = LINK_MASSES[i]
@@ -143,7 +164,7 @@ def _link_xml(i: int, indent: str, inner: str) -> str:
     return (
         f'{indent}<body name="link{i + 1}" gravcomp="1">\n'
         f'{indent}  <joint name="j{i + 1}" axis="0 0 1" range="{lo:.17g} {hi:.17g}" '
-        f'armature="{ARMATURE[i]:g}" damping="0.05"/>\n'
+        f'armature="{ARMATURE[i]:g}" damping="0.05"{limit}/>\n'
         f'{indent}  <geom {geom} mass="{mass:g}" rgba="0.75 0.75 0.78 1"/>\n'
         f'{indent}  <body name="frame{i + 1}" pos="{a:g} 0 {d:g}" quat="{_quat_rx(alpha)}">\n'
         f"{inner}"
@@ -171,7 +192,7 @@ def scene_xml(scene: Scene | None = None) -> str:
         f'{depth}<site name="paddle_centre" pos="0 0 {s.paddle_offset:g}" size="0.01"/>\n'
     )
     for i in reversed(range(7)):
-        inner = _link_xml(i, " " * (6 + 4 * i), inner)
+        inner = _link_xml(i, " " * (6 + 4 * i), inner, s.torque_limited)
     actuators = "".join(
         f'    <position name="p{i + 1}" joint="j{i + 1}" kp="{KP[i]:g}" ctrlrange="{lo:.17g} {hi:.17g}"/>\n'
         for i, (lo, hi) in enumerate(JOINT_LIMITS)
