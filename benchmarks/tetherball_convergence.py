@@ -124,10 +124,14 @@ def why(task: Tetherball, ep: Episodes, ref: Episodes, ref_dt: float, actions: A
     return labels
 
 
-def pick_actions(n: int, seed: int, learned: Path | None, threads: int | None) -> tuple[Array, str]:
+def pick_actions(
+    n: int, seed: int, learned: Path | None, threads: int | None, stratify: str = "default"
+) -> tuple[Array, str]:
     base = Tetherball(threads=threads)
     rng = np.random.default_rng(seed)
     pool = rng.multivariate_normal(base.init_mean, base.init_cov, size=40 * n)
+    if stratify != "default":  # the same draws, judged by that model at the default step
+        base = make_task(stratify, base.scene.integrator, base.scene.timestep, base.demonstration, threads)
     # In pool order, in batches, until half of n wind at the default step: the first n // 2 draws that
     # wind and the first that do not (the same set as simulating the whole pool).
     wound_flags: list[NDArray[np.bool_]] = []
@@ -137,7 +141,9 @@ def pick_actions(n: int, seed: int, learned: Path | None, threads: int | None) -
     wound = np.flatnonzero(flags)[: n // 2]
     rest = np.flatnonzero(~flags)[: n - wound.size]
     actions = pool[np.concatenate([wound, rest])]
-    what = f"{len(actions)} draws of the initial distribution (seed {seed}; {wound.size} wind)"
+    what = (
+        f"{len(actions)} draws of the initial distribution (seed {seed}; {wound.size} wind in {stratify!r})"
+    )
     if learned is not None:
         means = []
         for path in sorted((learned / "trials").glob("*.npz")):
@@ -166,6 +172,11 @@ def main() -> None:
         help="first reference step [ms] (default: half the finest candidate's)",
     )
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument(
+        "--stratify",
+        default="default",
+        help="the model whose verdict at the default step picks the half that winds (default: default)",
+    )
     parser.add_argument("--why", action="store_true", help="classify the flipped verdicts (slower)")
     parser.add_argument(
         "--candidates",
@@ -175,7 +186,9 @@ def main() -> None:
     )
     args = parser.parse_args()
 
-    actions, what = pick_actions(args.actions, args.seed, args.learned, args.threads)
+    if args.stratify not in MODELS:
+        parser.error(f"--stratify: unknown model {args.stratify!r}")
+    actions, what = pick_actions(args.actions, args.seed, args.learned, args.threads, args.stratify)
     demo = Tetherball().demonstration
     n = len(actions)
     print(f"{what}: {n} actions")
