@@ -538,7 +538,8 @@ def run_command(
     )
     write_tetherball_curves(out / "curves.csv", results)
     summary = summarise_tetherball(results, settings)
-    summary["seconds"] = round(seconds, 1)
+    summary["seconds"] = round(seconds, 1)  # this invocation's wall time
+    summary["trial_seconds"] = round(sum(r.seconds for r in results), 1)  # every session's, summed
     write_json(out / "summary.json", summary)
     plot_tetherball_curves(results, settings, out / "curves.png", title=command)
     task = Tetherball(episode_duration=settings.episode_duration)
@@ -553,4 +554,6 @@ def run_command(
     print(format_reference_check({k: v for k, v in summary.items() if isinstance(v, dict)}))
     if films:
         print(f"no filmstrip or animation: {films}")
-    print(f"{seconds:.0f} s; files in {out}")
+    resumed = getattr(args, "resume", None) is not None
+    spent = f"; the trials' own time, summed: {summary['trial_seconds']:.0f} s" if resumed else ""
+    print(f"{seconds:.0f} s{' this invocation' if resumed else ''}{spent}; files in {out}")
