@@ -37,16 +37,46 @@ def step(opt, rng, n=12):
     opt.tell(a, reward(a, s), contexts=s)
 
 
-def assert_same_state(a, b):
-    """Equal ``to_state()``: the same JSON metadata and the same arrays (keys, order, dtypes, bits)."""
+def assert_same_state(a, b, rtol=0.0):
+    """Equal ``to_state()``: the same JSON metadata and the same arrays (keys, order, dtypes, bits).
+
+    With ``rtol`` > 0 the floats (in the metadata and the arrays) need only agree to that relative tolerance;
+    everything else stays exact. For an object saved on another machine against one computed here: numpy's
+    and BLAS's kernels depend on the CPU (AVX2 against AVX-512), so the last bits of a computation do."""
     meta_a, arrays_a = a.to_state()
     meta_b, arrays_b = b.to_state()
-    assert json.dumps(meta_a) == json.dumps(meta_b)
+    if rtol:
+        _assert_close_json(meta_a, meta_b, rtol)
+    else:
+        assert json.dumps(meta_a) == json.dumps(meta_b)
     assert list(arrays_a) == list(arrays_b)
     for key in arrays_a:
         x, y = np.asarray(arrays_a[key]), np.asarray(arrays_b[key])
         assert x.dtype == y.dtype and x.shape == y.shape, key
-        np.testing.assert_array_equal(x, y, err_msg=key)
+        if rtol and x.dtype.kind == "f":
+            np.testing.assert_allclose(x, y, rtol=rtol, atol=rtol, err_msg=key)
+        else:
+            np.testing.assert_array_equal(x, y, err_msg=key)
+
+
+def _assert_close_json(a, b, rtol):
+    assert type(a) is type(b), (a, b)
+    if isinstance(a, dict):
+        assert list(a) == list(b)
+        for key in a:
+            _assert_close_json(a[key], b[key], rtol)
+    elif isinstance(a, list | tuple):
+        assert len(a) == len(b)
+        for x, y in zip(a, b, strict=True):
+            _assert_close_json(x, y, rtol)
+    elif isinstance(a, float):
+        assert a == pytest.approx(b, rel=rtol, abs=rtol)
+    else:
+        assert a == b
+
+
+CROSS_MACHINE = 1e-9
+"""Relative tolerance between a fixture written on another machine and the same object computed here."""
 
 
 def as_if_from_a_file(state):
@@ -242,7 +272,8 @@ def test_files_of_the_previous_code_load_identically_and_are_written_back_key_fo
     built = fixtures.optimisers()
     expected = built["hireps_contexts"].policy_ if stem == "policy" else built[stem]
     assert type(loaded) is type(expected)
-    assert_same_state(loaded, expected)  # identical to the object the old code saved
+    # The object the old code saved, as this machine computes it (to its last bits where the CPU is the same).
+    assert_same_state(loaded, expected, rtol=CROSS_MACHINE)
     stored, written = _stored(path), hireps.io.to_arrays(loaded)
     assert list(written) == list(stored)  # the same keys in the same order, the same JSON
     for key in stored:
@@ -250,15 +281,15 @@ def test_files_of_the_previous_code_load_identically_and_are_written_back_key_fo
         np.testing.assert_array_equal(written[key], stored[key], err_msg=key)
     if stem == "policy":
         return
-    if stem == "hireps_reuse_pending":  # the pending ask of the file is told
-        a = stored["pending/actions"]
-        for opt in (loaded, expected):
+    if stem == "hireps_reuse_pending":  # the pending ask of the file is told (each object's own: they can
+        for opt in (loaded, expected):  # differ in the last bits where the file was written on another CPU)
+            a = hireps.io.to_arrays(opt)["pending/actions"]
             opt.tell(a, reward(a))
     for opt in (loaded, expected):
         rng = np.random.default_rng(3)
         for _ in range(2):
             step(opt, rng)
-    assert_same_state(loaded, expected)
+    assert_same_state(loaded, expected, rtol=CROSS_MACHINE)
 
 
 def test_a_runner_checkpoint_of_the_previous_code_keeps_its_optimiser_and_is_refused_clearly(tmp_path):

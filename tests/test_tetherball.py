@@ -193,8 +193,10 @@ def test_stopping_decided_episodes_changes_no_verdict(task: Tetherball) -> None:
 
 def test_stored_demonstration_is_its_recipe() -> None:
     stored, fresh = load_demonstration(), synthesise()
+    # To 1e-6 rad: the recipe's iterative inverse kinematics amplifies the CPU-dependent last bits of numpy's
+    # kernels (the file was written on another machine; this AMD EPYC one differs by up to 1.7e-7).
     for name in ("start", "swing", "hit", "params", "swing_times", "hit_times"):
-        np.testing.assert_allclose(getattr(stored, name), getattr(fresh, name), atol=1e-7, err_msg=name)
+        np.testing.assert_allclose(getattr(stored, name), getattr(fresh, name), atol=1e-6, err_msg=name)
     assert stored.waiting_time == pytest.approx(fresh.waiting_time)
 
 
