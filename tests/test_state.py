@@ -42,7 +42,7 @@ def assert_same_state(a, b, rtol=0.0):
 
     With ``rtol`` > 0 the floats (in the metadata and the arrays) need only agree to that relative tolerance;
     everything else stays exact. For an object saved on another machine against one computed here: numpy's
-    and BLAS's kernels depend on the CPU (AVX2 against AVX-512), so the last bits of a computation do."""
+    and BLAS's kernels depend on the CPU (its vector instructions), so the last bits of a result do."""
     meta_a, arrays_a = a.to_state()
     meta_b, arrays_b = b.to_state()
     if rtol:
