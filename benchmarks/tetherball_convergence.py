@@ -9,7 +9,7 @@ run, ``--threads`` threads), and why the verdicts that flip flip (the first even
 part by more than 1 cm: a paddle contact, a pole contact, the string going taut or slack, or free flight).
 
     python benchmarks/tetherball_convergence.py [--actions 300] [--seed 3] [--learned DIR]
-    python benchmarks/tetherball_convergence.py --models default,soft   # which model variants
+    python benchmarks/tetherball_convergence.py --models default,unlimited   # which model variants
 
 Model variants (``MODELS``) change the physics itself (contact softness, string damping, solver), so each
 has its own reference.
@@ -35,14 +35,18 @@ Array = NDArray[np.float64]
 
 # name -> (Scene changes, MjOption changes)
 MODELS: dict[str, tuple[dict[str, float], dict[str, float]]] = {
-    "default": ({}, {}),  # contacts 30 ms, string 3000 N/m and 2 N s/m
-    "contacts-10ms": ({"contact_timeconst": 0.01}, {}),  # the model before the study
-    "contacts-20ms": ({"contact_timeconst": 0.02}, {}),
-    "contacts-10ms+damped": ({"contact_timeconst": 0.01, "string_damping": 10.0}, {}),
-    "contacts-20ms+damped": ({"contact_timeconst": 0.02, "string_damping": 10.0}, {}),
-    "contacts-20ms+elastic": ({"contact_timeconst": 0.02, "string_stiffness": 1000.0}, {}),
-    "contacts-10ms+solver": ({"contact_timeconst": 0.01}, {"iterations": 200, "tolerance": 1e-12}),
-    "wam-torque": ({"torque_limited": True}, {}),  # servo torques clipped to the WAM's (TORQUE_LIMITS)
+    "default": ({}, {}),  # contacts 30 ms, string 3000 N/m and 2 N s/m, servos within the WAM's TORQUE_LIMITS
+    "unlimited": ({"torque_limited": False}, {}),  # servos as strong as their gains (the default until 2026-12-18)
+    # the study that chose the contacts (docs/tetherball.md, "Convergence") ran with unlimited servos
+    "contacts-10ms": ({"contact_timeconst": 0.01, "torque_limited": False}, {}),  # the model before the study
+    "contacts-20ms": ({"contact_timeconst": 0.02, "torque_limited": False}, {}),
+    "contacts-10ms+damped": ({"contact_timeconst": 0.01, "string_damping": 10.0, "torque_limited": False}, {}),
+    "contacts-20ms+damped": ({"contact_timeconst": 0.02, "string_damping": 10.0, "torque_limited": False}, {}),
+    "contacts-20ms+elastic": ({"contact_timeconst": 0.02, "string_stiffness": 1000.0, "torque_limited": False}, {}),
+    "contacts-10ms+solver": (
+        {"contact_timeconst": 0.01, "torque_limited": False},
+        {"iterations": 200, "tolerance": 1e-12},
+    ),
 }
 CANDIDATES = [
     *[("implicitfast", dt) for dt in (0.00025, 0.0005, 0.001, 0.002)],

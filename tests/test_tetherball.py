@@ -268,12 +268,13 @@ def test_every_documented_integrator_builds_and_runs(integrator) -> None:
 
 
 def test_torque_limited_servos_stay_within_the_wams_limits() -> None:
-    """With ``torque_limited`` the servos' summed torque on each joint never exceeds `TORQUE_LIMITS`; the
-    default servos exceed them on the same movement (so the limit acts), and the default model is
-    unchanged by the option's existence."""
+    """The default servos' summed torque on each joint never exceeds `TORQUE_LIMITS`; unlimited servos
+    (``torque_limited=False``) exceed them on the same movement, so the limit acts."""
     from hireps.tasks.tetherball.model import TORQUE_LIMITS
 
-    assert "actuatorfrcrange" not in scene_xml(Scene())
+    assert Scene().torque_limited
+    assert "actuatorfrcrange" in scene_xml(Scene())
+    assert "actuatorfrcrange" not in scene_xml(dataclasses.replace(Scene(), torque_limited=False))
     demo = load_demonstration()
     action = fixture_actions()[:1]
     peaks = {}

@@ -60,8 +60,8 @@ KP: NDArray[np.float64] = np.array([900.0, 2500.0, 600.0, 500.0, 50.0, 50.0, 8.0
 KD: NDArray[np.float64] = np.array([10.0, 20.0, 5.0, 2.0, 0.5, 0.5, 0.05])
 TORQUE_LIMITS: NDArray[np.float64] = np.array([25.0, 20.0, 15.0, 15.0, 5.0, 5.0, 5.0])
 """Most torque [N m] the real WAM's joint position controller commands per joint (libbarrett ``wam7w.conf``,
-``joint_position_control.control_signal_limit``); with ``Scene(torque_limited=True)`` the servos' summed
-torque on each joint is clipped to it."""
+``joint_position_control.control_signal_limit``); the servos' summed torque on each joint is clipped to it
+unless ``Scene(torque_limited=False)``."""
 # Reflected motor inertia [kg m²]: not published; the size of a geared WAM's, and it keeps the light wrist
 # stable under its servo gains at a 1–2 ms step.
 OBSTACLE_LENGTH = 1.6
@@ -98,16 +98,16 @@ class Scene:
         converge (``docs/tetherball.md``, "Convergence").
     timestep : float
         Simulation step [s]. 0.5 ms: its wound/direction verdict agrees with the converged reference
-        (`REFERENCE_TIMESTEP`) in 98–99% of episodes, against 94–95% at 1 ms, whose errors learning
-        exploited (fast, deep paddle hits; ``benchmarks/tetherball_convergence.py`` and
-        ``docs/tetherball.md``, "Convergence").
+        (`REFERENCE_TIMESTEP`) in 97.7–98.0% of episodes (two sets of 300 actions), against 95–96% at
+        1 ms, whose errors learning exploited (fast, deep paddle hits; ``benchmarks/tetherball_convergence.py``
+        and ``docs/tetherball.md``, "Convergence").
     integrator : {"implicitfast", "implicit", "euler", "rk4"}
         MuJoCo's integrator.
     torque_limited : bool
         Clip the servos' summed torque on each joint to the WAM's `TORQUE_LIMITS` (MuJoCo's joint
-        ``actuatorfrcrange``). Off by default (the shipped results): the servos are then as strong as their
-        gains ask, and a hit can move the paddle at 10–26 m/s, which no WAM reaches and where the paddle
-        contact is least converged (``docs/tetherball.md``, "Convergence").
+        ``actuatorfrcrange``; on by default). Off, the servos are as strong as their gains ask (a 1 rad
+        error on joint 1 asks 900 N m), and learning found hits that move the paddle at 10–17 m/s, which no
+        WAM reaches and where the paddle contact is least converged (``docs/tetherball.md``, "Convergence").
     blocked : {0, 1, -1}
         A degenerate scene (issue 8's experiment): +1 puts a vertical plate (`OBSTACLE_LENGTH` long,
         floor to ceiling) on the pole's −y side, which a ball going anticlockwise (``left``, +1) meets
@@ -137,7 +137,7 @@ class Scene:
     timestep: float = 0.0005
     integrator: str = "implicitfast"
     blocked: int = 0
-    torque_limited: bool = False
+    torque_limited: bool = True
 
     @property
     def ball_rest(self) -> NDArray[np.float64]:
