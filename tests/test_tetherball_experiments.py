@@ -72,7 +72,8 @@ def test_same_seed_same_trial_and_threads_do_not_matter() -> None:
     b = run_tetherball_trial(SMALL_HIREPS, TINY, 0, seed, threads=1)
     assert_same(a, b)
     assert a.samples.tolist() == [6, 12]
-    assert a.n_options.tolist() == [3, 3] and len(a.option_direction) == 3
+    # 3 options, deleted no lower than min_options; one final direction per live option
+    assert 2 <= a.n_options[-1] <= a.n_options[0] <= 3 and len(a.option_direction) == a.n_options[-1]
     assert np.isfinite(a.mean_reward).all()
     # Every option mean was evaluated at every iteration (eval_every = 1).
     assert np.all(a.options_left >= 0) and np.all(a.options_right >= 0)

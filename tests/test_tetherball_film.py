@@ -71,7 +71,8 @@ def test_animation_has_one_rendered_frame_per_quarter_second(pictures):
             frames.append(np.asarray(gif.convert("RGB"), dtype=float))
     assert len(frames) >= 3
     assert all(f.std() > 5 for f in frames)  # rendered scenes, not blank frames
-    assert np.abs(frames[0] - frames[-1]).mean() > 0.5  # something moved
+    # something moved: some frame differs from the first (the last may be close to it, the arm back at rest)
+    assert max(np.abs(f - frames[0]).mean() for f in frames[1:]) > 0.5
 
 
 def test_fixture_actions_are_the_winding_ones():
