@@ -34,17 +34,19 @@ from hireps.tasks.tetherball.task import Episodes
 Array = NDArray[np.float64]
 
 # name -> (Scene changes, MjOption changes)
+# the study that chose the contacts (docs/tetherball.md, "Convergence") ran with servos as strong as their
+# gains: the default until 2026-12-18, now Scene(torque_limited=False)
+_UNLIMITED = {"torque_limited": False}
 MODELS: dict[str, tuple[dict[str, float], dict[str, float]]] = {
     "default": ({}, {}),  # contacts 30 ms, string 3000 N/m and 2 N s/m, servos within the WAM's TORQUE_LIMITS
-    "unlimited": ({"torque_limited": False}, {}),  # servos as strong as their gains (the default until 2026-12-18)
-    # the study that chose the contacts (docs/tetherball.md, "Convergence") ran with unlimited servos
-    "contacts-10ms": ({"contact_timeconst": 0.01, "torque_limited": False}, {}),  # the model before the study
-    "contacts-20ms": ({"contact_timeconst": 0.02, "torque_limited": False}, {}),
-    "contacts-10ms+damped": ({"contact_timeconst": 0.01, "string_damping": 10.0, "torque_limited": False}, {}),
-    "contacts-20ms+damped": ({"contact_timeconst": 0.02, "string_damping": 10.0, "torque_limited": False}, {}),
-    "contacts-20ms+elastic": ({"contact_timeconst": 0.02, "string_stiffness": 1000.0, "torque_limited": False}, {}),
+    "unlimited": (_UNLIMITED, {}),
+    "contacts-10ms": ({"contact_timeconst": 0.01, **_UNLIMITED}, {}),  # the model before the study
+    "contacts-20ms": ({"contact_timeconst": 0.02, **_UNLIMITED}, {}),
+    "contacts-10ms+damped": ({"contact_timeconst": 0.01, "string_damping": 10.0, **_UNLIMITED}, {}),
+    "contacts-20ms+damped": ({"contact_timeconst": 0.02, "string_damping": 10.0, **_UNLIMITED}, {}),
+    "contacts-20ms+elastic": ({"contact_timeconst": 0.02, "string_stiffness": 1000.0, **_UNLIMITED}, {}),
     "contacts-10ms+solver": (
-        {"contact_timeconst": 0.01, "torque_limited": False},
+        {"contact_timeconst": 0.01, **_UNLIMITED},
         {"iterations": 200, "tolerance": 1e-12},
     ),
 }

@@ -99,8 +99,8 @@ class Scene:
     timestep : float
         Simulation step [s]. 0.5 ms: its wound/direction verdict agrees with the converged reference
         (`REFERENCE_TIMESTEP`) in 97.7–98.0% of episodes (two sets of 300 actions), against 95–96% at
-        1 ms, whose errors learning exploited (fast, deep paddle hits; ``benchmarks/tetherball_convergence.py``
-        and ``docs/tetherball.md``, "Convergence").
+        1 ms, whose errors learning exploited (fast, deep paddle hits;
+        ``benchmarks/tetherball_convergence.py`` and ``docs/tetherball.md``, "Convergence").
     integrator : {"implicitfast", "implicit", "euler", "rk4"}
         MuJoCo's integrator.
     torque_limited : bool

@@ -1,9 +1,10 @@
 """Robot tetherball (Section III-C of the paper) in MuJoCo: 29-D hitting-DMP meta-parameters → reward.
 
 One episode: the WAM starts at rest in the demonstration's start posture with the ball hanging at rest;
-its servos track the reference of `hireps.dmp.ChainedHittingMovement` (swing-in hitting DMP, waiting,
-hitting DMP, braking), whose shape weights are imitated from the demonstration (`demonstration`). The
-action is the 29 meta-parameters [q1, q̇1, q2, q̇2, waiting time].
+its servos, within the WAM's torque limits (`Scene.torque_limited`), track the reference of
+`hireps.dmp.ChainedHittingMovement` (swing-in hitting DMP, waiting, hitting DMP, braking), whose shape
+weights are imitated from the demonstration (`demonstration`). The action is the 29 meta-parameters
+[q1, q̇1, q2, q̇2, waiting time].
 
 Winding test (per episode, on the simulated ball path): θ(t) = unwrap(atan2(y − y_pole, x − x_pole)),
 the ball's angle about the pole axis. The ball *winds* at the first step where |θ(t) − θ(0)| ≥ π — it
