@@ -209,8 +209,8 @@ class Tetherball:
         its spread (with the waiting time's) decides where and when the paddle meets the swinging ball;
         the other joints place the paddle's height, reach and face, and a spread of 0.1 rad on those
         moves the paddle by a quarter metre, so most draws would miss the ball. Measured on 800 draws
-        (seed 1): 5.8% of episodes wind with the default at 0.5 ms (15 left, 31 right); on the 2 ms model
-        before the convergence study, 5%, and 2.6% with 0.1 rad on every joint.
+        (seed 1): 4.0% of episodes wind with the default (8 left, 24 right; with unlimited servos 5.8%); on
+        the 2 ms model before the convergence study, 5%, and 2.6% with 0.1 rad on every joint.
     demonstration : Demonstration, optional
         Default: the stored one for the default scene, a freshly synthesised one for any other scene.
 
