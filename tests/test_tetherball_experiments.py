@@ -19,6 +19,7 @@ from hireps.experiments.tetherball import (
     TetherballResult,
     TetherballSettings,
     format_reference_check,
+    physics_record,
     reference_check,
     run_tetherball_trial,
 )
@@ -181,6 +182,17 @@ def test_degeneration_cli_smoke(
     )  # no --learned
     assert "--learned DIR is required" in capsys.readouterr().err
     assert main(["reproduce", "tetherball-degeneration", "--learned", str(tmp_path), "--out", str(out)]) == 2
+    assert json.loads((out / "config.json").read_text())["physics"] == physics_record()
+    # Optimisers learned on another model are not judged on this one.
+    learned_config = (learned / "config.json").read_text()
+    old_model = json.loads(learned_config)
+    old_model["physics"]["scene"]["timestep"] = 0.002
+    (learned / "config.json").write_text(json.dumps(old_model))
+    other = tmp_path / "deg-other"
+    assert main(["reproduce", "tetherball-degeneration", "--learned", str(learned), "--out", str(other)]) == 2
+    err = capsys.readouterr().err
+    assert f"--learned {learned}" in err and "timestep 0.002 -> 0.0005" in err and not other.exists()
+    (learned / "config.json").write_text(learned_config)
 
     # Interrupted before its second trial finished and before its files: --resume (from another working
     # directory: --learned was made absolute) runs only that trial, to the same files.
@@ -188,6 +200,13 @@ def test_degeneration_cli_smoke(
     for name in ("trials/reps-0.ckpt.npz", "degeneration.csv", "summary.json"):
         (out / name).unlink()
     monkeypatch.chdir(tmp_path / "learned")
+    config_text = (out / "config.json").read_text()
+    config = json.loads(config_text)
+    del config["physics"]  # as an older hireps wrote it
+    (out / "config.json").write_text(json.dumps(config))
+    assert main(["reproduce", "tetherball-degeneration", "--resume", str(out), "--quiet"]) == 2
+    assert f"--resume {out}: its config.json records no tetherball physics" in capsys.readouterr().err
+    (out / "config.json").write_text(config_text)
     assert main(["reproduce", "tetherball-degeneration", "--resume", str(out), "--quiet"]) == 0
     assert {name: (out / name).read_bytes() for name in ref} == ref
 
@@ -253,6 +272,30 @@ def test_cli_resume_continues_and_refuses_conflicts(
     assert main(["tetherball", "--resume", str(out), "--iterations", "4"]) == 2  # conflicts with the run
     assert main(["reproduce", "fig8", "--resume", str(out)]) == 2  # another command
     assert "conflicts" in capsys.readouterr().err
+    # Trials simulated with another model (no flag sets it: config.json records it) are not continued.
+    config_text = (out / "config.json").read_text()
+    assert json.loads(config_text)["physics"] == physics_record()
+    assert physics_record()["scene"]["torque_limited"] is True
+    unlimited = {**physics_record()["scene"], "torque_limited": False}
+    for physics, expected in [
+        ({**physics_record(), "scene": unlimited}, "torque_limited False -> True"),
+        ({**physics_record(), "mujoco": "0.0.1"}, "mujoco '0.0.1'"),
+        ({**physics_record(), "mjcf_sha256": "0" * 64}, "MJCF (mjcf_sha256) changed"),
+        (None, "records no tetherball physics"),
+    ]:
+        config = json.loads(config_text)
+        if physics is None:
+            del config["physics"]
+        else:
+            config["physics"] = physics
+        (out / "config.json").write_text(json.dumps(config))
+        checkpoint = (out / "trials" / "hireps-0.ckpt.npz").read_bytes()
+        assert main(["tetherball", "--resume", str(out), "--quiet"]) == 2
+        err = capsys.readouterr().err
+        assert f"--resume {out}" in err and expected in err and "--overwrite" in err
+        assert (out / "trials" / "hireps-0.ckpt.npz").read_bytes() == checkpoint  # nothing touched
+        assert json.loads((out / "config.json").read_text()) == config
+    (out / "config.json").write_text(config_text)
     # A fresh run into the same directory is refused; with --overwrite it starts over (old files removed).
     fresh = ["tetherball", "--out", str(out), *flags, "--min-options", "2", "--seed", "1", "--quiet"]
     assert main(fresh) == 2

@@ -221,9 +221,24 @@ def _command(args: argparse.Namespace) -> Command:
     """The command of ``args``, every flag checked (ValueError otherwise); nothing written yet."""
     name = _command_name(args)
     try:
-        return _checked_command(name, from_args(COMMANDS[name].config, args), args)
+        command = _checked_command(name, from_args(COMMANDS[name].config, args), args)
     except ValueError as exc:  # the settings' own names, as the flags that set them
         raise ValueError(flag_names(str(exc), COMMANDS[name].config)) from None
+    _check_physics(name, args)
+    return command
+
+
+def _check_physics(name: str, args: argparse.Namespace) -> None:
+    """ValueError if a tetherball run would continue (``--resume``) or judge (``--learned``) trials that
+    were simulated with another model than this hireps's (`tetherball_experiment.check_physics`)."""
+    if name not in ("tetherball", "reproduce fig8", "reproduce fig9", "reproduce tetherball-degeneration"):
+        return
+    if getattr(args, "resume", None) is not None:
+        tetherball_experiment.check_physics(args.out, "--resume", "start it afresh with --overwrite")
+    if name == "reproduce tetherball-degeneration":  # the learned optimisers are judged on this model
+        tetherball_experiment.check_physics(
+            args.learned, "--learned", "learn them again with hireps reproduce fig8"
+        )
 
 
 def _checked_command(name: str, config: Any, args: argparse.Namespace) -> Command:

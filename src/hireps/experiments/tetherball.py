@@ -28,11 +28,19 @@ last iteration and when it is asked to stop (an interrupt). ``--resume DIR`` reb
 ``DIR/config.json`` and continues every trial from its checkpoint, running the iterations after it again;
 the results are identical to an uninterrupted run's (``seconds`` aside). A DIR that holds a run is
 refused unless ``--resume`` or ``--overwrite`` (`hireps.cli`).
+
+Physics: ``config.json`` also records the model the trials were simulated with (`physics_record`: every
+field of the default `Scene` and MuJoCo's version), which no flag sets. ``--resume`` refuses a run whose
+record differs from this hireps's model, or that has none (written before it was recorded), and so does
+``reproduce tetherball-degeneration --learned DIR`` (`check_physics`): its trials would otherwise go on,
+or be judged, under other physics without a word.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
+import json
 import sys
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
@@ -44,7 +52,7 @@ from numpy.typing import NDArray
 
 from ..hireps import HiREPS
 from ..io import save
-from ..tasks.tetherball import Tetherball
+from ..tasks.tetherball import Scene, Tetherball, scene_xml
 from ..versatile import VersatileHiREPS
 from . import engine
 from .engine import Job, write_json, write_records
@@ -55,6 +63,8 @@ __all__ = [
     "TETHERBALL_CONFIGS",
     "TetherballResult",
     "TetherballSettings",
+    "check_physics",
+    "physics_record",
     "run_tetherball_trial",
 ]
 
@@ -82,6 +92,60 @@ TETHERBALL_CONFIGS: dict[str, MethodConfig] = {
         ),
     ]
 }
+
+
+def physics_record() -> dict[str, Any]:
+    """The tetherball model this hireps simulates, as ``config.json`` stores it under ``physics``: every
+    field of the default `Scene` (step, integrator, contacts, string, torque limit, geometry), the SHA-256
+    of its MJCF (which also holds the robot's masses, gains and limits), and MuJoCo's version;
+    JSON-normalised (tuples as lists)."""
+    import mujoco
+
+    scene = Scene()
+    record = {
+        "scene": asdict(scene),
+        "mjcf_sha256": hashlib.sha256(scene_xml(scene).encode()).hexdigest(),
+        "mujoco": mujoco.__version__,
+    }
+    normalised: dict[str, Any] = json.loads(json.dumps(record))
+    return normalised
+
+
+def check_physics(directory: Path, use: str, remedy: str) -> None:
+    """Raise ValueError unless ``directory/config.json`` records `physics_record` (this hireps's model).
+
+    ``use`` says what the directory was given for (e.g. ``"--resume"``) and starts the message, ``remedy``
+    ends it; the message names every field that differs, or says that the run recorded none."""
+    path = directory / "config.json"
+    try:
+        config = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise ValueError(f"{use} {directory}: no {path} (not a hireps results directory)") from None
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"{use} {directory}: cannot read {path} ({exc})") from exc
+    saved = config.get("physics") if isinstance(config, dict) else None
+    if not isinstance(saved, dict):
+        raise ValueError(
+            f"{use} {directory}: its config.json records no tetherball physics (written by a hireps from "
+            "before it was recorded, whose model may differ: until 2026-12-18 the servos had no torque "
+            f"limit), so its trials cannot be trusted to match this model; {remedy}"
+        )
+    current = physics_record()
+    if saved != current:
+        old_scene, new_scene = saved.get("scene") or {}, current["scene"]
+        changed = [
+            f"{k} {old_scene.get(k)!r} -> {new_scene.get(k)!r}"
+            for k in sorted(set(old_scene) | set(new_scene))
+            if old_scene.get(k) != new_scene.get(k)
+        ]
+        if saved.get("mujoco") != current["mujoco"]:
+            changed.append(f"mujoco {saved.get('mujoco')!r} -> {current['mujoco']!r}")
+        if not changed:  # the same Scene, but the robot or the scene's MJCF changed
+            changed.append("the scene's MJCF (mjcf_sha256) changed")
+        raise ValueError(
+            f"{use} {directory}: its trials were simulated with other physics than this hireps's "
+            f"({'; '.join(changed)}); {remedy}"
+        )
 
 
 @dataclass(frozen=True)
@@ -519,6 +583,7 @@ def run_command(
         "trials": config.trials,
         "settings": asdict(settings),
         "methods": [{"name": m.name, "kind": m.kind, "params": dict(m.params)} for m in methods],
+        "physics": physics_record(),
     }
     if run_args is not None:
         run_config["args"] = run_args

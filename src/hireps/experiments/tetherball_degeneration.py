@@ -43,6 +43,7 @@ from ..versatile import VersatileHiREPS
 from . import engine
 from .engine import Job, start_run, write_json
 from .methods import MethodConfig
+from .tetherball import physics_record
 
 __all__ = [
     "TetherballDegenerationResult",
@@ -254,7 +255,7 @@ TABLE_NOTE = (
 def run_from_args(args: argparse.Namespace, run_args: dict[str, Any] | None = None) -> None:
     """Run ``hireps reproduce tetherball-degeneration`` from checked flags; ``run_args`` go into
     ``config.json`` (for ``--resume``)."""
-    config = {"command": "reproduce tetherball-degeneration", "args": run_args}
+    config = {"command": "reproduce tetherball-degeneration", "args": run_args, "physics": physics_record()}
     resume = getattr(args, "resume", None) is not None
     run_tetherball_degeneration(
         args.learned,
