@@ -53,6 +53,7 @@ from .experiments import contextual as contextual_experiment
 from .experiments import degeneration as degeneration_experiment
 from .experiments import tetherball as tetherball_experiment
 from .experiments.commands import COMMANDS, FREE_FLAGS, RunFlags, add_options, flag_names, from_args
+from .experiments.engine import read_run_config
 from .experiments.methods import MethodConfig
 from .experiments.results import TABLE_NOTE, Curves, format_table, write_curves, write_json
 from .tasks.viapoint import ViaPoint
@@ -423,12 +424,7 @@ def _apply_resume(args: argparse.Namespace, argv: Sequence[str]) -> None:
     there is none, it was another command, or an explicit flag contradicts it."""
     directory: Path = args.resume
     path = directory / "config.json"
-    try:
-        config = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise ValueError(f"--resume {directory}: no {path} (not a hireps results directory)") from None
-    except (OSError, ValueError) as exc:
-        raise ValueError(f"--resume {directory}: cannot read {path} ({exc})") from exc
+    config = read_run_config(directory, "--resume")
     command = args.command if args.command in ("viapoint", "tetherball") else f"reproduce {args.figure}"
     if not isinstance(config, dict) or not isinstance(config.get("args"), dict):
         raise ValueError(f"--resume {directory}: {path} holds no run arguments (written by an older hireps?)")

@@ -208,6 +208,18 @@ def _csv_line(method: str, trial: int, i: int, records: Mapping[str, Any], colum
     return ",".join([method, str(trial), str(i + 1), *cells]) + "\n"
 
 
+def read_run_config(directory: Path, use: str) -> Any:
+    """The parsed ``directory/config.json`` of a run; ValueError, starting with ``use`` and ``directory``
+    (e.g. ``--resume DIR``), if there is none or it cannot be read."""
+    path = directory / "config.json"
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        raise ValueError(f"{use} {directory}: no {path} (not a hireps results directory)") from None
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"{use} {directory}: cannot read {path} ({exc})") from exc
+
+
 def write_json(path: Path, content: dict[str, Any]) -> None:
     """Write JSON (NaN and inf become null, so the file is standard JSON)."""
 

@@ -116,13 +116,7 @@ def check_physics(directory: Path, use: str, remedy: str) -> None:
 
     ``use`` says what the directory was given for (e.g. ``"--resume"``) and starts the message, ``remedy``
     ends it; the message names every field that differs, or says that the run recorded none."""
-    path = directory / "config.json"
-    try:
-        config = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise ValueError(f"{use} {directory}: no {path} (not a hireps results directory)") from None
-    except (OSError, ValueError) as exc:
-        raise ValueError(f"{use} {directory}: cannot read {path} ({exc})") from exc
+    config = engine.read_run_config(directory, use)
     saved = config.get("physics") if isinstance(config, dict) else None
     if not isinstance(saved, dict):
         raise ValueError(
