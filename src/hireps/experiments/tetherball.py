@@ -30,10 +30,11 @@ the results are identical to an uninterrupted run's (``seconds`` aside). A DIR t
 refused unless ``--resume`` or ``--overwrite`` (`hireps.cli`).
 
 Physics: ``config.json`` also records the model the trials were simulated with (`physics_record`: every
-field of the default `Scene` and MuJoCo's version), which no flag sets. ``--resume`` refuses a run whose
-record differs from this hireps's model, or that has none (written before it was recorded), and so does
-``reproduce tetherball-degeneration --learned DIR`` (`check_physics`): its trials would otherwise go on,
-or be judged, under other physics without a word.
+field of the default `Scene`, the SHA-256 of its MJCF and MuJoCo's version), which no flag sets.
+``--resume`` refuses a run whose record differs from this hireps's model, or that has none (written before
+it was recorded), and so does ``reproduce tetherball-degeneration --learned DIR`` (`check_physics`, called
+by `hireps.cli` before anything is written): its trials would otherwise go on, or be judged, under other
+physics without a word.
 """
 
 from __future__ import annotations
