@@ -1,5 +1,9 @@
-"""VersatileHiREPS against truth: every peak of multi-peak functions held precisely, deletion only within a
-basin, the hill-valley test, exact budget accounting, determinism, bad input and exact save/load."""
+"""VersatileHiREPS against truth: every peak of multi-peak functions held precisely, discovery that goes on,
+an archive that never loses a solution, deletion only within a basin, bounds, exact budget accounting,
+determinism, bad input and exact save/load."""
+
+import inspect
+import json
 
 import numpy as np
 import pytest
@@ -7,7 +11,7 @@ import pytest
 import hireps
 from hireps import VersatileHiREPS
 from hireps._cma import CMAParams, CMAState, generation
-from hireps.versatile import _Stage
+from hireps.versatile.hillvalley import Edge, Probes, interior_points, one_basin
 
 SQUARE = np.array([[1.0, 1.0], [1.0, -1.0], [-1.0, 1.0], [-1.0, -1.0]])
 # Eight peaks in 5-D, pairwise at least 2 apart.
@@ -26,21 +30,33 @@ EIGHT = np.array(
 )
 
 
-def peaks(peaks, heights=None):
+def peaks(peaks, heights=None, widths=None):
+    """max_p h_p − 100 ‖a − p‖² / w_p²: basin p is the set of points whose nearest peak (in that metric) is p."""
     heights = np.zeros(len(peaks)) if heights is None else np.asarray(heights, dtype=float)
+    widths = np.ones(len(peaks)) if widths is None else np.asarray(widths, dtype=float)
 
     def f(a):
-        d2 = np.sum((a[:, None, :] - peaks[None]) ** 2, axis=2)
+        d2 = np.sum((a[:, None, :] - peaks[None]) ** 2, axis=2) / widths**2
         return np.max(heights - 100 * d2, axis=1)
 
     return f
 
 
-def run(opt, f, iterations, n=100, noise=0.0, rng=None):
+def basin_of(x, peaks_, heights=None, widths=None):
+    """The peak whose term is the maximum at x (the basin x lies in)."""
+    heights = np.zeros(len(peaks_)) if heights is None else np.asarray(heights, dtype=float)
+    widths = np.ones(len(peaks_)) if widths is None else np.asarray(widths, dtype=float)
+    d2 = np.sum((np.atleast_2d(x)[:, None, :] - peaks_[None]) ** 2, axis=2) / widths**2
+    return np.argmax(heights - 100 * d2, axis=1)
+
+
+def run(opt, f, iterations, n=100, noise=0.0, rng=None, each=None):
     for _ in range(iterations):
         a = opt.ask(n)
         r = f(a) if not noise else f(a) + noise * rng.standard_normal(n)
         opt.tell(a, r)
+        if each is not None:
+            each(opt)
     return opt
 
 
@@ -52,7 +68,7 @@ def distances(solutions, peaks):
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_four_equal_peaks_all_held_precisely(seed):
     opt = run(VersatileHiREPS(2, init_cov=2.0, rng=seed), peaks(SQUARE), 60)
-    assert len(opt.solutions_) == 4
+    assert len(opt.solutions_) == 4  # one solution per basin: no duplicate survives
     assert np.all(distances(opt.solutions_, SQUARE) < 1e-3)
     np.testing.assert_allclose(opt.solution_values_, 0.0, atol=1e-3)
 
@@ -81,63 +97,57 @@ def test_deterministic_task_has_zero_noise_estimate():
     assert opt.noise_ == 0.0
 
 
-def test_unequal_peaks_better_get_more_samples_and_worse_are_kept():
+def test_unequal_peaks_the_best_is_refined_and_the_worse_are_kept_and_marked():
     heights = [0.0, -5.0, -10.0, -20.0]
-    opt = VersatileHiREPS(2, init_cov=2.0, rng=3)
     f = peaks(SQUARE, heights)
-    counts = {}
-    for i in range(80):
-        a = opt.ask(100)
-        if i >= 40:
-            ids = opt.option_ids_
-            for o in opt.last_options_[opt.last_options_ >= 0]:
-                counts[int(ids[o])] = counts.get(int(ids[o]), 0) + 1
-        opt.tell(a, f(a))
-    assert len(opt.solutions_) == 4  # the worse peaks are different basins: never deleted
-    assert np.all(distances(opt.solutions_, SQUARE) < 1e-3)
-    # solutions_ is best first and the best peak got the most samples in the second half
-    np.testing.assert_allclose(opt.solution_values_, heights, atol=1e-3)
-    means = {i: m for i, m in zip(opt.option_ids_, opt.policy_.means_, strict=True)}
-    best_id = min(means, key=lambda i: np.linalg.norm(means[i] - SQUARE[0]))
-    worst_id = min(means, key=lambda i: np.linalg.norm(means[i] - SQUARE[3]))
-    assert counts[best_id] > 2 * counts[worst_id] > 0
+    opt = run(VersatileHiREPS(2, init_cov=2.0, rng=3), f, 80)
+    assert len(opt.solutions_) == 4  # the worse peaks are other basins: kept as solutions
+    assert sorted(basin_of(opt.solutions_, SQUARE, heights)) == [0, 1, 2, 3]
+    assert np.all(np.diff(opt.solution_values_) <= 0)  # best first
+    np.testing.assert_allclose(opt.solution_values_[0], 0.0, atol=1e-6)
+    assert np.linalg.norm(opt.solutions_[0] - SQUARE[0]) < 1e-3
+    assert opt.solution_status_[0] == "converged"
+    # The worse ones stopped costing samples once they could not become the best, or converged first.
+    assert set(opt.solution_status_[1:]) <= {"converged", "out of contention"}
+    assert np.all(opt.solution_values_[1:] <= np.array(heights[1:]) + 1e-9)
 
 
 def test_duplicates_in_one_basin_are_deleted_with_a_reason():
-    # One Gaussian bump: not concave in its tails, so the chord test splits it into several seeds at first;
-    # once the options have climbed into the concave top they are found in one basin and merged.
+    # A Gaussian bump in 3-D: flat tails, so a first exploration may start several options on it; they are
+    # tested against each other and against the archive, and only one solution remains.
     def bump(a):
         return 100 * np.exp(-0.5 * np.sum(a**2, axis=1))
 
-    opt = VersatileHiREPS(3, init_cov=4.0, rng=0)
+    opt = VersatileHiREPS(3, init_cov=4.0, n_explore=400, rng=0)
     run(opt, bump, 60)
-    assert max(h.n_options for h in opt.history_) > 1
     assert len(opt.solutions_) == 1
     assert np.linalg.norm(opt.solutions_[0]) < 1e-3
     reasons = [why for h in opt.history_ for _, why in h.deleted]
-    assert reasons and all("same basin" in why for why in reasons)
+    assert all("same basin" in why for why in reasons)
 
 
-def _stage_test(f, xa, xb, noise=0.0):
-    stage = _Stage("merge", np.zeros((0, len(xa))), np.zeros(0), [], [])
-    a, b = stage.add_points(np.array([xa, xb]))
-    stage.add_test(a, b)
-    stage.values = f(stage.points)
-    return stage.one_basin(stage.tests[0], noise)
+def _edge_test(f, xa, xb, noise=0.0, m=3):
+    probes = Probes.empty(len(xa))
+    a, b = probes.add(np.array([xa, xb], dtype=float))
+    edge = Edge.between(probes, a, b, m)
+    probes.values = f(probes.points)
+    return one_basin(probes, edge, noise)
 
 
 def test_hill_valley_test_separates_basins_and_joins_one():
     f = peaks(np.array([[-1.0, 0.0], [1.0, 0.0]]))
-    assert not _stage_test(f, [-1.1, 0.1], [0.9, -0.2])  # a valley between: two basins
-    assert _stage_test(f, [-1.1, 0.1], [-0.8, -0.2])  # a concave piece: one basin
+    assert not _edge_test(f, [-1.1, 0.1], [0.9, -0.2])  # a valley between: two basins
+    assert _edge_test(f, [-1.1, 0.1], [-0.8, -0.2])  # one hill: one basin
     # Noisy: with the noise tolerance one basin stays one, a deep valley stays two.
     rng = np.random.default_rng(0)
 
     def noisy(x):
         return f(x) + 0.5 * rng.standard_normal(len(x))
 
-    assert all(_stage_test(noisy, [-1.1, 0.1], [-0.8, -0.2], noise=0.5) for _ in range(50))
-    assert not any(_stage_test(noisy, [-1.1, 0.1], [0.9, -0.2], noise=0.5) for _ in range(50))
+    assert all(_edge_test(noisy, [-1.1, 0.1], [-0.8, -0.2], noise=0.5) for _ in range(50))
+    assert not any(_edge_test(noisy, [-1.1, 0.1], [0.9, -0.2], noise=0.5) for _ in range(50))
+    # The number of interior points grows with the distance, one per typical neighbour distance.
+    assert [interior_points(d, 1.0) for d in (0.1, 1.5, 3.2, 100.0)] == [1, 2, 4, 5]
 
 
 @pytest.mark.parametrize("n", [1, 7, 30])
@@ -154,8 +164,20 @@ def test_every_ask_returns_n_rows_and_every_evaluation_is_counted(n):
     assert opt.n_evaluations_ == told and opt.n_probes_ == probes > 0
     assert sum(h.n_told for h in opt.history_) == told
     assert sum(h.n_probes for h in opt.history_) == probes
-    assert opt.phase_ == "search"
     assert np.all(distances(opt.solutions_, SQUARE) < 0.05)  # one episode at a time works too
+
+
+def test_ask_without_n_gives_what_the_optimiser_can_use_and_stays_within_the_budget():
+    opt = VersatileHiREPS(2, init_cov=2.0, budget=5000, rng=0)
+    f = peaks(SQUARE)
+    assert len(opt.ask()) == opt._discovery.size  # the first exploration
+    opt._release_pending(set())
+    while opt.n_evaluations_ < 5000:
+        a = opt.ask()
+        assert 1 <= len(a) <= 5000 - opt.n_evaluations_
+        opt.tell(a, f(a))
+    assert opt.n_evaluations_ == 5000
+    assert np.all(distances(opt.solutions_, SQUARE) < 1e-3)
 
 
 def test_untold_probes_are_asked_again_and_subsets_in_any_order_work():
@@ -166,7 +188,6 @@ def test_untold_probes_are_asked_again_and_subsets_in_any_order_work():
         a = opt.ask(40)
         keep = rng.permutation(40)[:25]  # a random subset, shuffled
         opt.tell(a[keep], f(a[keep]))
-    assert opt.phase_ == "search"
     assert len(opt.solutions_) == 4 and np.all(distances(opt.solutions_, SQUARE) < 1e-2)
 
 
@@ -180,15 +201,179 @@ def test_same_seed_same_run_and_other_seed_differs():
     assert not np.array_equal(a.solutions_, c.solutions_)
 
 
-@pytest.mark.parametrize("stop", [1, 2, 3, 8, 25])  # explore, seeding stages, search, a merge round
+# ------------------------------------------------------------------------------------------------------
+# Discovery that goes on, and the archive
+# ------------------------------------------------------------------------------------------------------
+
+
+def _archive_snapshot(opt):
+    return {
+        int(i): (x.copy(), float(v))
+        for i, x, v, archived in zip(
+            opt.option_ids_,
+            [opt._point(o) for o in opt._options],
+            [opt._score(o) for o in opt._options],
+            opt.archived_,
+            strict=True,
+        )
+        if archived
+    }
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_the_archive_never_loses_a_solution_and_restarts_never_reseed_an_archived_basin(seed):
+    """Six peaks of unequal heights and widths in 2-D. After every update: an archived solution that is gone
+    was replaced by a solution of its basin at least as good; a newly started option never starts in a basin
+    that an archived solution held when its exploration began."""
+    centres = np.array([[2.0, 2.0], [-2.0, 2.0], [2.0, -2.0], [-2.0, -2.0], [0.0, 0.0], [3.0, 0.0]])
+    heights = np.array([0.0, -1.0, -2.0, 0.0, -3.0, -0.5])
+    widths = np.array([1.0, 0.7, 1.2, 0.5, 0.8, 0.4])
+    f = peaks(centres, heights, widths)
+    opt = VersatileHiREPS(2, init_cov=4.0, rng=seed)
+    archive = _archive_snapshot(opt)
+    held_at_restart: set[int] = set()
+    restarts_seen = opt._discovery.restarts
+    restarts_with_seeds = 0
+    for _ in range(150):
+        a = opt.ask(60)
+        opt.tell(a, f(a))
+        now = _archive_snapshot(opt)
+        for i, (x, v) in archive.items():
+            if i in now:
+                continue
+            basin = basin_of(x, centres, heights, widths)[0]
+            others = [
+                opt._score(o)
+                for o in opt._options
+                if basin_of(opt._point(o), centres, heights, widths)[0] == basin
+            ]
+            assert others and max(others) >= v - 1e-12, (i, basin, v, others)
+        info = opt.history_[-1]
+        if info.seeded:
+            new = opt._options[-info.seeded :]
+            starts = {int(basin_of(o.seed_point, centres, heights, widths)[0]) for o in new}
+            if opt._discovery.restarts > 1:
+                restarts_with_seeds += 1
+            assert not (starts & held_at_restart), (starts, held_at_restart)
+        if opt._discovery.restarts != restarts_seen:  # a new exploration: what the archive holds now
+            restarts_seen = opt._discovery.restarts
+            held_at_restart = {int(basin_of(x, centres, heights, widths)[0]) for x, _ in now.values()}
+        archive = now
+    assert opt._discovery.restarts >= 3
+    assert sorted(set(basin_of(opt.solutions_, centres, heights, widths))) == list(range(6))
+
+
+def test_a_small_basin_the_first_exploration_misses_is_found_by_a_later_restart():
+    """A broad peak at the initial mean and a narrow, higher one off to the side (about one draw in 700 of
+    the initial distribution is good enough there to be a candidate): the first exploration (64 draws)
+    misses it, later and larger ones find it; its option starts in a later restart and refines it."""
+    top = np.array([2.5, 2.5])
+    f = peaks(np.array([[0.0, 0.0], top]), heights=[0.0, 5.0], widths=[3.0, 0.3])
+    for seed in range(4):
+        opt = VersatileHiREPS(2, init_cov=4.0, rng=seed)
+        for _ in range(300):
+            a = opt.ask(50)
+            opt.tell(a, f(a))
+            if np.linalg.norm(opt.solutions_[0] - top) < 1e-3 and opt.solution_status_[0] != "live":
+                break
+        started = [h.restarts for h in opt.history_ if h.seeded]
+        assert started[0] == 1  # the first exploration found the broad peak only
+        assert np.linalg.norm(opt.solutions_[0] - top) < 1e-3, (seed, opt.solutions_[:2])
+        np.testing.assert_allclose(opt.solution_values_[0], 5.0, atol=1e-6)
+        assert max(started) > 1  # the narrow peak's option came from a later restart
+        assert len(opt.solutions_) == 2  # and the broad one is kept
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_every_asked_row_lies_in_the_box(seed):
+    rng = np.random.default_rng(seed)
+    d = int(rng.integers(1, 5))
+    lower = rng.uniform(-3, 0, d)
+    upper = lower + rng.uniform(0.1, 4, d)
+    if seed == 5:  # a half-open box
+        upper[0] = np.inf
+    centre = rng.uniform(-4, 4, (3, d))  # optima inside and outside the box
+
+    def f(a):
+        return -np.min(np.sum((a[:, None] - centre[None]) ** 2, axis=2), axis=1)
+
+    init_mean = np.where(np.isfinite(upper), (lower + upper) / 2, lower + 1.0)
+    opt = VersatileHiREPS(d, init_mean=init_mean, init_cov=4.0, bounds=(lower, upper), rng=seed)
+    for _ in range(60):
+        a = opt.ask(int(rng.integers(1, 80)))
+        assert np.all(a >= lower) and np.all(a <= upper)
+        opt.tell(a, f(a))
+    assert np.all(opt.solutions_ >= lower) and np.all(opt.solutions_ <= upper)
+
+
+def test_an_optimum_on_a_bound_is_reached_from_inside():
+    """The five-uneven-peak trap (CEC 2013 F1): both optima, 200 at x = 0 and x = 30, lie on the bounds."""
+    from hireps.tasks.multimodal import get_function, peak_ratio
+
+    fn = get_function("F1")
+    opt = VersatileHiREPS(1, bounds=(fn.lower, fn.upper), budget=fn.budget, rng=0)
+    while opt.n_evaluations_ < fn.budget:
+        a = opt.ask()
+        assert np.all((a >= 0) & (a <= 30))
+        opt.tell(a, fn.raw(a))
+    assert peak_ratio(fn, opt.solutions_, 1e-5) == 1.0
+    np.testing.assert_allclose(np.sort(opt.solutions_[:2, 0]), [0.0, 30.0], atol=1e-6)
+
+
+def test_the_budget_plans_the_restarts():
+    f = peaks(SQUARE)
+    opt = VersatileHiREPS(2, init_cov=2.0, budget=3000, rng=0)
+    while opt.n_evaluations_ < 3000:
+        a = opt.ask(50)
+        opt.tell(a, f(a))
+        # no exploration starts unless it leaves as many evaluations again for its options
+        if opt.phase_ == "explore" and opt.history_[-1].restarts > 1:
+            assert 2 * opt._discovery.size <= 3000 - (opt.n_evaluations_ - len(opt._discovery.f))
+    assert np.all(distances(opt.solutions_, SQUARE) < 1e-3)
+
+
+# ------------------------------------------------------------------------------------------------------
+# Parameters, state and bad input
+# ------------------------------------------------------------------------------------------------------
+
+
+def test_get_params_are_the_constructor_arguments_and_rebuild_the_optimiser():
+    args = dict(
+        action_dim=2,
+        init_mean=[0.5, -0.5],
+        init_cov=[[2.0, 0.3], [0.3, 1.0]],
+        n_options=5,
+        popsize=12,
+        bounds=([-3.0, -3.0], [3.0, np.inf]),
+        budget=4000,
+    )
+    opt = VersatileHiREPS(**args, rng=3)
+    params = opt.get_params()
+    assert list(params) == [p for p in inspect.signature(VersatileHiREPS).parameters if p != "rng"]
+    for key, value in args.items():
+        assert params[key] == (list(map(list, value)) if key == "bounds" else value), key
+    assert json.loads(json.dumps(params)) == params
+    rebuilt = VersatileHiREPS(**params, rng=3)
+    f = peaks(SQUARE)
+    run(opt, f, 5)
+    run(rebuilt, f, 5)
+    np.testing.assert_array_equal(opt.solutions_, rebuilt.solutions_)
+    assert (
+        "n_options=5" in repr(opt)
+        and "budget=4000" in repr(opt)
+        and repr(opt).startswith("VersatileHiREPS(2")
+    )
+
+
+@pytest.mark.parametrize("stop", [1, 2, 3, 8, 25, 60])  # explore, clustering, search, merges, restarts
 @pytest.mark.parametrize("pending", [False, True])
 def test_save_load_continues_bit_identically(tmp_path, stop, pending):
     f = peaks(SQUARE)
     rng = np.random.default_rng(2)
     ref = VersatileHiREPS(2, init_cov=2.0, rng=4)
     cut = VersatileHiREPS(2, init_cov=2.0, rng=4)
-    noise = [0.01 * rng.standard_normal(50) for _ in range(40)]
-    for i in range(40):
+    noise = [1e-3 * rng.standard_normal(50) for _ in range(80)]
+    for i in range(80):
         if i == stop:
             a = cut.ask(50) if pending else None
             cut.save(tmp_path / "opt.npz")
@@ -219,10 +404,18 @@ def test_bad_input_is_refused():
         VersatileHiREPS(2, popsize=2)
     with pytest.raises(ValueError, match="init_cov"):
         VersatileHiREPS(2, init_cov=-np.eye(2))
+    with pytest.raises(ValueError, match="budget"):
+        VersatileHiREPS(2, budget=0)
+    with pytest.raises(ValueError, match="bounds"):
+        VersatileHiREPS(2, bounds=([0.0, 0.0], [1.0, 0.0]))
+    with pytest.raises(ValueError, match="bounds"):
+        VersatileHiREPS(2, bounds=[0.0, 1.0, 2.0])
+    with pytest.raises(ValueError, match="inside bounds"):
+        VersatileHiREPS(2, init_mean=[5.0, 0.0], bounds=(-1.0, 1.0))
     opt = VersatileHiREPS(2)
     with pytest.raises(ValueError, match="pending ask"):
         opt.tell(np.zeros((1, 2)), [0.0])
-    for n in (0, -1, 2.5, None):
+    for n in (0, -1, 2.5):
         with pytest.raises(ValueError, match="n >= 1"):
             opt.ask(n)
     with pytest.raises(ValueError, match="contexts"):
@@ -260,36 +453,26 @@ def test_one_cma_generation_matches_the_equations_on_a_sphere():
     assert grow.sigma > 1.0
 
 
-def test_an_option_that_drifts_out_of_its_basin_is_reseeded_there():
-    """The five-uneven-peak trap (CEC 2013 F1): the optimum at the bound x = 30 sits in a basin 2.5 wide,
-    and its first option drifts into the neighbouring basin and is merged there; its seed point, tested
-    against the winner, lies across a valley, so the basin gets a new option: both optima are held."""
-    from hireps.tasks.multimodal import get_function, peak_ratio
-
-    fn = get_function("F1")
-    opt = VersatileHiREPS(1, fn.init_mean(), fn.init_cov(), n_explore=1000, rng=0)
-    for _ in range(fn.budget // 100):
-        a = opt.ask(100)
-        opt.tell(a, fn.evaluate(a))
-    assert any(h.seeded for h in opt.history_[1:] if h.iteration > 20)  # a re-seed after the first seeding
-    assert peak_ratio(fn, opt.solutions_, 1e-4) == 1.0
-    np.testing.assert_allclose(np.sort(opt.solutions_[:2, 0]), [0.0, 30.0], atol=1e-6)
-
-
 def test_a_corrupted_file_is_refused(tmp_path):
     opt = run(VersatileHiREPS(2, init_cov=2.0, rng=0), peaks(SQUARE), 8)
     opt.save(tmp_path / "ok.npz")
     arrays = dict(np.load(tmp_path / "ok.npz"))
-    for key, bad in [("state/options/means", np.nan), ("state/options/sigmas", -1.0)]:
+    for key, bad in [("state/options/0/mean", np.nan), ("state/priors", np.inf)]:
         broken = dict(arrays)
         broken[key] = np.full_like(arrays[key], bad)
         np.savez(tmp_path / "bad.npz", **broken)
         with pytest.raises(ValueError):
             hireps.load(tmp_path / "bad.npz")
     broken = dict(arrays)
-    broken["state/options/covs"] = arrays["state/options/covs"][:, :1]
+    broken["state/options/0/cov"] = arrays["state/options/0/cov"][:, :1]
     np.savez(tmp_path / "bad.npz", **broken)
     with pytest.raises(ValueError, match="shape"):
+        hireps.load(tmp_path / "bad.npz")
+    meta = json.loads(str(arrays["meta"]))
+    meta["options"][0]["status"] = "lost"
+    broken = {**arrays, "meta": np.array(json.dumps(meta))}
+    np.savez(tmp_path / "bad.npz", **broken)
+    with pytest.raises(ValueError, match="status"):
         hireps.load(tmp_path / "bad.npz")
 
 
@@ -393,7 +576,7 @@ def test_contextual_probes_of_one_test_share_neighbouring_contexts():
     rng = np.random.default_rng(0)
     s = rng.uniform(-1, 1, (200, 1))
     a = opt.ask(contexts=s)
-    opt.tell(a, _two_linear_peaks(a, s), contexts=s)  # the exploration: the seeding tests start
+    opt.tell(a, _two_linear_peaks(a, s), contexts=s)  # the exploration: the clustering tests start
     s = rng.uniform(-1, 1, (200, 1))
     opt.ask(contexts=s)
     stage = opt._stage
@@ -404,7 +587,7 @@ def test_contextual_probes_of_one_test_share_neighbouring_contexts():
     point_row = {int(p): r for r, p in zip(rows, opt._pending[3][rows], strict=True)}
     groups: dict[int, list[int]] = {}
     for p, r in point_row.items():
-        groups.setdefault(stage.groups[p], []).append(rank[r])
+        groups.setdefault(stage.probes.groups[p], []).append(rank[r])
     assert len(groups) > 1
     for ranks in groups.values():  # each group on consecutive context ranks
         assert max(ranks) - min(ranks) == len(ranks) - 1

@@ -1,0 +1,293 @@
+r"""An option: one Gaussian search :math:`\mathcal N(m_o(s), \sigma_o^2 C_o)` with its own CMA-ES state, its
+value model, its trace and the samples it is still collecting for its next generation.
+
+An option learns only from its own samples: once it holds λ of them, one active CMA-ES generation runs
+(`hireps._cma.generation`; with contexts, `contextual_generation`). Its value V_o is the mean reward of its
+last generation; its *best* is the best row it has evaluated (its seed included), which is what it reports as
+its solution on a deterministic task.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .._cma import CMAParams, CMAState, generation
+from .contexts import Contexts
+
+Array = NDArray[np.float64]
+
+__all__ = ["TRACE", "Option", "contextual_generation"]
+
+TRACE = 10
+"""Generations over which an option's rate of improvement is measured."""
+
+GAIN_RIDGE = 0.1
+"""Ridge of the contextual gain regression, relative to the variance of the contexts."""
+
+
+@dataclass
+class Option:
+    """The state of one option (mutable; the optimiser owns the list of options).
+
+    ``status`` is ``"live"`` (it takes samples) or ``"archived"`` (it takes none: it converged, stalled, or was
+    stopped as a local optimum that cannot become the best; it stays a solution and selectable).
+    ``why`` says why it was archived.
+    """
+
+    id: int
+    cma: CMAState
+    lam: int
+    value: float
+    spread: float = float("inf")
+    best_x: Array = field(default_factory=lambda: np.zeros(0))
+    best_f: float = -np.inf
+    since_best: int = 0  # generations since `best_f` last improved by more than the tolerance
+    std_at_best: float = float("inf")  # the largest standard deviation then
+    trace: list[float] = field(default_factory=list)  # values of the last generations, oldest first
+    pending_x: list[Array] = field(default_factory=list)
+    pending_f: list[float] = field(default_factory=list)
+    pending_s: list[Array] = field(default_factory=list)
+    # Contextual options: m(s) = cma.mean + gains (s − c̄); V(s) = ψ(s − c̄)ᵀ beta, clipped to value_range.
+    gains: Array = field(default_factory=lambda: np.zeros((0, 0)))
+    beta: Array = field(default_factory=lambda: np.zeros(0))
+    value_range: tuple[float, float] = (-np.inf, np.inf)
+    seed_point: Array = field(default_factory=lambda: np.zeros(0))
+    seed_value: float = float("nan")
+    samples: int = 0  # rows told to this option
+    behind: int = 0  # consecutive generations in which it could not have become the best
+    status: str = "live"
+    why: str = ""
+
+    @classmethod
+    def start(
+        cls, id: int, point: Array, value: float, step: float, shape: Array, lam: int, contexts: Contexts
+    ) -> Option:
+        """A live option at ``point`` (reward ``value``) with step ``step`` and covariance shape ``shape``."""
+        cma = CMAState.start(point, step)
+        cma.cov = np.array(shape, dtype=float)
+        d, c = len(point), contexts.dim
+        beta = np.zeros(contexts.n_features)
+        beta[0] = value
+        return cls(
+            id,
+            cma,
+            int(lam),
+            float(value),
+            best_x=np.array(point, dtype=float),
+            best_f=float(value),
+            std_at_best=cma.max_std(),
+            gains=np.zeros((d, c)),
+            beta=beta,
+            seed_point=np.array(point, dtype=float),
+            seed_value=float(value),
+        )
+
+    @property
+    def live(self) -> bool:
+        return self.status == "live"
+
+    def means(self, s: Array, contexts: Contexts) -> Array:
+        """The option's mean per context (n, d); without contexts its mean on every row."""
+        if not contexts.dim:
+            return np.tile(self.cma.mean, (len(s), 1))
+        return np.asarray(self.cma.mean + (s - contexts.center) @ self.gains.T)
+
+    def sample(self, s: Array, contexts: Contexts, rng: np.random.Generator) -> Array:
+        """One draw per row of ``s`` (n, context_dim)."""
+        x = self.cma.sample(len(s), rng)
+        return x + (s - contexts.center) @ self.gains.T if contexts.dim else x
+
+    def add(self, x: Array, f: float, s: Array) -> None:
+        """Keep a told row for the next generation."""
+        self.pending_x.append(np.array(x, dtype=float))
+        self.pending_f.append(float(f))
+        self.pending_s.append(np.array(s, dtype=float))
+        self.samples += 1
+
+    def stalled(self, generations: int) -> bool:
+        """No progress: the best reward has not improved for ``generations`` generations while the search
+        kept its breadth (a search that is still narrowing is converging, not stalled)."""
+        return self.since_best >= generations and self.cma.max_std() >= 0.5 * self.std_at_best
+
+    def improvement(self) -> float:
+        """Mean improvement of the value per generation over the last `TRACE` generations (inf before)."""
+        if len(self.trace) <= TRACE:
+            return float("inf")
+        return max(0.0, (self.trace[-1] - self.trace[0]) / TRACE)
+
+    def run_generations(
+        self, params: CMAParams, max_std: float, min_std: float, tol: float, contexts: Contexts
+    ) -> int:
+        """Every generation the pending samples complete (λ at a time); returns how many ran.
+
+        ``tol``: an improvement of the best reward by at most this much does not reset `since_best`.
+        """
+        ran = 0
+        while len(self.pending_f) >= self.lam:
+            x = np.array(self.pending_x[: self.lam])
+            f = np.array(self.pending_f[: self.lam])
+            s = np.array(self.pending_s[: self.lam]).reshape(self.lam, contexts.dim)
+            del self.pending_x[: self.lam], self.pending_f[: self.lam], self.pending_s[: self.lam]
+            if contexts.dim:
+                contextual_generation(self, x, s, f, params, max_std, min_std, contexts)
+            else:
+                k = int(np.argmax(f))
+                if f[k] > self.best_f + tol:
+                    self.since_best, self.std_at_best = -1, self.cma.max_std()
+                if f[k] > self.best_f:
+                    self.best_x, self.best_f = x[k].copy(), float(f[k])
+                generation(self.cma, x, f, params, max_std, min_std)
+                self.value, self.spread = float(f.mean()), float(f.std())
+            self.since_best += 1
+            self.trace = [*self.trace, self.value][-(TRACE + 1) :]
+            ran += 1
+        return ran
+
+    # ------------------------------------------------------------------------------------------------
+    # State
+    # ------------------------------------------------------------------------------------------------
+
+    def to_state(self, prefix: str) -> tuple[dict[str, Any], dict[str, Array]]:
+        meta = {
+            "id": self.id,
+            "lam": self.lam,
+            "value": self.value,
+            "spread": self.spread,
+            "best_f": self.best_f,
+            "since_best": self.since_best,
+            "std_at_best": self.std_at_best,
+            "trace": self.trace,
+            "value_range": list(self.value_range),
+            "seed_value": self.seed_value,
+            "samples": self.samples,
+            "behind": self.behind,
+            "status": self.status,
+            "why": self.why,
+            "sigma": self.cma.sigma,
+            "generations": self.cma.generations,
+        }
+        d = len(self.cma.mean)
+        c = self.gains.shape[1] if self.gains.ndim == 2 else 0
+        arrays = {
+            "mean": self.cma.mean,
+            "cov": self.cma.cov,
+            "p_sigma": self.cma.p_sigma,
+            "p_c": self.cma.p_c,
+            "best_x": self.best_x,
+            "gains": self.gains,
+            "beta": self.beta,
+            "seed_point": self.seed_point,
+            "pending_x": np.array(self.pending_x, dtype=float).reshape(len(self.pending_x), d),
+            "pending_f": np.array(self.pending_f, dtype=float),
+            "pending_s": np.array(self.pending_s, dtype=float).reshape(len(self.pending_s), c),
+        }
+        return meta, {prefix + k: v for k, v in arrays.items()}
+
+    @classmethod
+    def from_state(
+        cls, meta: dict[str, Any], arrays: dict[str, Array], prefix: str, d: int, c: int
+    ) -> Option:
+        def arr(key: str, shape: tuple[int, ...]) -> Array:
+            a = np.array(arrays[prefix + key], dtype=float)
+            if a.shape != shape:
+                raise ValueError(f"{prefix}{key} has shape {a.shape}, expected {shape}")
+            if not np.all(np.isfinite(a)):
+                raise ValueError(f"{prefix}{key} contains NaN or inf")
+            return a
+
+        n_pending = len(np.asarray(arrays[prefix + "pending_f"]))
+        status = str(meta["status"])
+        if status not in ("live", "archived"):
+            raise ValueError(f"unknown option status {status!r}")
+        sigma = float(meta["sigma"])
+        if not (np.isfinite(sigma) and sigma > 0):
+            raise ValueError(f"{prefix}sigma must be positive, got {sigma!r}")
+        cma = CMAState(
+            arr("mean", (d,)),
+            sigma,
+            arr("cov", (d, d)),
+            arr("p_sigma", (d,)),
+            arr("p_c", (d,)),
+            int(meta["generations"]),
+        )
+        low, high = (float(v) for v in meta["value_range"])
+        if np.isnan(low) or np.isnan(high) or low > high:
+            raise ValueError("an option's value_range must be an interval low <= high")
+        n_features = 1 + c + c * (c + 1) // 2
+        spread = float(meta["spread"])
+        if np.isnan(spread):
+            raise ValueError(f"{prefix}spread is NaN")
+        return cls(
+            int(meta["id"]),
+            cma,
+            int(meta["lam"]),
+            float(meta["value"]),
+            spread,
+            arr("best_x", (d,)),
+            float(meta["best_f"]),
+            int(meta["since_best"]),
+            float(meta["std_at_best"]),
+            [float(v) for v in meta["trace"]],
+            list(arr("pending_x", (n_pending, d))),
+            [float(v) for v in arr("pending_f", (n_pending,))],
+            list(arr("pending_s", (n_pending, c))),
+            arr("gains", (d, c)),
+            arr("beta", (n_features,)),
+            (low, high),
+            arr("seed_point", (d,)),
+            float(meta["seed_value"]),
+            int(meta["samples"]),
+            int(meta["behind"]),
+            status,
+            str(meta["why"]),
+        )
+
+
+def contextual_generation(
+    o: Option,
+    x: Array,
+    s: Array,
+    f: Array,
+    p: CMAParams,
+    max_std: float,
+    min_std: float,
+    contexts: Contexts,
+) -> None:
+    """One contextual CMA-ES generation of option ``o`` on its λ samples (x, s, f).
+
+    The contextual form of active CMA-ES (after Abdolmaleki et al., IJCAI 2017): samples are ranked by their
+    *advantage* f − V(s) over a value model V(s) = ψ(s)ᵀβ fitted to this generation by least squares
+    (rewards of different contexts are not comparable), and the mean m(s) = m + K (s − c̄) is refitted by the
+    positively weighted linear regression of the samples on the context. Everything else is the ordinary
+    generation on the samples moved to the centre context, x − K (s − c̄): their deviations y = (x − m(s))/σ
+    are what CMA-ES sees, and the regression's weighted mean shift equals CMA-ES's y_w exactly, so step-size
+    control and the covariance update are unchanged.
+    """
+    u = s - contexts.center
+    psi = contexts.features(s)
+    beta = np.linalg.lstsq(psi, f, rcond=None)[0]
+    advantage = f - psi @ beta
+    order = np.argsort(-advantage, kind="stable")[: p.mu]
+    w = p.weights[: p.mu]
+    sigma = o.cma.sigma
+    moved = x - u @ o.gains.T
+    y = (moved[order] - o.cma.mean) / sigma
+    uu = u[order]
+    u_bar = w @ uu
+    du, dy = uu - u_bar, y - w @ y
+    ridge = GAIN_RIDGE * max(contexts.variance(), 1e-12) / contexts.dim
+    gram = (du.T * w) @ du + ridge * np.eye(contexts.dim)
+    delta = np.linalg.solve(gram, (du.T * w) @ dy).T  # (d, c): gain change, in σ units
+    generation(o.cma, moved, advantage, p, max_std, min_std)
+    o.cma.mean = o.cma.mean - sigma * delta @ u_bar
+    o.gains = o.gains + sigma * delta
+    o.beta = np.asarray(beta, dtype=np.float64)
+    # A quadratic fitted on contexts where the option was sampled must not promise, elsewhere, more than any
+    # of its samples got (an unclipped extrapolation once made a poor option "best" at s > 0.9).
+    o.value_range = (float(f.min()), float(f.max()))
+    o.value = float(np.mean(np.clip(contexts.features(contexts.sample) @ beta, *o.value_range)))
+    o.spread = float(advantage.std())
