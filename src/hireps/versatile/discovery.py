@@ -50,7 +50,10 @@ class ClusterStage:
     """The hill-valley clustering of one restart's candidates (points ``n_held`` ... of ``probes``).
 
     Points 0 ... n_held-1 are the held solutions (their rewards known; with contexts, ``held_refs`` are their
-    option ids, whose means the probes follow); then the candidates, best first. ``z`` are all points in
+    option ids, whose means the probes follow); then the candidates, best first. A held point is a
+    candidate's "better" neighbour only if its reward is at least the candidate's (with contexts, whose
+    rewards are not comparable, always): a candidate better than the solution held in its basin starts that
+    basin again (a solution archived before it converged does not block a better point of its basin). ``z`` are all points in
     whitened coordinates, ``edge`` the typical distance between neighbouring candidates there.
     """
 
@@ -90,7 +93,10 @@ class ClusterStage:
         for i in range(n):
             j = h + i
             dist = np.sum((z[:j] - z[j]) ** 2, axis=1)
-            stage.neighbours.append([int(k) for k in np.argsort(dist, kind="stable")[:MAX_NEIGHBOURS]])
+            if not fresh:  # a held point is a better neighbour only if it is better (with contexts: always)
+                dist[:h][np.asarray(held_f) < cand_f[i]] = np.inf
+            near = [int(k) for k in np.argsort(dist, kind="stable")[:MAX_NEIGHBOURS] if np.isfinite(dist[k])]
+            stage.neighbours.append(near)
         stage.failed = [[] for _ in range(n)]
         stage.link = [-1] * n
         if estimate_noise:  # the best candidates once more (with contexts: twice, in neighbouring contexts)

@@ -26,7 +26,7 @@ from . import allocation
 from .archive import MERGE_CONTEXTS, Backoff, DuplicateStage
 from .box import Box
 from .contexts import Contexts
-from .discovery import ClusterStage, Discovery
+from .discovery import ClusterStage, Discovery, Seed
 from .hillvalley import Edge, Probes, interior_points, one_basin
 from .option import Option
 
@@ -755,6 +755,14 @@ class VersatileHiREPS:
         return ""
 
     def _archive(self, o: Option, why: str) -> None:
+        """Archive an option. If its best row strayed from where it converged, that row may lie in another
+        basin: it waits as a seed of its own, and the option keeps the best row of its last generation."""
+        if not self.context_dim and o.strayed() and o.best_f > o.last_f:
+            z = self._whiten(np.array([o.best_x, o.cma.mean]))
+            gap = float(np.linalg.norm(z[0] - z[1]))
+            step = min(self.seed_step, 0.5 * gap / np.sqrt(self.action_dim))
+            self._discovery.seeds.insert(0, Seed(o.best_x.copy(), o.best_f, step))
+            o.best_x, o.best_f = o.last_x.copy(), o.last_f
         o.status, o.why = "archived", why
         o.pending_x, o.pending_f, o.pending_s = [], [], []
         self._unchecked.append(o.id)

@@ -45,6 +45,8 @@ class Option:
     spread: float = float("inf")
     best_x: Array = field(default_factory=lambda: np.zeros(0))
     best_f: float = -np.inf
+    last_x: Array = field(default_factory=lambda: np.zeros(0))  # the best row of its last generation
+    last_f: float = -np.inf
     since_best: int = 0  # generations since `best_f` last improved by more than the tolerance
     std_at_best: float = float("inf")  # the largest standard deviation then
     trace: list[float] = field(default_factory=list)  # values of the last generations, oldest first
@@ -79,6 +81,8 @@ class Option:
             float(value),
             best_x=np.array(point, dtype=float),
             best_f=float(value),
+            last_x=np.array(point, dtype=float),
+            last_f=float(value),
             std_at_best=cma.max_std(),
             gains=np.zeros((d, c)),
             beta=beta,
@@ -108,16 +112,24 @@ class Option:
         self.pending_s.append(np.array(s, dtype=float))
         self.samples += 1
 
+    def strayed(self) -> bool:
+        """Whether its best row lies far outside its search distribution (more than 10 standard deviations):
+        the search converged somewhere else than the best point it once drew, which may be another basin."""
+        b, dd = self.cma.eig()
+        scale = self.cma.sigma * np.maximum(dd, 1e-7 * dd.max())
+        return bool(np.sum(((self.best_x - self.cma.mean) @ b / scale) ** 2) > 100.0)
+
     def stalled(self, generations: int) -> bool:
         """No progress: the best reward has not improved for ``generations`` generations while the search
         kept its breadth (a search that is still narrowing is converging, not stalled)."""
         return self.since_best >= generations and self.cma.max_std() >= 0.5 * self.std_at_best
 
-    def improvement(self) -> float:
-        """Mean improvement of the value per generation over the last `TRACE` generations (inf before)."""
-        if len(self.trace) <= TRACE:
+    def improvement(self, least: int = TRACE) -> float:
+        """Mean improvement of the value per generation over the last `TRACE` generations, or as many as
+        there are if at least ``least`` (inf before)."""
+        if len(self.trace) <= least:
             return float("inf")
-        return max(0.0, (self.trace[-1] - self.trace[0]) / TRACE)
+        return max(0.0, (self.trace[-1] - self.trace[0]) / (len(self.trace) - 1))
 
     def run_generations(
         self, params: CMAParams, max_std: float, min_std: float, tol: float, contexts: Contexts
@@ -140,6 +152,7 @@ class Option:
                     self.since_best, self.std_at_best = -1, self.cma.max_std()
                 if f[k] > self.best_f:
                     self.best_x, self.best_f = x[k].copy(), float(f[k])
+                self.last_x, self.last_f = x[k].copy(), float(f[k])
                 generation(self.cma, x, f, params, max_std, min_std)
                 self.value, self.spread = float(f.mean()), float(f.std())
             self.since_best += 1
@@ -158,6 +171,7 @@ class Option:
             "value": self.value,
             "spread": self.spread,
             "best_f": self.best_f,
+            "last_f": self.last_f,
             "since_best": self.since_best,
             "std_at_best": self.std_at_best,
             "trace": self.trace,
@@ -178,6 +192,7 @@ class Option:
             "p_sigma": self.cma.p_sigma,
             "p_c": self.cma.p_c,
             "best_x": self.best_x,
+            "last_x": self.last_x,
             "gains": self.gains,
             "beta": self.beta,
             "seed_point": self.seed_point,
@@ -229,6 +244,8 @@ class Option:
             spread,
             arr("best_x", (d,)),
             float(meta["best_f"]),
+            arr("last_x", (d,)),
+            float(meta["last_f"]),
             int(meta["since_best"]),
             float(meta["std_at_best"]),
             [float(v) for v in meta["trace"]],
