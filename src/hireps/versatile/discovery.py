@@ -158,10 +158,10 @@ class ClusterStage:
         diffs = self.probes.values[pairs[:, 0]] - self.probes.values[pairs[:, 1]]
         return float(np.sqrt(np.mean(diffs**2) / 2))
 
-    def advance(self, noise: float, chord: bool) -> bool:
+    def advance(self, noise: float) -> bool:
         """Read this round's verdicts and queue the next round; True when the clustering is finished."""
         for i, k, edge in self.edges:
-            if one_basin(self.probes, edge, noise, chord):
+            if one_basin(self.probes, edge, noise):
                 self.link[i] = k
             else:
                 self.failed[i].append(k)

@@ -1,11 +1,14 @@
 r"""Hill-valley tests: are two points in one basin of the reward?
 
 Points :math:`x_a, x_b` with rewards :math:`f_a, f_b` share a basin unless some interior point
-:math:`y_t = x_a + t (x_b - x_a)` is worse than the *worse end*: :math:`f(y_t) < \min(f_a, f_b) - \tau_t`
-(Ursem's test, as in HillVallEA). The number of interior points grows with the distance (`interior_points`),
-so that a long segment is probed as densely as a short one. With noisy rewards the tolerance is
-:math:`\tau_t = z\,\hat\sigma\sqrt 2` (two noisy rewards compared), with :math:`\hat\sigma` the estimated noise
-(zero on a deterministic task).
+:math:`y_t = x_a + t (x_b - x_a)` falls below the *chord*: :math:`f(y_t) < (1-t) f_a + t f_b - \tau_t`. This is
+stricter than Ursem's test (HillVallEA's), which asks only that no interior point be worse than the worse
+end: a concave piece always passes it, and it sees the kink between two concave basins even when both ends lie
+far below the valley's floor — where Ursem's test joins them (16 equal peaks in 10-D: 14 of 16 found with it,
+16 of 16 with the chord; the CEC 2013 suite: the same peak ratio). The number of interior points grows with
+the distance (`interior_points`), so that a long segment is probed as densely as a short one. With noisy
+rewards the tolerance is :math:`\tau_t = z\hat\sigma\sqrt{1 + (1-t)^2 + t^2}`, with :math:`\hat\sigma` the
+estimated noise (zero on a deterministic task).
 
 Every evaluation a test needs is a *probe*: a row of a later ``ask``. `Probes` holds them; with contexts, the
 probes of one test are asked together on rows of neighbouring contexts (a *group*), and probes may be
@@ -206,22 +209,16 @@ class Edge:
         )
 
 
-def one_basin(probes: Probes, edge: Edge, noise: float, chord: bool = False) -> bool:
-    """The test's verdict from the told rewards (``noise`` σ̂ >= 0).
-
-    ``chord``: the stricter test that no interior point falls below the chord, f(y_t) >= (1 − t) f_a + t f_b
-    − τ_t with τ_t = z σ̂ √(1 + (1 − t)² + t²): it holds on any concave piece, so it sees the kink between two
-    concave basins even where both ends lie far below the valley's floor.
-    """
+def one_basin(probes: Probes, edge: Edge, noise: float) -> bool:
+    """The test's verdict from the told rewards (``noise`` σ̂ >= 0): no interior point falls below the chord,
+    f(y_t) >= (1 − t) f_a + t f_b − τ_t with τ_t = z σ̂ √(1 + (1 − t)² + t²) (the standard deviation of f(y_t)
+    minus the chord, z times)."""
     v = probes.values
     fa = v[edge.fresh_a] if edge.fresh_a >= 0 else v[edge.a]
     fb = v[edge.fresh_b] if edge.fresh_b >= 0 else v[edge.b]
-    rounding = 1e-12 * (abs(fa) + abs(fb))  # a flat or linear piece is no valley
+    rounding = 1e-12 * (abs(fa) + abs(fb))  # a linear piece lies on its chord up to rounding
     for t, y in zip(edge.t, edge.interior, strict=True):
-        if chord:
-            floor = (1 - t) * fa + t * fb - NOISE_Z * noise * np.sqrt(1 + (1 - t) ** 2 + t**2)
-        else:
-            floor = min(fa, fb) - NOISE_Z * noise * np.sqrt(2.0)
-        if v[y] < floor - rounding:
+        chord = (1 - t) * fa + t * fb - NOISE_Z * noise * np.sqrt(1 + (1 - t) ** 2 + t**2)
+        if v[y] < chord - rounding:
             return False
     return True

@@ -109,6 +109,8 @@ def upgrade(
             float(arr("options/spreads", (k,))[i]),
             best_x=seeds[i].copy(),
             best_f=float(seed_values[i]),
+            last_x=seeds[i].copy(),
+            last_f=float(seed_values[i]),
             std_at_best=cmas[i].max_std(),
             trace=[float(v) for v in traces[i] if np.isfinite(v)],
             pending_x=list(pending_x[mine]),

@@ -172,7 +172,7 @@ class VersatileHiREPS:
     n_options : int
         Most live options at once (archived solutions do not count; basins found beyond it wait their turn).
     n_explore : int or None
-        Samples of the first exploration; None: ``max(64, 15 d)``.
+        Samples of the first exploration; None: ``max(150, 15 d)``.
     seed_fraction : float
         Fraction of the best exploration samples clustered into basins.
     popsize : int or None
@@ -292,7 +292,7 @@ class VersatileHiREPS:
         self._priors = np.zeros(0)
         self._next_id = 0
         self._contexts = Contexts(c)
-        self._discovery = Discovery(self.n_explore or max(64, 15 * d), x=np.zeros((0, d)))
+        self._discovery = Discovery(self.n_explore or max(150, 15 * d), x=np.zeros((0, d)))
         self._discovery.start(self._discovery.size)
         self._stage: ClusterStage | DuplicateStage | None = None
         self._backoff = Backoff()
@@ -855,7 +855,7 @@ class VersatileHiREPS:
         assert isinstance(stage, ClusterStage)
         if np.isnan(self.noise_) and stage.noise_pairs:
             self.noise_ = stage.noise()
-        if not stage.advance(self.noise_ if np.isfinite(self.noise_) else 0.0, chord=False):
+        if not stage.advance(self.noise_ if np.isfinite(self.noise_) else 0.0):
             return 0
         self._discovery.seeds.extend(stage.seeds(self.seed_step, self.action_dim))
         if not any(True for _ in self._options):
