@@ -525,13 +525,13 @@ def test_contextual_greedy_policy_switches_at_the_true_context_and_is_exact(seed
     assert np.all(chose_b[grid[:, 0] > switch]) and not np.any(chose_b[grid[:, 0] < switch])
     assert abs(switch - SWITCH) <= 0.02
     assert np.all(np.diff(values, axis=1) <= 0)  # best first
-    # Both options are kept: each is the best in part of the contexts.
-    assert len(opt.option_ids_) == 2
+    # Two options are greedy, each in part of the contexts (a restart may have added a third, a backup).
+    assert len(set(options[:, 0])) == 2
     probs = opt.gating_probs(grid)
     np.testing.assert_allclose(probs.sum(axis=1), 1.0)
     np.testing.assert_array_equal(np.argmax(probs, axis=1), options[:, 0])
     policy = opt.policy_
-    assert policy.context_dim == 1 and policy.n_options == 2
+    assert policy.context_dim == 1 and policy.n_options == len(opt.option_ids_)
     np.testing.assert_allclose(policy.option_means(grid)[np.arange(len(grid)), options[:, 0]], greedy)
     np.testing.assert_allclose(np.exp(policy.gating.log_probs(grid)).sum(axis=1), 1.0)
 

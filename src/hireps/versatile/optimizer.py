@@ -28,7 +28,7 @@ from .box import Box
 from .contexts import Contexts
 from .discovery import ClusterStage, Discovery, Seed
 from .hillvalley import Edge, Probes, interior_points, one_basin
-from .option import Option
+from .option import TRACE, Option
 
 __all__ = ["VersatileHiREPS", "VersatileInfo"]
 
@@ -42,7 +42,7 @@ _FAR = 100.0  # live options more than this many σ apart, both ways, are not te
 _TOL_F = 1e-10  # converged: a generation's reward spread below this fraction of the task's reward scale
 _TOL_X = 1e-13  # converged: the largest standard deviation below this fraction of the initial one
 _FLOOR = 1e-14  # smallest standard deviation of an option, as a fraction of the initial one
-_TOL_BEST = 1e-6  # scores closer than this fraction of the reward scale are equally good
+_TOL_BEST = 1e-3  # an option this close to the best score (a fraction of the reward scale) is in contention
 _PATIENCE = 5  # generations an option may stay out of contention before it is archived as it is
 
 
@@ -795,13 +795,17 @@ class VersatileHiREPS:
         return started
 
     def _maybe_restart(self) -> None:
-        """A new exploration once every option of the last one has finished, if the budget allows its draws
-        and as many evaluations again for its options."""
-        if self._discovery.seeds or any(o.live for o in self._options):
+        """A new exploration once every option of the last one has finished or settled (noise, or contexts
+        whose value an option's model cannot fit, can keep a search live that no longer improves) — with a
+        budget, only if what is left pays for its draws, as many evaluations again for clustering them and
+        starting options, and the samples an option has needed so far (the median) to finish."""
+        if self._discovery.seeds or any(o.live and not o.settled() for o in self._options):
             return
         size = self._discovery.next_size()
-        if self.budget is not None and 2 * size > self.budget - self.n_evaluations_:
-            return
+        if self.budget is not None:
+            finish = float(np.median([o.samples for o in self._options])) if self._options else 0.0
+            if 2 * size + finish > self.budget - self.n_evaluations_:
+                return
         self._discovery.start(size)
 
     # ----------------------------------------------------------------------------------------------
@@ -826,11 +830,10 @@ class VersatileHiREPS:
 
     def _start_clustering(self) -> None:
         """Cluster the best exploration draws against the held solutions (`discovery.ClusterStage`): every
-        live or archived option but the stalled ones."""
+        live or archived option."""
         x, f = self._discovery.finish()
         n_cand = min(len(f), max(2, int(np.ceil(self.seed_fraction * len(f)))))
-        # A stalled option holds no basin: its search got lost there, and the basin may be explored again.
-        held = [o for o in self._options if o.why != "stalled"]
+        held = self._options
         d = self.action_dim
         held_x = np.array([self._point(o) for o in held]).reshape(len(held), d)
         held_f = np.array([self._score(o) for o in held])
@@ -887,13 +890,14 @@ class VersatileHiREPS:
         seen: set[tuple[int, int]] = set()
         for i in np.argsort([self._score(o) for o in opts], kind="stable"):  # worst first
             o = opts[i]
-            if not ((o.live and due) or o.id in unchecked):
+            if not ((o.live and due) or o.id in unchecked) or not self._mature(o):
                 continue
             if o.live:
                 dist = self._mahalanobis2(o, points)
             else:
                 dist = np.sum((z - z[i]) ** 2, axis=1)
             dist[i] = np.inf
+            dist[[not self._mature(x) for x in opts]] = np.inf
             j = int(np.argmin(dist))
             if not np.isfinite(dist[j]):
                 continue
@@ -992,6 +996,12 @@ class VersatileHiREPS:
             self._backoff.forget(gone)
             self._unchecked = [i for i in self._unchecked if i not in gone]
         return deleted
+
+    def _mature(self, o: Option) -> bool:
+        """Whether an option takes part in duplicate tests. With contexts: archived, or live for more than
+        `TRACE` generations (a young contextual option is broad and its mean does not follow its mode yet, so
+        a test in a few contexts means little; two modes were merged that way)."""
+        return not self.context_dim or not o.live or len(o.trace) > TRACE
 
     @staticmethod
     def _mahalanobis2(option: Option, x: Array) -> Array:

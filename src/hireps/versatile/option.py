@@ -112,6 +112,12 @@ class Option:
         self.pending_s.append(np.array(s, dtype=float))
         self.samples += 1
 
+    def settled(self) -> bool:
+        """Whether it has stopped improving: over its last `TRACE` generations its value rose by less than
+        a twentieth of its reward spread per generation (a converging search rises by about its spread or more
+        per generation; noise or a value model that cannot fit keeps the spread and stops the rise)."""
+        return len(self.trace) > TRACE and self.improvement() <= 0.05 * self.spread
+
     def strayed(self) -> bool:
         """Whether its best row lies far outside its search distribution (more than 10 standard deviations):
         the search converged somewhere else than the best point it once drew, which may be another basin."""
