@@ -1,5 +1,5 @@
 """Hostile inputs to a whole update (Hypothesis): the policy never turns NaN, covariances stay positive
-definite, and the KL bound holds whenever the solver reports success."""
+definite, and the KL bound and the recorded entropy bound hold whenever the update reports success."""
 
 import warnings
 
@@ -71,6 +71,7 @@ def test_updates_stay_finite_and_bounded(
         assert np.isfinite(info.eta) and info.eta > 0 and info.xi >= 0
         if info.dual_success:
             assert info.kl <= epsilon * 1.1 + 1e-9
+            assert np.isnan(info.kappa) or info.entropy <= info.kappa * 1.1 + 1e-6
 
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])

@@ -309,3 +309,44 @@ def test_gating_picks_the_right_option_for_the_context():
     np.testing.assert_allclose(greedy[:, 0], np.where(s[:, 0] > 0, 2.0, -2.0), atol=0.05)
     linear = reps.policy_.option_means(s)[:, 0]
     assert reward(greedy, s).mean() > reward(linear, s).mean() + 0.5
+
+
+def _one_outlier_run(kappa: float) -> list[tuple[object, list[str]]]:
+    """The case the fuzz test found: 20 options in 3-D, ε = 0.5, three updates of 16 samples whose rewards
+    are all 0 but one 1 (``default_rng(0)``); each update's info and the warnings it raised."""
+    import warnings
+
+    from hireps import ConstraintWarning
+
+    rng = np.random.default_rng(0)
+    opt = HiREPS(3, n_options=20, epsilon=0.5, kappa=kappa, min_options=1, rng=0)
+    out = []
+    for _ in range(3):
+        a = opt.ask(16)
+        r = np.zeros(16)
+        r[rng.integers(16)] = 1.0
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", ConstraintWarning)
+            info = opt.tell(a, r)
+        out.append((info, [str(w.message) for w in caught]))
+    return out
+
+
+def test_an_unattainable_entropy_bound_is_relaxed_the_kl_bound_holds_and_both_are_recorded():
+    """κ = 1e-9 × the entropy cannot be met within ε = 0.5: every update keeps KL ≤ ε, records the κ it
+    used (relaxed, warned about) and meets it; none reports success with a bound broken (before the fix
+    the third update reported success with KL 0.627 and η at its floor)."""
+    for k, (info, messages) in enumerate(_one_outlier_run(kappa=1e-9)):
+        assert info.kl <= 0.5 * (1 + 1e-3) + 1e-5, (k, info)
+        assert info.kappa > 1e-6, (k, info)  # the relaxed bound, not the requested 1e-9 × entropy
+        assert info.entropy <= info.kappa * (1 + 1e-3) + 1e-5, (k, info)
+        assert info.dual_success, (k, info)
+        assert any("relaxed" in m for m in messages), (k, messages)
+
+
+def test_an_update_never_reports_success_while_a_bound_is_broken():
+    for kappa in (1e-9, 0.5, 1.0):
+        for info, _ in _one_outlier_run(kappa):
+            kl_ok = info.kl <= 0.5 * 1.1 + 1e-9
+            entropy_ok = np.isnan(info.kappa) or info.entropy <= info.kappa * 1.1 + 1e-6
+            assert not info.dual_success or (kl_ok and entropy_ok), info

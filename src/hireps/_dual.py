@@ -56,6 +56,10 @@ Numerics, named once
 * **Solver acceptance.** L-BFGS-B's result is accepted when its projected gradient (KKT residual) is below
   ``GRADIENT_TOL``; otherwise η alone is found by a bounded scalar search (the fallback) and the
   solution says ``success=False``.
+* **Bounds checked on the weights.** A converged solution is also checked on the weights it gives
+  (`diagnostics`, within ``BOUND_SLACK``): near the η floor the dual's own KL is lost to rounding, and a
+  "converged" point can break the KL bound. With an entropy bound that breaks either bound, κ is relaxed
+  as for an unbounded dual (the KL bound comes first); `DualSolution.kappa` is the bound used.
 """
 
 from __future__ import annotations
@@ -86,6 +90,10 @@ GRADIENT_TOL = 1e-6
 XI_CAP = 1e8
 """Largest ξ in the same units: an unreachable entropy bound (κ below any attainable entropy) stops here."""
 
+BOUND_SLACK = 1e-3
+"""Relative slack of the bound check on a solution's weights; ``10 * GRADIENT_TOL`` nats are added, the
+solver's own accuracy on ∂η and ∂ξ."""
+
 
 @dataclass(frozen=True)
 class DualSolution:
@@ -104,6 +112,11 @@ class DualSolution:
         The solver's message.
     start : (float, float)
         η and ξ in units of the reward standard deviation: a warm start for the next, similar problem.
+    kappa : float or None
+        The entropy bound the weights meet, in nats: the one asked for, or the smallest attainable one
+        when that was unattainable within ε (``relaxed``); None without an entropy bound.
+    relaxed : bool
+        Whether the entropy bound asked for was relaxed.
     """
 
     theta: Array
@@ -113,6 +126,8 @@ class DualSolution:
     success: bool
     message: str
     start: tuple[float, float] = (1.0, 0.0)
+    kappa: float | None = None
+    relaxed: bool = False
 
 
 def _exponents(
@@ -322,10 +337,14 @@ def solve_dual(
     x, success, message = _minimise(
         r, phi, log_resp, log_v, epsilon, kappa_n, use_xi, max_iter, x0, unit=temperature
     )
-    if use_xi and success and _unbounded(x, f, temperature):
-        x, success, message = _relax_entropy_bound(
+    kappa_used = kappa_n if use_xi else None
+    problem = (r, phi, log_resp, log_v, epsilon)
+    if use_xi and success and (_unbounded(x, f, temperature) or not _meets_bounds(x, problem, kappa_n)):
+        x, success, message, kappa_used = _relax_entropy_bound(
             r, phi, log_resp, log_v, epsilon, kappa_n, max_iter, unit=temperature
         )
+    if success and not _meets_bounds(x, problem, kappa_used):
+        success, message = False, f"{message}; its weights break a bound"
 
     theta_n, eta_n = x[:f], float(x[f])
     xi_n = float(x[f + 1]) if use_xi else 0.0
@@ -338,6 +357,8 @@ def solve_dual(
         success=success,
         message=message,
         start=(eta_n * temperature, xi_n * temperature),
+        kappa=kappa_used,
+        relaxed=kappa_used is not None and kappa_used != kappa_n,
     )
 
 
@@ -479,6 +500,20 @@ def _unbounded(x: Array, f: int, unit: float = 1.0) -> bool:
     return bool(x[f] >= 0.5 * ETA_CAP / unit or x[f + 1] >= 0.5 * XI_CAP / unit)
 
 
+def _meets_bounds(x: Array, problem: tuple[Array, Array, Array, Array, float], kappa: float | None) -> bool:
+    """Whether the weights of the normalised solution ``x`` meet the KL bound and (``kappa`` not None)
+    the entropy bound, within `BOUND_SLACK` (``problem``: r, φ, log p̃, log v̄, ε)."""
+    r, phi, log_resp, log_v, epsilon = problem
+    f = phi.shape[1]
+    xi = float(x[f + 1]) if len(x) > f + 1 else 0.0
+    diag = diagnostics(
+        sample_log_weights(x[:f], float(x[f]), xi, r, phi, log_resp, log_v), log_resp, log_v, phi
+    )
+    slack = 10 * GRADIENT_TOL
+    kl_ok = diag.kl <= epsilon * (1 + BOUND_SLACK) + slack
+    return kl_ok and (kappa is None or diag.entropy <= kappa * (1 + BOUND_SLACK) + slack)
+
+
 def _relax_entropy_bound(
     r: Array,
     phi: Array,
@@ -488,24 +523,26 @@ def _relax_entropy_bound(
     kappa: float,
     max_iter: int,
     unit: float = 1.0,
-) -> tuple[Array, bool, str]:
+) -> tuple[Array, bool, str, float]:
     """κ below any entropy reachable within the KL bound makes the dual unbounded (η or ξ reaches its
-    cap). The KL bound comes first: bisect for the smallest attainable κ' between κ and the
-    entropy of the unbounded solution, and use it."""
+    cap), or leaves a solution whose weights break a bound. The KL bound comes first: bisect for the
+    smallest attainable κ' between κ and the entropy of the solution without the entropy bound, and use
+    it; returns the solution, success, the message and κ'."""
     x_free, _, _ = _minimise(r, phi, log_resp, log_v, epsilon, 0.0, False, max_iter, unit=unit)
     f = phi.shape[1]
     free_log_p = sample_log_weights(x_free[:f], float(x_free[f]), 0.0, r, phi, log_resp, log_v)
     low, high = kappa, float(-np.sum(exp_nonpositive(free_log_p) * log_resp))
     best = np.concatenate([x_free, [0.0]])
+    problem = (r, phi, log_resp, log_v, epsilon)
     for _ in range(12):  # κ' to 1/4096 of the bracket
         mid = 0.5 * (low + high)
         # Newton alone: near the unattainable side the problem is unbounded, and failing fast is the answer.
         x, ok, _ = _minimise(r, phi, log_resp, log_v, epsilon, mid, True, 50, unit=unit, fallbacks=False)
-        if ok and not _unbounded(x, f, unit):
+        if ok and not _unbounded(x, f, unit) and _meets_bounds(x, problem, mid):
             high, best = mid, x
         else:
             low = mid
-    return best, True, f"entropy bound {kappa:.4g} unattainable within epsilon; used {high:.4g}"
+    return best, True, f"entropy bound {kappa:.4g} unattainable within epsilon; relaxed to {high:.4g}", high
 
 
 def _projected_gradient(

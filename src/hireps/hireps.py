@@ -54,7 +54,9 @@ class UpdateInfo:
     entropy : float
         Expected responsibility entropy under the new weights (Eq. 5).
     kappa : float
-        The entropy bound used: ``kappa`` × the responsibility entropy before the update (nan if unbounded).
+        The entropy bound the weights meet: ``kappa`` × the responsibility entropy before the update, or,
+        where that is unattainable within ε, the smallest attainable bound (the KL bound comes first; a
+        `ConstraintWarning` says so); nan if unbounded.
     feature_error : float
         Largest violation of the context-feature constraint (Eq. 1), in feature standard deviations.
     ess : float
@@ -66,7 +68,8 @@ class UpdateInfo:
     mean_reward : float
         Mean reward of the newest batch (the sampling-average reward).
     dual_success : bool
-        Whether the dual solver converged (False: fallback used, see the warning).
+        Whether the dual solver converged and its weights meet the KL bound and ``kappa`` (within
+        ``kl_tolerance``); False: a fallback was used or a bound is broken, see the warning.
     deleted : int
         Options deleted in this update.
     """
@@ -538,7 +541,12 @@ class HiREPS:
         self.policy_ = new.select(keep) if deleted else new
 
         self.eta_, self.xi_, self.theta_ = sol.eta, sol.xi, sol.theta
-        self._warn(sol.success, sol.message, diag, kappa)
+        kappa = sol.kappa if kappa is not None else None  # the bound met: relaxed where unattainable
+        problems = self._problems(sol.success, sol.message, diag, kappa)
+        if problems or sol.relaxed:
+            warnings.warn(
+                "; ".join([*problems, *[sol.message] * sol.relaxed]), ConstraintWarning, stacklevel=3
+            )
         return UpdateInfo(
             iteration=len(self.history_) + 1,
             eta=sol.eta,
@@ -552,7 +560,7 @@ class HiREPS:
             n_options=self.policy_.n_options,
             n_samples=len(r),
             mean_reward=mean_reward,
-            dual_success=sol.success,
+            dual_success=sol.success and not problems,
             deleted=deleted,
         )
 
@@ -562,7 +570,8 @@ class HiREPS:
         doomed = [o for o in order[:n_deletable] if priors[o] < self.prior_threshold]
         return np.setdiff1d(np.arange(len(priors)), doomed).astype(np.intp)
 
-    def _warn(self, success: bool, message: str, diag: Diagnostics, kappa: float | None) -> None:
+    def _problems(self, success: bool, message: str, diag: Diagnostics, kappa: float | None) -> list[str]:
+        """What is wrong with an update: a dual solver that did not converge, a broken bound."""
         tol = self.kl_tolerance
         problems = []
         if not success:
@@ -573,5 +582,4 @@ class HiREPS:
             problems.append(f"responsibility entropy {diag.entropy:.4g} exceeds kappa {kappa:.4g}")
         if diag.feature_error > 1e-3:
             problems.append(f"context features mismatch by {diag.feature_error:.3g} std")
-        if problems:
-            warnings.warn("; ".join(problems), ConstraintWarning, stacklevel=3)
+        return problems
