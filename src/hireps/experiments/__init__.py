@@ -1,26 +1,20 @@
-"""The experiments: method configurations, the one trial engine (`run_trials` for every experiment's
-settings: `RunSettings`, `TetherballSettings`, `DegenerationSettings`, `ContextualSettings`), results
-files, tables and figures."""
+"""The experiments: each a frozen settings dataclass (`spec.Experiment`) over one engine (`engine`: the trial
+loop, checkpoints, seeds, parallel trials) and one results layer (`results`: the run directory, its files,
+the table and the figures). The commands of ``hireps`` are `hireps.cli.SPECS`."""
 
-from .engine import Job, ProgressBar, run_trial, run_trials
+from .engine import Job, Outcome, ProgressBar, run_trial, run_trials, streams
 from .methods import CONFIGS, MethodConfig, get_config
-from .results import FOUND_WITHIN, Curves, curves_from_results, read_curves, summarise
-from .runner import RunSettings, TrialJob, TrialResult
+from .spec import Experiment
 
 __all__ = [
     "CONFIGS",
-    "FOUND_WITHIN",
-    "Curves",
+    "Experiment",
     "Job",
     "MethodConfig",
+    "Outcome",
     "ProgressBar",
-    "RunSettings",
-    "TrialJob",
-    "TrialResult",
-    "curves_from_results",
     "get_config",
-    "read_curves",
     "run_trial",
     "run_trials",
-    "summarise",
+    "streams",
 ]

@@ -1,35 +1,32 @@
-"""The one trial engine of every experiment: a trial loop, its checkpoint, its records, parallel trials.
+"""The one trial engine: the loop, the checkpoint, the records, the seeds, parallel trials.
 
-An experiment is a frozen settings dataclass with a ``start(method, trial, seed, threads)`` method that
-builds a `Trial`: the running state of one trial (task, optimiser, random generators). The engine owns
-everything else, the same for the via-point runs, the tetherball runs, degeneration and contextual:
+An experiment (`hireps.experiments.spec.Experiment`) builds a `Trial` — task, optimiser, generators — and
+the engine owns the rest, the same for every experiment:
 
-* `run_trial` calls ``trial.step(i)`` for every iteration ``i`` and keeps what each returns as one row of
-  the trial's per-iteration records (its `Trial.columns`), counts `hireps.ConstraintWarning` s, and at the
-  end calls ``trial.finish`` for the trial's result (a dataclass);
-* with a directory, the trial appends each row to ``{method}-{trial}.csv`` there (flushed), and writes its
+* `run_trial` calls ``trial.step(i)`` for each iteration ``i`` and keeps the row it returns (the
+  experiment's ``columns``), counts `hireps.ConstraintWarning` s, and at the end asks ``trial.finish()``
+  for the trial's result: a dict of JSON scalars and numpy arrays;
+* with a directory, the trial appends each row to ``{method}-{trial}.csv`` there (flushed) and writes its
   checkpoint ``{method}-{trial}.ckpt.npz`` (temp file, fsync, rename) at most every `CHECKPOINT_SECONDS`,
-  after its last iteration and when asked to stop (`stop_requested`: an interrupt). The checkpoint holds
-  the job's identity, the iterations done, the records so far and ``trial.state()`` (the optimiser in
-  `hireps.io` format, other generators); once the trial has finished, also its result, so a resumed run
-  takes finished trials from their files. A trial that finds its own checkpoint continues from it (the
-  generator states are in it) and ends with exactly the numbers of an uninterrupted run; another job's
-  checkpoint raises ValueError naming the file;
-* `run_trials` seeds trial k of every method with ``SeedSequence(seed).spawn(n_trials)[k]`` and runs the
-  trials on any `concurrent.futures.Executor` (or a default process pool, or in this process), returning
-  results in the order of the jobs whatever the completion order, with one progress bar (and an ETA).
+  after its last iteration and when asked to stop (an interrupt): the job's identity, the rows so far,
+  the optimiser (`hireps.io` format) and ``trial.state()``; once finished also its result, and the final
+  optimiser alone in ``{method}-{trial}.npz`` (`hireps.load`). A trial that finds its own checkpoint
+  continues from it and ends with exactly the numbers of an uninterrupted run; another job's checkpoint
+  is refused (ValueError naming the file);
+* **seeds**: trial k of every method gets ``SeedSequence(seed).spawn(trials)[k]``, and `streams` gives
+  its optimiser, its task and its noise a generator each (children 0, 2 and 1), so results depend on
+  the seed only — never on the workers, the executor, or the order in which trials finish;
+* `run_trials` runs the trials in this process or on any `concurrent.futures.Executor` (a default
+  process pool, a Dask cluster), returning the outcomes in the order of the jobs, with one progress bar.
 
-File layout of a checkpoint: ``meta`` (0-d JSON string: format, version, job identity, iteration, the
-warning count, seconds, ``state`` (the trial's JSON state) and, when finished, ``result`` (its plain
-fields)), ``record/{column}`` (float arrays, one entry per iteration done), ``state/...`` (the trial's
-arrays), ``result/{field}`` (the result's arrays).
+Checkpoint layout: ``meta`` (0-d JSON string: format, version, job, iteration, warnings, seconds,
+``state``, ``result`` once finished), ``record/{column}``, ``opt/...``, ``state/...``, ``result/{name}``.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import os
 import sys
 import time
@@ -38,7 +35,7 @@ from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Executor, Future, as_completed
 from functools import partial
 from pathlib import Path
-from typing import Any, ClassVar, Protocol, TextIO, TypeVar
+from typing import Any, TextIO
 
 try:
     import fcntl
@@ -49,292 +46,156 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..hireps import ConstraintWarning
-from ..io import from_arrays, read_npz, to_arrays, write_npz_atomic
-from .executors import executor_from_args, graceful_interrupts, process_pool, stop_requested
+from ..io import from_arrays, save, to_arrays, write_npz_atomic
+from .executors import TrialStopped, process_pool, stop_requested, stopping
 from .methods import MethodConfig
 
 __all__ = [
     "CHECKPOINT_SECONDS",
-    "CheckpointTimer",
     "Job",
+    "Outcome",
     "ProgressBar",
     "Trial",
-    "checkpoint_path",
-    "format_cell",
-    "job_identity",
-    "lock_trial",
-    "run_experiment",
-    "run_jobs",
     "run_trial",
     "run_trials",
-    "start_run",
-    "write_json",
-    "write_records",
+    "streams",
 ]
 
 Array = NDArray[np.float64]
-J = TypeVar("J")
-R = TypeVar("R")
-
-CHECKPOINT_FORMAT = "hireps-trial"
-CHECKPOINT_VERSION = 1
+FORMAT, VERSION = "hireps-trial", 2
 CHECKPOINT_SECONDS = 5.0
 """Least wall time between two checkpoints of one trial (its last iteration and a stop always write one)."""
-_clock = time.monotonic  # the clock of `CheckpointTimer` (tests replace it)
+_clock = time.monotonic  # the clock of the checkpoints (tests replace it)
 
 
-class Trial(Protocol):
-    """One running trial, as an experiment's ``start`` builds it.
-
-    Attributes
-    ----------
-    iterations : int
-        Iterations of the whole trial.
-    columns : mapping of str to {"int", "float"}
-        The per-iteration records `step` returns, in the order of the CSV columns (ints are written as
-        integers, NaN as ``nan``).
-    result_type : type
-        The dataclass `finish` returns.
-    opt : optimiser
-        The trial's optimiser (`hireps.io` saves it whole, CMA-ES by replay). A trial whose future also
-        depends on more (a generator, a phase) has ``state() -> (JSON-able meta, arrays)`` and
-        ``restore(meta, arrays)`` for it.
-    """
+class Trial:
+    """One running trial, as an experiment's ``trial`` builds it: ``iterations``, the optimiser ``opt``
+    (saved whole by `hireps.io`, CMA-ES by replay) and ``step``/``finish``. A trial whose future depends on
+    more (a generator, a phase) keeps it in ``state()`` and ``restore``; ``done`` ends it early."""
 
     iterations: int
-    columns: ClassVar[Mapping[str, str]]
-    result_type: ClassVar[type]
     opt: Any
+    done = False
 
     def step(self, i: int) -> Mapping[str, float]:
-        """Run iteration ``i`` (0-based) and return its records. (A trial with a true ``done`` attribute
-        before an iteration ends there: its later records stay NaN.)"""
-        ...
+        """Run iteration ``i`` (0-based) and return its records."""
+        raise NotImplementedError
 
-    def finish(self, records: dict[str, Array], warnings: int, seconds: float, directory: Path | None) -> Any:
-        """The trial's result (a dataclass), from its complete records."""
-        ...
+    def finish(self) -> dict[str, Any]:
+        """The trial's result: JSON scalars and numpy arrays."""
+        raise NotImplementedError
+
+    def state(self) -> dict[str, Any]:
+        """What the trial's future depends on besides the optimiser (JSON-able)."""
+        return {}
+
+    def restore(self, state: dict[str, Any]) -> None:
+        pass
+
+    def describe(self, i: int, row: Mapping[str, float]) -> str | None:
+        """A progress line after iteration ``i`` (in-process runs print it), or None."""
+        return None
 
 
-class Experiment(Protocol):
-    """What a job's settings must offer: a frozen dataclass that starts trials."""
+@dataclasses.dataclass(frozen=True)
+class Streams:
+    """A trial's generators, one per source of randomness, each from its own child of the trial's seed."""
 
-    def start(
-        self, method: MethodConfig, trial: int, seed: np.random.SeedSequence, threads: int | None
-    ) -> Trial:
-        """Build trial ``trial`` of ``method`` from its seed; ``threads``: 1 in a pool worker, else None."""
-        ...
+    optimiser: np.random.Generator
+    noise: np.random.Generator
+    task: np.random.Generator
+
+
+def streams(seed: np.random.SeedSequence) -> Streams:
+    """Children 0, 1, 2 of ``seed``, derived without ``seed.spawn`` (which would change ``seed``)."""
+    child = [
+        np.random.SeedSequence(seed.entropy, spawn_key=(*seed.spawn_key, k), pool_size=seed.pool_size)
+        for k in range(3)
+    ]
+    return Streams(*(np.random.default_rng(c) for c in child))
 
 
 @dataclasses.dataclass(frozen=True)
 class Job:
-    """Everything a worker needs for one trial (small and picklable: configs and seeds, no state)."""
+    """Everything a worker needs for one trial (small and picklable: settings and seeds, no state)."""
 
+    spec: Any
     method: MethodConfig
-    settings: Any
     trial: int
     seed: np.random.SeedSequence
 
-
-def job_identity(job: Job) -> dict[str, Any]:
-    """What a checkpoint must match to belong to ``job`` (JSON-normalised)."""
-    m, seed = job.method, job.seed
-    identity = {
-        "experiment": type(job.settings).__name__,
-        "method": m.name,
-        "kind": m.kind,
-        "params": repr(m.params),
-        "reuse": m.reuse,
-        "settings": dataclasses.asdict(job.settings),
-        "trial": job.trial,
-        "seed": [repr(seed.entropy), list(seed.spawn_key)],
-    }
-    return dict(json.loads(json.dumps(identity)))
+    def identity(self) -> dict[str, Any]:
+        """What a checkpoint must match to belong to this job (JSON-normalised)."""
+        m, s = self.method, self.seed
+        identity = {
+            "experiment": self.spec.command,
+            "settings": dataclasses.asdict(self.spec),
+            "method": [m.name, m.kind, repr(m.params)],
+            "trial": self.trial,
+            "seed": [repr(s.entropy), list(s.spawn_key)],
+        }
+        return dict(json.loads(json.dumps(identity, default=str)))
 
 
-class CheckpointTimer:
-    """When a trial writes its next checkpoint: `CHECKPOINT_SECONDS` after its previous one (or after it
-    started), and whenever ``now`` is true (its last iteration; a stop, `stop_requested`)."""
+@dataclasses.dataclass(frozen=True)
+class Outcome:
+    """A finished trial: its per-iteration records, its result, the warnings and wall seconds it took."""
 
-    def __init__(self) -> None:
-        self.seconds = CHECKPOINT_SECONDS
-        self.last = _clock()
-
-    def due(self, now: bool = False) -> bool:
-        """Whether to write a checkpoint now (if so, the next one is due `CHECKPOINT_SECONDS` later)."""
-        time_now = _clock()
-        if now or time_now - self.last >= self.seconds:
-            self.last = time_now
-            return True
-        return False
-
-
-def checkpoint_path(directory: str | os.PathLike[str], method: str, trial: int) -> Path:
-    """The checkpoint of trial ``trial`` of ``method`` under ``directory`` (its CSV: ``.csv`` instead)."""
-    return Path(directory) / f"{method}-{trial}.ckpt.npz"
-
-
-def lock_trial(checkpoint: Path) -> TextIO:
-    """Hold an exclusive lock on ``checkpoint``'s trial (``.lock`` beside it) until the returned file is
-    closed: waits while another process (e.g. a worker orphaned by a killed run) still writes it."""
-    stem = checkpoint.name.removesuffix(".npz").removesuffix(".ckpt")  # method names may hold dots
-    lock = open(checkpoint.with_name(stem + ".lock"), "a")
-    if fcntl is not None:
-        fcntl.flock(lock.fileno(), fcntl.LOCK_EX)
-    return lock
+    method: str
+    trial: int
+    records: dict[str, Array]
+    result: dict[str, Any]
+    warnings: int
+    seconds: float
 
 
 def format_cell(value: float, kind: str) -> str:
     """A record as the CSV files write it: exact (``repr``) floats, integers, ``nan``."""
-    if kind == "int" and np.isfinite(value):
-        return str(int(value))
-    return repr(float(value))
+    return str(int(value)) if kind == "int" and np.isfinite(value) else repr(float(value))
 
 
-def write_records(
-    path: Path, columns: Mapping[str, str], rows: Sequence[tuple[str, int, Mapping[str, NDArray[Any]]]]
-) -> None:
-    """Write per-iteration records as CSV: ``method, trial, iteration, *columns``, one row per iteration of
-    each ``(method, trial, records)``."""
-    lines = [",".join(["method", "trial", "iteration", *columns]) + "\n"]
-    for method, trial, records in rows:
-        n = len(next(iter(records.values())))
-        lines += [_csv_line(method, trial, i, records, columns) for i in range(n)]
-    path.write_text("".join(lines))
-
-
-def _csv_line(method: str, trial: int, i: int, records: Mapping[str, Any], columns: Mapping[str, str]) -> str:
+def csv_line(method: str, trial: int, i: int, records: Mapping[str, Any], columns: Mapping[str, str]) -> str:
     cells = [format_cell(records[c][i], kind) for c, kind in columns.items()]
     return ",".join([method, str(trial), str(i + 1), *cells]) + "\n"
 
 
-def read_run_config(directory: Path, use: str) -> Any:
-    """The parsed ``directory/config.json`` of a run; ValueError, starting with ``use`` and ``directory``
-    (e.g. ``--resume DIR``), if there is none or it cannot be read."""
-    path = directory / "config.json"
-    try:
-        return json.loads(path.read_text())
-    except FileNotFoundError:
-        raise ValueError(f"{use} {directory}: no {path} (not a hireps results directory)") from None
-    except (OSError, ValueError) as exc:
-        raise ValueError(f"{use} {directory}: cannot read {path} ({exc})") from exc
-
-
-def write_json(path: Path, content: dict[str, Any]) -> None:
-    """Write JSON (NaN and inf become null, so the file is standard JSON)."""
-
-    def clean(x: Any) -> Any:
-        if isinstance(x, dict):
-            return {k: clean(v) for k, v in x.items()}
-        if isinstance(x, list | tuple):
-            return [clean(v) for v in x]
-        if isinstance(x, float | np.floating):
-            return float(x) if math.isfinite(x) else None
-        if isinstance(x, np.integer):
-            return int(x)
-        return x
-
-    with open(path, "w") as f:
-        json.dump(clean(content), f, indent=2)
-        f.write("\n")
-
-
-# ---------------------------------------------------------------------------------------- result fields
-
-
-def _plain(value: Any) -> bool:
-    """Whether ``value`` survives a JSON round trip with its type (numpy scalars do not)."""
-    if value is None or type(value) in (str, int, float, bool):
-        return True
-    if type(value) is list:
-        return all(_plain(v) for v in value)
-    if type(value) is dict:
-        return all(type(k) is str and _plain(v) for k, v in value.items())
-    return False
-
-
-def result_to_arrays(result: Any) -> tuple[dict[str, Any], dict[str, NDArray[Any]]]:
-    """(plain fields, arrays) of a result dataclass: arrays and numpy scalars as arrays, the rest as JSON."""
-    if not dataclasses.is_dataclass(result) or isinstance(result, type):
-        raise TypeError(f"a trial result must be a dataclass instance, not {type(result).__name__}")
-    plain: dict[str, Any] = {"__type__": type(result).__name__, "__scalars__": []}
-    arrays: dict[str, NDArray[Any]] = {}
-    for f in dataclasses.fields(result):
-        value = getattr(result, f.name)
-        if isinstance(value, np.ndarray | np.generic):
-            arrays[f.name] = np.asarray(value)
-            if isinstance(value, np.generic):
-                plain["__scalars__"].append(f.name)
-        elif _plain(value):
-            plain[f.name] = value
+def _plain(result: dict[str, Any]) -> tuple[dict[str, Any], dict[str, NDArray[Any]]]:
+    """(JSON scalars, arrays) of a result; numpy scalars become Python ones (exactly)."""
+    plain, arrays = {}, {}
+    for k, v in result.items():
+        if isinstance(v, np.ndarray):
+            arrays[k] = v
         else:
-            raise TypeError(f"{type(result).__name__}.{f.name}: cannot store a {type(value).__name__}")
+            plain[k] = v.item() if isinstance(v, np.generic) else v
     return plain, arrays
-
-
-def result_from_arrays(
-    result_type: type[R], plain: dict[str, Any], arrays: dict[str, NDArray[Any]], where: Path
-) -> R:
-    """Rebuild what `result_to_arrays` stored; ValueError (naming ``where``) unless its fields match."""
-    plain = dict(plain)
-    kind, scalars = plain.pop("__type__", None), set(plain.pop("__scalars__", []))
-    if kind != result_type.__name__:
-        raise ValueError(f"{where}: holds a {kind!r}, not a {result_type.__name__}")
-    assert dataclasses.is_dataclass(result_type)
-    names = [f.name for f in dataclasses.fields(result_type)]
-    have = set(plain) | set(arrays)
-    if have != set(names) or set(plain) & set(arrays) or not scalars <= set(arrays):
-        raise ValueError(
-            f"{where}: its fields do not match {result_type.__name__} "
-            f"(missing: {sorted(set(names) - have)}, unknown: {sorted(have - set(names))})"
-        )
-    values = {n: plain[n] if n in plain else arrays[n][()] if n in scalars else arrays[n] for n in names}
-    return result_type(**values)
-
-
-def restore_optimiser(arrays: dict[str, NDArray[Any]], like: object) -> Any:
-    """The optimiser stored in ``arrays`` (`hireps.io.to_arrays`); ValueError unless of ``like``'s type."""
-    restored = from_arrays(arrays)
-    if type(restored) is not type(like):
-        raise ValueError(f"holds a {type(restored).__name__}, not a {type(like).__name__}")
-    return restored
-
-
-def _sub(arrays: Mapping[str, NDArray[Any]], prefix: str) -> dict[str, NDArray[Any]]:
-    return {k[len(prefix) :]: v for k, v in arrays.items() if k.startswith(prefix)}
-
-
-# ---------------------------------------------------------------------------------------- one trial
 
 
 class _TrialFiles:
     """The checkpoint and incremental CSV of one trial, under its lock (see the module docstring)."""
 
-    def __init__(self, directory: str | os.PathLike[str], job: Job, columns: Mapping[str, str]):
-        Path(directory).mkdir(parents=True, exist_ok=True)
-        self.job, self.columns = job, columns
-        self.npz = checkpoint_path(directory, job.method.name, job.trial)
-        self.csv = self.npz.with_name(self.npz.name.removesuffix(".ckpt.npz") + ".csv")
-        self.identity = job_identity(job)
+    def __init__(self, directory: Path, job: Job, columns: Mapping[str, str]):
+        directory.mkdir(parents=True, exist_ok=True)
+        self.job, self.columns, self.identity = job, columns, job.identity()
+        stem = directory / f"{job.method.name}-{job.trial}"
+        self.npz, self.csv, self.final = (Path(f"{stem}{x}") for x in (".ckpt.npz", ".csv", ".npz"))
         self._csv: TextIO | None = None
         # One process per trial: a worker orphaned by a killed run may still be finishing this trial; the
         # lock makes the resumed run wait for it instead of writing the same files concurrently.
-        self._lock = lock_trial(self.npz)  # released in close()
+        self._lock_path, self._lock = Path(f"{stem}.lock"), _lock(Path(f"{stem}.lock"))
 
     def load(self, iterations: int) -> tuple[dict[str, Any], dict[str, NDArray[Any]]] | None:
-        """(meta, arrays) of this trial's checkpoint, None if there is none; ValueError if it is not one
-        of this job, or is inconsistent."""
+        """(meta, arrays) of this trial's checkpoint, None if there is none; ValueError if it is not this
+        job's, or inconsistent."""
         if not self.npz.exists():
             return None
-        arrays = read_npz(self.npz)
+        with np.load(self.npz, allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files}
         try:
             meta = json.loads(str(arrays.pop("meta")[()]))
         except (KeyError, TypeError, ValueError) as exc:
             raise ValueError(f"{self.npz}: not a hireps checkpoint ({exc})") from exc
-        if not isinstance(meta, dict) or meta.get("format") != CHECKPOINT_FORMAT:
-            raise ValueError(f"{self.npz}: not a {CHECKPOINT_FORMAT} file")
-        if meta.get("version") != CHECKPOINT_VERSION:
-            raise ValueError(f"{self.npz}: checkpoint version {meta.get('version')!r}")
+        if not isinstance(meta, dict) or (meta.get("format"), meta.get("version")) != (FORMAT, VERSION):
+            raise ValueError(f"{self.npz}: not a {FORMAT} version {VERSION} file")
         if meta.get("job") != self.identity:
             raise ValueError(
                 f"{self.npz}: the checkpoint of a different job (method, settings, trial or seed differ); "
@@ -343,59 +204,57 @@ class _TrialFiles:
         n = meta.get("iteration")
         if not isinstance(n, int) or not 0 <= n <= iterations:
             raise ValueError(f"{self.npz}: {n!r} iterations done, the trial has {iterations}")
-        for c in self.columns:
-            if arrays.get(f"record/{c}", np.zeros(0)).shape != (n,):
-                raise ValueError(f"{self.npz}: record/{c} missing or not of shape ({n},)")
+        if any(arrays.get(f"record/{c}", np.zeros(0)).shape != (n,) for c in self.columns):
+            raise ValueError(f"{self.npz}: its records are not of shape ({n},)")
         return meta, arrays
 
     def open_csv(self, rows: int, records: Mapping[str, Array]) -> None:
-        """(Re)write the CSV with its header and the first ``rows`` rows, then keep it open for appending."""
+        """(Re)write the CSV with its header and the first ``rows`` rows, then keep it open to append."""
         m, t = self.job.method.name, self.job.trial
         lines = [",".join(["method", "trial", "iteration", *self.columns]) + "\n"]
-        lines += [_csv_line(m, t, i, records, self.columns) for i in range(rows)]
+        lines += [csv_line(m, t, i, records, self.columns) for i in range(rows)]
         self._csv = open(self.csv, "w", newline="")  # closed in close()
         self._csv.write("".join(lines))
         self._csv.flush()
 
     def append(self, i: int, records: Mapping[str, Array]) -> None:
         assert self._csv is not None
-        self._csv.write(_csv_line(self.job.method.name, self.job.trial, i, records, self.columns))
+        self._csv.write(csv_line(self.job.method.name, self.job.trial, i, records, self.columns))
         self._csv.flush()
 
-    def save(
-        self,
-        done: int,
-        records: Mapping[str, Array],
-        trial: Trial,
-        n_warnings: int,
-        seconds: float,
-        result: Any = None,
-    ) -> None:
+    def save(self, done: int, records: Mapping[str, Array], trial: Trial, meta: dict[str, Any]) -> None:
         """Replace the checkpoint: ``done`` iterations, their records, the trial's state (and result)."""
-        state_meta, state_arrays = trial.state() if hasattr(trial, "state") else ({}, {})
-        meta: dict[str, Any] = {
-            "format": CHECKPOINT_FORMAT,
-            "version": CHECKPOINT_VERSION,
-            "job": self.identity,
-            "iteration": done,
-            "constraint_warnings": n_warnings,
-            "seconds": seconds,
-            "state": state_meta,
-        }
+        meta = {"format": FORMAT, "version": VERSION, "job": self.identity, "iteration": done, **meta}
         arrays: dict[str, NDArray[Any]] = {f"record/{c}": records[c][:done] for c in self.columns}
         arrays.update({f"opt/{k}": v for k, v in to_arrays(trial.opt).items()})
-        arrays.update({f"state/{k}": v for k, v in state_arrays.items()})
-        if result is not None:
-            meta["result"], fields = result_to_arrays(result)
-            arrays.update({f"result/{k}": v for k, v in fields.items()})
+        meta["state"] = trial.state()
+        if "result" in meta:
+            meta["result"], result = _plain(meta["result"])
+            arrays.update({f"result/{k}": v for k, v in result.items()})
         arrays["meta"] = np.array(json.dumps(meta))
         write_npz_atomic(self.npz, arrays)
 
     def close(self) -> None:
         if self._csv is not None:
             self._csv.close()
-            self._csv = None
-        self._lock.close()  # releases the flock
+        self._lock_path.unlink(missing_ok=True)  # before the lock is released: `_lock` sees it and retries
+        self._lock.close()
+
+
+def _lock(path: Path) -> TextIO:
+    """An exclusive lock on ``path`` (created), held until the returned file is closed. The holder removes
+    the path before it lets go, so a waiter that got the lock on a removed file tries again."""
+    while True:
+        lock = open(path, "a")
+        if fcntl is None:
+            return lock
+        fcntl.flock(lock.fileno(), fcntl.LOCK_EX)
+        try:
+            if os.stat(path).st_ino == os.fstat(lock.fileno()).st_ino:
+                return lock
+        except FileNotFoundError:
+            pass
+        lock.close()
 
 
 def run_trial(
@@ -403,53 +262,56 @@ def run_trial(
     directory: str | os.PathLike[str] | None = None,
     threads: int | None = None,
     progress: Callable[[str], None] | None = None,
-) -> Any:
-    """Run one trial to its end (a top-level function, so process pools can call it).
-
-    With ``directory`` the trial checkpoints itself there and, if it finds its own checkpoint, continues
-    from it — or, if that trial had finished, returns the stored result (of the trial's ``result_type``).
-    The result is the same either way (``seconds`` aside, which adds up every session's time).
-    ``progress`` receives the trial's ``describe(i, row)`` line after every iteration, if it has one.
-    Asked to stop (an interrupt, `stop_requested`), the trial checkpoints at the end of its current
-    iteration and raises KeyboardInterrupt.
-    """
+) -> Outcome:
+    """Run one trial to its end (a top-level function, so process pools can call it); with ``directory``
+    it checkpoints there and continues from its own checkpoint — or returns the stored outcome of a trial
+    that had finished. Asked to stop (`stop_requested`) it checkpoints at the end of its iteration and
+    raises `TrialStopped`. ``progress`` receives the trial's ``describe`` lines."""
     if stop_requested():  # a worker told to stop: start nothing new
-        raise KeyboardInterrupt
+        raise TrialStopped
     start = time.perf_counter()
-    trial = job.settings.start(job.method, job.trial, job.seed, threads)
-    n_iter, columns = trial.iterations, trial.columns
+    trial = job.spec.trial(job.method, job.trial, job.seed, threads)
+    n_iter, columns = trial.iterations, job.spec.columns
     records = {c: np.full(n_iter, np.nan) for c in columns}
-    first, warnings_before, seconds_before = 0, 0, 0.0
-    files = None if directory is None else _TrialFiles(directory, job, columns)
+    first, warned, seconds = 0, 0, 0.0
+    files = None if directory is None else _TrialFiles(Path(directory), job, columns)
+    name, k = job.method.name, job.trial
     try:
+        saved = None if files is None else files.load(n_iter)
+        if saved is not None:
+            assert files is not None
+            meta, arrays = saved
+            first, warned, seconds = (
+                meta["iteration"],
+                int(meta["constraint_warnings"]),
+                float(meta["seconds"]),
+            )
+            for c in columns:
+                records[c][:first] = arrays[f"record/{c}"]
+            if "result" in meta:
+                result = {**meta["result"], **_sub(arrays, "result/")}
+                return Outcome(name, k, records, result, warned, seconds)
+            try:
+                opt = from_arrays(_sub(arrays, "opt/"))
+                if type(opt) is not type(trial.opt):
+                    raise ValueError(f"holds a {type(opt).__name__}, not a {type(trial.opt).__name__}")
+                trial.opt = opt
+                trial.restore(meta["state"])
+            except (KeyError, TypeError, ValueError) as exc:
+                raise ValueError(f"{files.npz}: {exc}") from exc
         if files is not None:
-            saved = files.load(n_iter)
-            if saved is not None:
-                meta, arrays = saved
-                if "result" in meta:
-                    result = _sub(arrays, "result/")
-                    return result_from_arrays(trial.result_type, meta["result"], result, files.npz)
-                first = meta["iteration"]
-                warnings_before, seconds_before = int(meta["constraint_warnings"]), float(meta["seconds"])
-                for c in columns:
-                    records[c][:first] = arrays[f"record/{c}"]
-                try:
-                    trial.opt = restore_optimiser(_sub(arrays, "opt/"), trial.opt)
-                    if hasattr(trial, "restore"):
-                        trial.restore(meta["state"], _sub(arrays, "state/"))
-                except (KeyError, TypeError, ValueError) as exc:
-                    raise ValueError(f"{files.npz}: {exc}") from exc
             files.open_csv(first, records)
-        timer = CheckpointTimer()
-        with graceful_interrupts(), warnings.catch_warnings(record=True) as caught:
+        last_save = _clock()
+        with stopping(), warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", ConstraintWarning)
 
-            def n_warnings() -> int:
-                return warnings_before + sum(issubclass(w.category, ConstraintWarning) for w in caught)
+            def meta_now(**extra: Any) -> dict[str, Any]:
+                n = warned + sum(issubclass(w.category, ConstraintWarning) for w in caught)
+                return {"constraint_warnings": n, "seconds": seconds + time.perf_counter() - start, **extra}
 
             done = first
             for i in range(first, n_iter):
-                if getattr(trial, "done", False):  # a trial may end early (e.g. once it has recovered)
+                if trial.done:
                     break
                 row = trial.step(i)
                 done = i + 1
@@ -458,51 +320,37 @@ def run_trial(
                 stop = stop_requested()  # read once: a stop always finds its checkpoint written
                 if files is not None:
                     files.append(i, records)
+                    now = _clock()
                     # (after the last iteration, the checkpoint with the result below is the one written)
-                    if timer.due(stop) and (stop or i < n_iter - 1):
-                        elapsed = seconds_before + time.perf_counter() - start
-                        files.save(i + 1, records, trial, n_warnings(), elapsed)
-                describe = getattr(trial, "describe", None)
-                if progress is not None and describe is not None:
-                    progress(describe(i, row))
+                    if (stop or now - last_save >= CHECKPOINT_SECONDS) and (stop or i < n_iter - 1):
+                        files.save(i + 1, records, trial, meta_now())
+                        last_save = now
+                line = trial.describe(i, row)
+                if progress is not None and line is not None:
+                    progress(line)
                 if stop:
-                    raise KeyboardInterrupt
-        seconds = seconds_before + time.perf_counter() - start
-        result = trial.finish(records, n_warnings(), seconds, None if files is None else files.npz.parent)
+                    raise TrialStopped
+            result = trial.finish()
+            meta = meta_now(result=result)
         if files is not None:
-            files.save(done, records, trial, n_warnings(), seconds, result)
-        return result
+            files.save(done, records, trial, meta)
+            save(trial.opt, files.final)
+        return Outcome(name, k, records, result, meta["constraint_warnings"], meta["seconds"])
     finally:
         if files is not None:
             files.close()
 
 
-# ---------------------------------------------------------------------------------------- many trials
-
-
-def start_run(out: Path, config: dict[str, Any], resume: bool) -> Path:
-    """Write ``out/config.json`` now (atomically: a run killed at any moment leaves one to resume from) and
-    return the directory of the trials' checkpoints, ``out/trials``. A fresh run (``resume`` false) first
-    removes the checkpoints a previous run left there; a resumed one continues from them."""
-    out.mkdir(parents=True, exist_ok=True)
-    tmp = out / "config.json.tmp"
-    write_json(tmp, config)
-    os.replace(tmp, out / "config.json")
-    trials = out / "trials"
-    if not resume and trials.is_dir():
-        for path in trials.glob("*.ckpt.npz*"):
-            path.unlink()
-    return trials
+def _sub(arrays: Mapping[str, NDArray[Any]], prefix: str) -> dict[str, NDArray[Any]]:
+    return {k[len(prefix) :]: v for k, v in arrays.items() if k.startswith(prefix)}
 
 
 class ProgressBar:
-    """A plain-text progress bar with an ETA on a stream (stderr by default); one line per update if not a
-    terminal."""
+    """A plain-text progress bar with an ETA on a stream (stderr); one line per update if not a terminal."""
 
     def __init__(self, total: int, label: str = "trials", stream: TextIO | None = None, width: int = 30):
-        self.total, self.label, self.width = total, label, width
+        self.total, self.label, self.width, self.done = total, label, width, 0
         self.stream = sys.stderr if stream is None else stream
-        self.done = 0
         self.start = time.perf_counter()
         self._tty = hasattr(self.stream, "isatty") and self.stream.isatty()
 
@@ -510,9 +358,8 @@ class ProgressBar:
         """Count ``n`` more finished items and redraw."""
         self.done += n
         filled = round(self.width * self.done / max(self.total, 1))
-        bar = "#" * filled + "." * (self.width - filled)
         elapsed = time.perf_counter() - self.start
-        line = f"[{bar}] {self.done}/{self.total} {self.label}, {elapsed:.1f} s"
+        line = f"[{'#' * filled}{'.' * (self.width - filled)}] {self.done}/{self.total} {self.label}, {elapsed:.1f} s"
         if 0 < self.done < self.total:
             line += f", about {elapsed / self.done * (self.total - self.done):.0f} s left"
         self.stream.write(f"\r{line}" if self._tty else f"{line}\n")
@@ -522,124 +369,42 @@ class ProgressBar:
 
 
 def run_trials(
-    methods: Sequence[MethodConfig],
-    settings: Any,
-    n_trials: int,
-    seed: int = 0,
+    spec: Any,
+    methods: Sequence[MethodConfig] | None = None,
     workers: int | None = None,
     executor: Executor | None = None,
-    progress: bool | Callable[[int], None] = True,
-    checkpoint_dir: str | os.PathLike[str] | None = None,
+    progress: bool = True,
+    directory: str | os.PathLike[str] | None = None,
     lines: Callable[[str], None] | None = None,
-) -> list[Any]:
-    """Run ``n_trials`` independent trials of every method, in parallel: the one way every experiment runs.
-
-    Parameters
-    ----------
-    methods : sequence of MethodConfig
-        Names must be distinct.
-    settings : an experiment's settings (e.g. `RunSettings`, `TetherballSettings`), or a list of one per
-        method
-    n_trials : int
-    seed : int
-        Root of ``numpy.random.SeedSequence(seed).spawn(n_trials)``; trial k of every method uses child k,
-        so the results depend on the seed only (never on workers or the order in which trials finish).
-    workers, executor, progress
-        As in `run_jobs`: in this process (``workers=1``, no executor; each trial's per-iteration line goes
-        to ``lines``), on any `concurrent.futures.Executor` (e.g. a Dask ``Client.get_executor()``), or a
-        default pool of ``workers`` processes (every core).
-    checkpoint_dir : path, optional
-        Every trial checkpoints itself there and continues from its checkpoint (`run_trial`).
-
-    Returns
-    -------
-    list
-        The trials' results, ordered by method, then trial.
-    """
-    if n_trials < 1:
-        raise ValueError("n_trials must be >= 1")
-    per_method = list(settings) if isinstance(settings, list | tuple) else [settings] * len(methods)
-    if len(per_method) != len(methods):
-        raise ValueError("give one settings, or one per method")
-    if len({m.name for m in methods}) != len(methods):
-        raise ValueError("method names must be distinct")
-    seeds = np.random.SeedSequence(seed).spawn(n_trials)
-    jobs = [Job(m, s, k, seeds[k]) for m, s in zip(methods, per_method, strict=True) for k in range(n_trials)]
+) -> list[Outcome]:
+    """Every trial of ``spec`` (an experiment) for each of ``methods`` (default ``spec.plan()``): in this
+    process (``workers=1``, no executor; each trial's progress lines go to ``lines``), on ``executor``, or
+    on a default pool of ``workers`` processes (every core). Outcomes ordered by method, then trial;
+    ``directory``: every trial checkpoints there and continues from its checkpoint (`run_trial`)."""
+    methods = spec.plan() if methods is None else list(methods)
+    seeds = np.random.SeedSequence(spec.seed_value).spawn(spec.n_trials)
+    jobs = [Job(spec, m, k, seeds[k]) for m in methods for k in range(spec.n_trials)]
     local = executor is None and workers == 1
     func = partial(
-        run_trial, directory=checkpoint_dir, threads=None if local else 1, progress=lines if local else None
+        run_trial, directory=directory, threads=None if local else 1, progress=lines if local else None
     )
-    return run_jobs(func, jobs, workers, executor, progress)
-
-
-def run_experiment(
-    methods: Sequence[MethodConfig],
-    settings: Any,
-    trials: int,
-    seed: int,
-    args: Any,
-    record: dict[str, Any],
-    workers: int | None = None,
-    progress: bool | Callable[[int], None] = True,
-    lines: Callable[[str], None] | None = None,
-) -> tuple[list[Any], float]:
-    """A command's run: `start_run` in ``args.out`` (``config.json`` = ``record``; ``args.resume``: continue
-    the checkpoints there) and `run_trials` on the executor of ``args`` (``--executor``, ``--address``,
-    ``--workers``). Returns the results and the wall time in seconds."""
-    start = time.perf_counter()
-    with executor_from_args(args) as executor:  # None: a local pool of `workers`, or this process
-        directory = start_run(args.out, record, getattr(args, "resume", None) is not None)
-        results = run_trials(methods, settings, trials, seed, workers, executor, progress, directory, lines)
-    return results, time.perf_counter() - start
-
-
-def run_jobs(
-    func: Callable[[J], R],
-    jobs: Sequence[J],
-    workers: int | None = None,
-    executor: Executor | None = None,
-    progress: bool | Callable[[int], None] = True,
-) -> list[R]:
-    """``[func(job) for job in jobs]``, in parallel; the order of ``jobs``, whatever the completion order.
-
-    With neither an executor nor more than one worker the jobs run in this process; else on ``executor``
-    (any `concurrent.futures.Executor`, e.g. a Dask ``Client.get_executor()``, left open; its pending jobs
-    cancelled on an exception) or a default pool of ``workers`` processes (`process_pool`: default every
-    core; on an exception — an interrupt, a failed job — pending jobs are cancelled and running ones
-    asked to checkpoint and stop, killed after a second). ``progress``: True draws a `ProgressBar` on
-    stderr; a callable is called with the number of finished jobs.
-    """
-    bar = ProgressBar(len(jobs)) if progress is True else None
-
-    def tick(done: int) -> None:
-        if bar is not None:
-            bar.update()
-        elif callable(progress):
-            progress(done)
-
-    if executor is None and workers == 1:
+    bar = ProgressBar(len(jobs)) if progress else None
+    if local:
         out = []
-        for i, job in enumerate(jobs):
+        for job in jobs:
             out.append(func(job))
-            tick(i + 1)
+            bar and bar.update()
         return out
-    results: list[R | None] = [None] * len(jobs)
+    results: list[Outcome | None] = [None] * len(jobs)
 
     def collect(pool: Executor) -> None:
-        futures: dict[Future[R], int] = {}
-        try:
-            for i, job in enumerate(jobs):
-                futures[pool.submit(func, job)] = i
-            for done, future in enumerate(as_completed(futures), 1):
-                results[futures[future]] = future.result()
-                tick(done)
-        except BaseException:  # an interrupt or a failed trial: nothing more starts
-            for future in futures:
-                future.cancel()
-            raise
+        futures: dict[Future[Outcome], int] = {pool.submit(func, job): i for i, job in enumerate(jobs)}
+        for future in as_completed(futures):
+            results[futures[future]] = future.result()
+            bar and bar.update()
 
     if executor is None:
-        with process_pool(workers) as pool:  # on an exception: running trials checkpoint, then stop
+        with process_pool(workers) as pool:  # on an exception, running trials checkpoint, then stop
             collect(pool)
     else:
         collect(executor)

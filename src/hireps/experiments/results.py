@@ -1,173 +1,370 @@
-"""Results on disk and on screen: per-iteration CSV, JSON summary, and the text table.
+"""A run's directory, its files, its table and its figures: the same for every experiment.
 
-``curves.csv`` has one row per method, trial and iteration with the columns of `CURVE_COLUMNS`.
-``summary.json`` maps each method name to ``{"mean_reward": float, "modes": {label: {"optimum": float,
-"best_option_reward": float | null, "found_fraction": float}}}``.
+``--out DIR`` of every command holds, once the run has finished:
+
+* ``config.json``: the format and version, the command, its ``settings`` (the experiment's fields, which
+  ``--resume DIR`` reads back), the methods as built, and what the task supplies (e.g. ``physics``);
+  written atomically when the run starts;
+* ``records.csv``: one row per method, trial and iteration, the experiment's ``columns`` (exact floats);
+* ``trials.csv``: one row per trial, its result's scalars; ``trials.npz``: its arrays (``method/trial/name``);
+* ``summary.json``: the experiment's ``summarise`` of those files (NaN written as null), with per method the
+  trials' own wall seconds (``trial_seconds``);
+* the figures, drawn by the experiment's ``figure`` from those files (``hireps plot DIR`` draws the same);
+* ``trials/``: each trial's checkpoint, incremental CSV and final optimiser (`hireps.experiments.engine`).
+
+`stat` is the one summary of a quantity over trials (mean, std, median and a percentile-bootstrap 95%
+interval of the mean, `scipy.stats.bootstrap`), and `format_table` the one table printer.
 """
 
 from __future__ import annotations
 
 import csv
-from collections.abc import Sequence
+import dataclasses
+import json
+import math
+import os
+import re
+import sys
+import textwrap
+import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from ..tasks.viapoint import MODES, ViaPoint
-from .engine import write_json, write_records
-from .runner import TrialResult
+from .engine import Outcome, csv_line, run_trials
+from .executors import open_executor
 
-__all__ = [
-    "CURVE_COLUMNS",
-    "FOUND_WITHIN",
-    "TABLE_NOTE",
-    "Curves",
-    "curves_from_results",
-    "format_table",
-    "read_curves",
-    "summarise",
-    "write_curves",
-    "write_json",
-]
+__all__ = ["Records", "Table", "format_table", "read_config", "stat", "write_json"]
 
-FOUND_WITHIN = 2.0
-"""A mode counts as found when an option mean in it has a reward within this of the mode's exact optimum."""
-
-CURVE_COLUMNS: tuple[str, ...] = (
-    "method",
-    "trial",
-    "iteration",
-    "samples",
-    "mean_reward",
-    "n_options",
-    *(f"best_{m}" for m in MODES),
+FORMAT, VERSION = "hireps-run", 2
+DATA = ("config.json", "summary.json", "records.csv", "trials.csv", "trials.npz")
+LEGACY = ("curves.csv", "contexts.csv", "degeneration.csv")  # files of the runs of hireps before version 2
+PICTURES = (
+    "curves",
+    "topview",
+    "swings",
+    "filmstrip",
+    "best_",
+    "degeneration",
+    "contextual",
+    "trajectories_",
 )
-
-Curves = dict[str, dict[str, NDArray[np.float64]]]
-"""Method → column → array of shape (n_trials, n_iterations), from `curves_from_results` or `read_curves`."""
-
-
-def curves_from_results(results: Sequence[TrialResult]) -> Curves:
-    """Stack the per-iteration records of each method into (n_trials, n_iterations) arrays."""
-    curves: Curves = {}
-    for method in dict.fromkeys(r.method for r in results):
-        rs = sorted((r for r in results if r.method == method), key=lambda r: r.trial)
-        columns = {
-            "samples": np.array([r.samples for r in rs], dtype=float),
-            "mean_reward": np.array([r.mean_reward for r in rs]),
-            "n_options": np.array([r.n_options for r in rs], dtype=float),
-        }
-        for j, m in enumerate(MODES):
-            columns[f"best_{m}"] = np.array([r.best_mode_reward[:, j] for r in rs])
-        curves[method] = columns
-    return curves
+"""What the figures of every experiment are called (``--overwrite`` removes them, nothing else)."""
+FORMATS = ("png", "pdf", "svg")
+WIDTH = 100
+Records = dict[str, dict[str, NDArray[np.float64]]]
+"""Method → column → array of shape (n_trials, n_iterations), as read back from ``records.csv``."""
 
 
-def write_curves(path: Path, results: Sequence[TrialResult]) -> None:
-    """Write ``curves.csv``: one row per method, trial and iteration (NaN: no option in that mode)."""
-    columns = {c: "int" if c in ("samples", "n_options") else "float" for c in CURVE_COLUMNS[3:]}
-    rows = []
-    for r in results:
-        records = {"samples": r.samples, "mean_reward": r.mean_reward, "n_options": r.n_options}
-        records.update({c: r.best_mode_reward[:, j] for j, c in enumerate(CURVE_COLUMNS[6:])})
-        rows.append((r.method, r.trial, records))
-    write_records(path, columns, rows)
+def stat(values: Sequence[float | None]) -> dict[str, Any]:
+    """Mean, std (ddof 0), median, n and a 95% interval of the mean (percentile bootstrap, 9,999 resamples,
+    a fixed generator: the same numbers every time) of the finite ``values``; None where undefined."""
+    x = np.array([v for v in values if v is not None and math.isfinite(v)], dtype=float)
+    if not len(x):
+        return {"mean": None, "std": None, "median": None, "ci95": None, "n": 0}
+    ci = None
+    if len(x) > 1:
+        from scipy.stats import bootstrap
+
+        res = bootstrap((x,), np.mean, method="percentile", rng=np.random.default_rng(0))
+        ci = [float(res.confidence_interval.low), float(res.confidence_interval.high)]
+        ci = [min(ci[0], float(x.mean())), max(ci[1], float(x.mean()))]  # one value repeated: a point
+    mean, std, median = float(x.mean()), float(x.std()), float(np.median(x))
+    return {"mean": mean, "std": std, "median": median, "ci95": ci, "n": len(x)}
 
 
-def read_curves(path: Path) -> Curves:
-    """Read a ``curves.csv`` written by `write_curves` back into `Curves`."""
-    rows: dict[str, dict[int, list[dict[str, str]]]] = {}
-    with open(path, newline="") as f:
-        for row in csv.DictReader(f):
-            rows.setdefault(row["method"], {}).setdefault(int(row["trial"]), []).append(row)
-    curves: Curves = {}
-    for method, trials in rows.items():
-        ordered = [sorted(trials[k], key=lambda r: int(r["iteration"])) for k in sorted(trials)]
-        curves[method] = {
-            col: np.array([[float(r[col]) for r in trial] for trial in ordered]) for col in CURVE_COLUMNS[3:]
-        }
-    return curves
+@dataclasses.dataclass(frozen=True)
+class Table:
+    """Columns (a title each, "\\n" between header lines) and rows of cells: text, or ``(stat, fmt)``
+    shown as ``mean ± std`` with its ``[95% interval]`` on the line below; a note printed under it."""
+
+    columns: Sequence[str]
+    rows: Sequence[Sequence[Any]]
+    note: str = ""
+    left: int = 1  # columns aligned left (labels)
 
 
-def summarise(results: Sequence[TrialResult], task: ViaPoint) -> dict[str, Any]:
-    """The ``summary.json`` content: per method, final sampling-average reward and per-mode results.
-
-    ``best_option_reward`` averages, over the trials that end with an option mean in the mode, the best
-    such mean's reward (``None`` if no trial does); ``found_fraction`` is the fraction of all trials in
-    which that reward is within `FOUND_WITHIN` of the exact optimum.
-    """
-    optima = task.mode_optima()
-    summary: dict[str, Any] = {}
-    for method, cols in curves_from_results(results).items():
-        modes: dict[str, dict[str, float | None]] = {}
-        for m in MODES:
-            best = cols[f"best_{m}"][:, -1]
-            held = ~np.isnan(best)
-            optimum = optima[m].reward
-            found = held & (optimum - np.where(held, best, -np.inf) <= FOUND_WITHIN)
-            modes[m] = {
-                "optimum": optimum,
-                "best_option_reward": float(np.mean(best[held])) if held.any() else None,
-                "found_fraction": float(np.mean(found)),
-            }
-        summary[method] = {"mean_reward": float(np.mean(cols["mean_reward"][:, -1])), "modes": modes}
-    return summary
+def _cell(cell: Any) -> tuple[str, str]:
+    if isinstance(cell, tuple):
+        s, fmt = cell
+        if s.get("mean") is None:
+            return "-", ""
+        ci = s.get("ci95")
+        return (
+            f"{s['mean']:{fmt}} ± {s['std']:{fmt}}",
+            "" if ci is None else f"[{ci[0]:{fmt}}, {ci[1]:{fmt}}]",
+        )
+    return ("-" if cell is None else str(cell)), ""
 
 
-def format_table(summary: dict[str, Any], curves: Curves, seconds: dict[str, float] | None = None) -> str:
-    """The text tables of the via-point commands (at most 100 columns), from ``summary.json``'s content and
-    the curves it was computed from (for the spreads, which ``summary.json`` does not hold).
-
-    First table, per method: the final sampling-average reward, mean ± std over trials, and with
-    ``seconds`` the wall-clock seconds of the method's trials summed over its trials. Second table, per
-    mode and method: *held*, the trials that end with an option mean in the mode; *best option reward*,
-    the reward of each such trial's best option mean in the mode, mean ± std over the held trials (``-``
-    where none); *gap*, the mode's exact optimum − that mean; *found*, the trials within `FOUND_WITHIN` of
-    the optimum. The means and ``found`` are those of ``summary.json``.
-    """
-    width = max(10, *(len(m) + 2 for m in summary))
-    lines = [
-        f"{'':<{width}} {'final sampling-avg reward':>26}"
-        + ("" if seconds is None else f" {'trial time [s]':>15}"),
-        f"{'method':<{width}} {'mean ± std over trials':>26}"
-        + ("" if seconds is None else f" {'(wall, summed)':>15}"),
+def format_table(table: Table) -> str:
+    """The table as text, columns two spaces apart: labels left-aligned, the others right-aligned."""
+    heads = [c.split("\n") for c in table.columns]
+    depth = max(len(h) for h in heads)
+    heads = [[""] * (depth - len(h)) + h for h in heads]
+    cells = [[_cell(c) for c in row] for row in table.rows]
+    widths = [
+        max([len(x) for x in heads[j]] + [len(a) for r in cells for a in r[j]]) for j in range(len(heads))
     ]
-    for method, s in summary.items():
-        spread = np.std(curves[method]["mean_reward"][:, -1])
-        reward = f"{s['mean_reward']:.1f} ± {spread:.1f}"
-        line = f"{method:<{width}} {reward:>26}"
-        if seconds is not None:
-            line += f" {seconds.get(method, float('nan')):>15.1f}"
-        lines.append(line)
-    lines += [
-        "",
-        f"{'mode':<5} {'optimum':>8}  {'method':<{width}} {'held':>6}  {'best option reward':>20} "
-        f"{'gap':>8} {'found':>6}",
+
+    def line(texts: Sequence[str]) -> str:
+        cells = (
+            t.ljust(w) if j < table.left else t.rjust(w)
+            for j, (t, w) in enumerate(zip(texts, widths, strict=True))
+        )
+        return "  ".join(cells).rstrip()
+
+    lines = [line([h[i] for h in heads]) for i in range(depth)]
+    for row in cells:
+        lines.append(line([a for a, _ in row]))
+        if any(b for _, b in row):
+            lines.append(line([b for _, b in row]))
+    return "\n".join(lines + ([textwrap.fill(table.note, WIDTH)] if table.note else []))
+
+
+def report_text(items: Sequence[Any]) -> str:
+    """An experiment's report: tables, and lines of text wrapped at 100 columns."""
+    return "\n".join(format_table(x) if isinstance(x, Table) else textwrap.fill(x, WIDTH) for x in items)
+
+
+def write_json(path: Path, content: Any) -> None:
+    """Write standard JSON (NaN and inf become null) atomically: a run killed at any moment leaves a
+    readable file."""
+
+    def clean(x: Any) -> Any:
+        if isinstance(x, dict):
+            return {k: clean(v) for k, v in x.items()}
+        if isinstance(x, list | tuple):
+            return [clean(v) for v in x]
+        if isinstance(x, float | np.floating):
+            return float(x) if math.isfinite(x) else None
+        return int(x) if isinstance(x, np.integer) else str(x) if isinstance(x, Path) else x
+
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(clean(content), indent=2) + "\n")
+    os.replace(tmp, path)
+
+
+def read_config(directory: Path, use: str) -> dict[str, Any]:
+    """The ``config.json`` of a run of this version; ValueError starting with ``use`` (e.g. ``--resume``)
+    if there is none, it cannot be read, or an earlier hireps wrote it."""
+    path = directory / "config.json"
+    try:
+        config = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise ValueError(f"{use} {directory}: no {path} (not a hireps results directory)") from None
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"{use} {directory}: cannot read {path} ({exc})") from exc
+    if not isinstance(config, dict) or (config.get("format"), config.get("version")) != (FORMAT, VERSION):
+        raise ValueError(
+            f"{use} {directory}: written by an earlier hireps (its files are not those of a {FORMAT} version "
+            f"{VERSION} directory); run it again with --overwrite"
+        )
+    return config
+
+
+def _diff(old: Any, new: Any, path: str) -> list[str]:
+    if isinstance(old, dict) and isinstance(new, dict):
+        return [d for k in sorted(set(old) | set(new)) for d in _diff(old.get(k), new.get(k), f"{path}.{k}")]
+    return [] if old == new else [f"{path} not recorded"] if old is None else [f"{path} {old!r} -> {new!r}"]
+
+
+def check_provenance(directory: Path, use: str, provenance: dict[str, Any], remedy: str) -> None:
+    """ValueError unless ``directory``'s config.json records ``provenance`` (e.g. this hireps's physics);
+    the message names every field that differs."""
+    config = read_config(directory, use)
+    changed = [d for key, value in provenance.items() for d in _diff(config.get(key), value, key)]
+    if changed:
+        raise ValueError(
+            f"{use} {directory}: its trials ran with another model than this hireps's ({'; '.join(changed)}); {remedy}"
+        )
+
+
+def run_files(out: Path) -> tuple[list[Path], list[Path]]:
+    """(data, all): the files that make ``out`` hold a run, and every file of it (--overwrite removes them)."""
+    if not out.is_dir():
+        return [], []
+    data = [out / n for n in (*DATA, *LEGACY) if (out / n).is_file()]
+    if (out / "trials").is_dir():
+        data += sorted(p for p in (out / "trials").iterdir() if p.suffix in (".npz", ".csv", ".tmp", ".lock"))
+    other = [
+        p for p in out.iterdir() if p.suffix[1:] in (*FORMATS, "gif", "tmp") and p.stem.startswith(PICTURES)
     ]
-    for m in MODES:
-        for k, (method, s) in enumerate(summary.items()):
-            cell = s["modes"][m]
-            last = curves[method][f"best_{m}"][:, -1]
-            held = last[~np.isnan(last)]
-            n = len(last)
-            best = cell["best_option_reward"]
-            if best is None:
-                reward = "-"
-            else:  # no spread to show over one trial
-                reward = f"{best:.2f}" + (f" ± {np.std(held):.2f}" if len(held) > 1 else "")
-            gap = "-" if best is None else f"{cell['optimum'] - best:.3g}"
-            found = round(cell["found_fraction"] * n)
-            head = f"{m:<5} {cell['optimum']:>8.2f}" if k == 0 else f"{'':<5} {'':>8}"
-            counts = f"{len(held)}/{n}", f"{found}/{n}"
-            lines.append(f"{head}  {method:<{width}} {counts[0]:>6}  {reward:>20} {gap:>8} {counts[1]:>6}")
-    return "\n".join(lines)
+    return data, data + other + list(out.glob("*.json.tmp"))
 
 
-TABLE_NOTE = (
-    "held: trials ending with an option mean in the mode; best option reward: per held trial, the\n"
-    "reward of its best option mean in the mode, mean ± std over the held trials; gap: the mode's\n"
-    f"optimum − that mean; found: trials with an option mean within {FOUND_WITHIN} of the optimum."
-)
-"""What the columns of `format_table` mean (printed under it)."""
+def claim(out: Path, command: str, overwrite: bool) -> Callable[[], None]:
+    """Refuse (ValueError) an ``out`` that holds a run, unless ``overwrite``; returns what removes the old
+    run's files then (called once the directory is known to be writable)."""
+    data, files = run_files(out)
+    if data and not overwrite:
+        try:
+            previous = json.loads((out / "config.json").read_text()).get("command")
+        except (OSError, ValueError, AttributeError):
+            previous = None
+        advice = (
+            f"continue it with --resume {out}, or pass --overwrite"
+            if previous == command
+            else "choose another --out, or pass --overwrite to replace it"
+        )
+        what = f"a {previous} run" if isinstance(previous, str) else "the results of an earlier run"
+        raise ValueError(f"{out} holds {what}: {advice}")
+
+    def remove() -> None:
+        for path in files:
+            path.unlink(missing_ok=True)
+
+    return remove
+
+
+def write_data(out: Path, columns: dict[str, str], outcomes: Sequence[Outcome]) -> None:
+    """``records.csv``, ``trials.csv`` and ``trials.npz`` of finished trials (see the module docstring)."""
+    lines = [",".join(["method", "trial", "iteration", *columns]) + "\n"]
+    for o in outcomes:
+        lines += [
+            csv_line(o.method, o.trial, i, o.records, columns)
+            for i in range(len(next(iter(o.records.values()))))
+        ]
+    (out / "records.csv").write_text("".join(lines))
+    rows = [
+        {
+            "method": o.method,
+            "trial": o.trial,
+            **{k: v for k, v in o.result.items() if not isinstance(v, np.ndarray)},
+            "constraint_warnings": o.warnings,
+            "seconds": o.seconds,
+        }
+        for o in outcomes
+    ]
+    names = list(dict.fromkeys(k for r in rows for k in r))
+    with open(out / "trials.csv", "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(names)
+        for r in rows:
+            writer.writerow(
+                ["" if r.get(k) is None else repr(r[k]) if isinstance(r[k], float) else r[k] for k in names]
+            )
+    arrays = {
+        f"{o.method}/{o.trial}/{k}": v
+        for o in outcomes
+        for k, v in o.result.items()
+        if isinstance(v, np.ndarray)
+    }
+    np.savez(out / "trials.npz", allow_pickle=False, **arrays)
+
+
+def _typed(text: str) -> Any:
+    if text == "":
+        return None
+    if re.fullmatch(r"-?\d+", text):
+        return int(text)
+    if text in ("True", "False"):
+        return text == "True"
+    try:
+        return float(text)
+    except ValueError:
+        return text
+
+
+def read_data(out: Path) -> tuple[Records, list[dict[str, Any]]]:
+    """(records, trials) as `write_data` wrote them: trials in file order, each a dict of its scalars and
+    arrays; ValueError naming what is missing."""
+    missing = [n for n in ("records.csv", "trials.csv", "trials.npz") if not (out / n).is_file()]
+    if missing:
+        raise ValueError(
+            f"{out} holds a run without {', '.join(missing)} (unfinished? continue it with --resume {out})"
+        )
+    rows: dict[str, dict[int, list[list[float]]]] = {}
+    with open(out / "records.csv", newline="") as f:
+        reader = csv.reader(f)
+        header = next(reader)[3:]
+        for method, trial, _, *values in reader:
+            rows.setdefault(method, {}).setdefault(int(trial), []).append([float(v) for v in values])
+    records = {
+        m: {c: np.array([[r[j] for r in t[k]] for k in sorted(t)]) for j, c in enumerate(header)}
+        for m, t in rows.items()
+    }
+    with open(out / "trials.csv", newline="") as f:
+        trials = [{k: _typed(v) for k, v in row.items()} for row in csv.DictReader(f)]
+    with np.load(out / "trials.npz", allow_pickle=False) as data:
+        for key in data.files:
+            method, trial, name = key.rsplit("/", 2)
+            next(t for t in trials if t["method"] == method and t["trial"] == int(trial))[name] = data[key]
+    return records, trials
+
+
+def summarise(out: Path, spec: Any) -> dict[str, Any]:
+    """The experiment's summary of the files in ``out``, with each method's ``trial_seconds``."""
+    records, trials = read_data(out)
+    summary = spec.summarise(records, trials)
+    seconds: dict[str, float] = {}
+    for t in trials:
+        seconds[t["method"]] = seconds.get(t["method"], 0.0) + t["seconds"]
+    return {**summary, "trial_seconds": seconds}
+
+
+def show(out: Path, spec: Any) -> str:
+    """The report of a finished run, from its ``summary.json``."""
+    if not (out / "summary.json").is_file():
+        raise ValueError(
+            f"{out} holds a run without summary.json (unfinished? continue it with --resume {out})"
+        )
+    return report_text(spec.report(json.loads((out / "summary.json").read_text())))
+
+
+def plot(out: Path, spec: Any, formats: Sequence[str] = ("png",)) -> list[str]:
+    """Draw the experiment's figures from the files in ``out``, each in every format; what was written
+    (or why a picture could not be, e.g. no OpenGL for a film)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    done = []
+    for name, figure in spec.figure(*read_data(out)).items():
+        if callable(figure):  # a picture of its own kind (a GIF): written by itself, or why not
+            done.append(figure(out / name) or f"wrote {out / name}")
+            continue
+        FigureCanvasAgg(figure)
+        for fmt in formats:
+            figure.savefig(out / f"{name}.{fmt}", dpi="figure")
+            done.append(f"wrote {out / name}.{fmt}")
+    return done
+
+
+def run(spec: Any, methods: Sequence[Any], flags: Any) -> None:
+    """A command's run in ``flags.out`` (checked and claimed): config.json, the trials (continued from their
+    checkpoints with ``flags.resume``), the files, summary.json, the report, the figures."""
+    out: Path = flags.out
+    start = time.perf_counter()
+    config = {
+        "format": FORMAT,
+        "version": VERSION,
+        "command": spec.command,
+        "settings": dataclasses.asdict(spec),
+    }
+    config["methods"] = [
+        {
+            "name": m.name,
+            "kind": m.kind,
+            "params": dict(m.params),
+            "keep_samples": spec.keep(m),
+            "samples_per_iteration": spec.batch(m),
+        }
+        for m in methods
+    ]
+    workers = flags.workers or spec.workers
+    lines = None if flags.quiet or workers != 1 else (lambda text: print(text, file=sys.stderr, flush=True))
+    with open_executor(flags.executor, flags.address, flags.workers) as executor:
+        write_json(out / "config.json", {**config, **spec.provenance()})
+        outcomes = run_trials(
+            spec, methods, workers, executor, not flags.quiet and lines is None, out / "trials", lines
+        )
+    write_data(out, dict(spec.columns), outcomes)
+    write_json(out / "summary.json", summarise(out, spec))
+    print(show(out, spec))
+    for line in plot(out, spec):
+        if not line.startswith("wrote"):
+            print(line)
+    resumed = " (this invocation)" if flags.resume is not None else ""
+    print(f"{time.perf_counter() - start:.1f} s wall clock{resumed}; results in {out}/")

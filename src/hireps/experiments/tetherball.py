@@ -1,79 +1,40 @@
-"""Tetherball experiments: ``hireps tetherball``, ``hireps reproduce fig8`` and ``hireps reproduce fig9``.
+"""Tetherball: ``hireps tetherball``, ``hireps reproduce fig8`` and ``hireps reproduce fig9``.
 
-A trial is one optimiser run of a fixed number of iterations on `hireps.tasks.tetherball.Tetherball`.
-Trial k draws from ``SeedSequence(seed).spawn(n_trials)[k]``: its first child seeds the optimiser, its
-second the reward noise (fig9), so the results depend on the seed only — not on the thread count of the
-simulation (bit-identical, see the task) nor on where or in which order the trials run.
+A trial is one optimiser run of ``--iterations`` updates on `hireps.tasks.tetherball.Tetherball` (results
+do not depend on the simulation's thread count: bit-identical, see the task). Every ``--eval-every``
+iterations, and after the last, each option *mean* is simulated once (the task is deterministic), which
+tells which way the options wind (``options_left`` / ``options_right``; NaN elsewhere): bookkeeping, not
+samples the optimiser sees. Reward noise (fig9): Gaussian noise on the rewards the optimiser is told, never
+on the recorded outcomes; σ = 0.2 m/s stands in for the paper's Kinect (a 30 Hz camera locating the ball to
+~1 cm gives ~√2 · 0.01 m · 30 Hz ≈ 0.4 m/s, smoothed over a few frames ≈ 0.2).
 
-Every ``eval_every`` iterations (and after the last) each option's *mean* is simulated once (the task is
-deterministic), which tells the directions the options wind: the ``options_left`` / ``options_right``
-columns. Those evaluations are bookkeeping, not samples the optimiser sees; they are not counted in
-``samples``.
-
-Reward noise (fig9, `FIG9_NOISE`): Gaussian noise added to the rewards the optimiser is told, never to the
-recorded outcomes. Its size stands in for the Kinect of the paper's real robot: a 30 Hz camera locating a
-ball to ~1 cm gives a finite-difference speed error of ~√2 · 0.01 m · 30 Hz ≈ 0.4 m/s; smoothed over a few
-frames, σ ≈ 0.2 m/s. The reward is a speed in m/s, so σ = 0.2.
-
-Files (``--out DIR``): ``curves.csv`` (one row per method, trial and iteration; each trial's rows are
-appended and flushed as it runs, in ``DIR/trials/{method}-{trial}.csv``, so an interrupted run keeps what
-it did), ``summary.json``, ``config.json``, the final optimiser of each trial (``DIR/trials/*.npz``,
-`hireps.io` format), ``curves.png``, ``topview.png`` (Fig 7-like: ball paths of the best left and right
-option), ``swings.png`` (Fig 6-like: the paddle paths of those two options in three projections).
-
-Checkpoints: with ``--out``, every trial is checkpointed by `hireps.experiments.engine` in
-``DIR/trials/{method}-{trial}.ckpt.npz`` (the optimiser in `hireps.io` format, the records so far, the
-reward-noise generator's state) at most every `hireps.experiments.engine.CHECKPOINT_SECONDS`, after its
-last iteration and when it is asked to stop (an interrupt). ``--resume DIR`` rebuilds the run from
-``DIR/config.json`` and continues every trial from its checkpoint, running the iterations after it again;
-the results are identical to an uninterrupted run's (``seconds`` aside). A DIR that holds a run is
-refused unless ``--resume`` or ``--overwrite`` (`hireps.cli`).
-
-Physics: ``config.json`` also records the model the trials were simulated with (`physics_record`: every
-field of the default `Scene`, the SHA-256 of its MJCF and MuJoCo's version), which no flag sets.
-``--resume`` refuses a run whose record differs from this hireps's model, or that has none (written before
-it was recorded), and so does ``reproduce tetherball-degeneration --learned DIR`` (`check_physics`, called
-by `hireps.cli` before anything is written): its trials would otherwise go on, or be judged, under other
-physics without a word.
+The exploit guard: at the end every final option mean is simulated again at the converged reference step
+and against the fastest the ball could physically wind (`Tetherball.speed_bound`); `reference_check` says
+how many winding solutions survive it. ``config.json`` records the physics (`physics_record`), which no flag
+sets; ``--resume`` and tetherball-degeneration's ``--learned`` refuse a run of another model.
 """
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import json
-import sys
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import asdict, dataclass, field
-from pathlib import Path
+from dataclasses import asdict, dataclass
 from typing import Any, ClassVar
 
 import numpy as np
-from numpy.typing import NDArray
 
-from ..hireps import HiREPS
-from ..io import save
 from ..tasks.tetherball import Scene, Tetherball, scene_xml
-from ..versatile import VersatileHiREPS
-from . import engine
-from .engine import Job, write_json, write_records
-from .methods import MethodConfig
+from ..tasks.tetherball import drawings as draw
+from .engine import Trial
+from .methods import REUSE, MethodConfig
+from .plotting import band, figure, legend, nothing
+from .results import Table, stat
+from .spec import Trials, at_least, by_method, methods_among, names, non_negative, option, positive
+from .viapoint import means_and_priors
 
-__all__ = [
-    "FIG9_NOISE",
-    "TETHERBALL_CONFIGS",
-    "TetherballResult",
-    "TetherballSettings",
-    "check_physics",
-    "physics_record",
-    "run_tetherball_trial",
-]
+__all__ = ["CONFIGS", "Fig8", "Fig9", "TetherballRun", "physics_record", "reference_check"]
 
-Array = NDArray[np.float64]
-
-FIG9_NOISE = 0.2
-
-TETHERBALL_CONFIGS: dict[str, MethodConfig] = {
+CONFIGS: dict[str, MethodConfig] = {
     c.name: c
     for c in [
         MethodConfig(
@@ -83,23 +44,19 @@ TETHERBALL_CONFIGS: dict[str, MethodConfig] = {
             description="HiREPS as in the paper's Fig 8: 30 options, deleted down to >= 5, ε = 1, κ = 1",
         ),
         MethodConfig("reps", "reps", (("epsilon", 1.0),), description="REPS, ε = 1"),
-        # The defaults. At most 8 options with generations of 12 wind more (64% against 54% at iteration 100
-        # of fig8's 10 trials) but lost one direction in 1 of 10 trials (docs/tetherball.md).
-        MethodConfig(
-            "versatile",
-            "versatile",
-            reuse=False,
-            description="VersatileHiREPS (defaults): hill-valley discovery, per-option CMA-ES",
-        ),
+        # The defaults; at most 8 options with generations of 12 wound more (64% against 54% at iteration
+        # 100 of fig8's 10 trials) but lost one direction in 1 of 10 trials (docs/tetherball.md).
+        MethodConfig("versatile", "versatile", description="VersatileHiREPS (defaults)"),
     ]
 }
+SPEED_TOLERANCE = 0.25
+"""Relative difference of a winding speed at the reference step within which it counts as the same."""
+HIREPS_ONLY = ("hireps",)
 
 
 def physics_record() -> dict[str, Any]:
-    """The tetherball model this hireps simulates, as ``config.json`` stores it under ``physics``: every
-    field of the default `Scene` (step, integrator, contacts, string, torque limit, geometry), the SHA-256
-    of its MJCF (which also holds the robot's masses, gains and limits), and MuJoCo's version;
-    JSON-normalised (tuples as lists)."""
+    """The model this hireps simulates: every field of the default `Scene`, the SHA-256 of its MJCF (the
+    robot's masses, gains and limits are in it) and MuJoCo's version; JSON-normalised."""
     import mujoco
 
     scene = Scene()
@@ -108,179 +65,28 @@ def physics_record() -> dict[str, Any]:
         "mjcf_sha256": hashlib.sha256(scene_xml(scene).encode()).hexdigest(),
         "mujoco": mujoco.__version__,
     }
-    normalised: dict[str, Any] = json.loads(json.dumps(record))
-    return normalised
+    return dict(json.loads(json.dumps(record)))
 
 
-def check_physics(directory: Path, use: str, remedy: str) -> None:
-    """Raise ValueError unless ``directory/config.json`` records `physics_record` (this hireps's model).
-
-    ``use`` says what the directory was given for (e.g. ``"--resume"``) and starts the message, ``remedy``
-    ends it; the message names every field that differs, or says that the run recorded none."""
-    config = engine.read_run_config(directory, use)
-    saved = config.get("physics") if isinstance(config, dict) else None
-    if not isinstance(saved, dict):
-        raise ValueError(
-            f"{use} {directory}: its config.json records no tetherball physics (written by a hireps from "
-            "before it was recorded, whose model may differ: until 2026-12-18 the servos had no torque "
-            f"limit), so its trials cannot be trusted to match this model; {remedy}"
-        )
-    current = physics_record()
-    if saved != current:
-        old_scene, new_scene = saved.get("scene") or {}, current["scene"]
-        changed = [
-            f"{k} {old_scene.get(k)!r} -> {new_scene.get(k)!r}"
-            for k in sorted(set(old_scene) | set(new_scene))
-            if old_scene.get(k) != new_scene.get(k)
-        ]
-        if saved.get("mujoco") != current["mujoco"]:
-            changed.append(f"mujoco {saved.get('mujoco')!r} -> {current['mujoco']!r}")
-        if not changed:  # the same Scene, but the robot or the scene's MJCF changed
-            changed.append("the scene's MJCF (mjcf_sha256) changed")
-        raise ValueError(
-            f"{use} {directory}: its trials were simulated with other physics than this hireps's "
-            f"({'; '.join(changed)}); {remedy}"
-        )
-
-
-@dataclass(frozen=True)
-class TetherballSettings:
-    """Budget of one tetherball experiment.
-
-    Attributes
-    ----------
-    iterations, samples_per_iteration, keep_samples : int
-        Updates per trial, new episodes per update, and the most recent episodes reused with importance
-        weights.
-    reward_noise : float
-        Std of the Gaussian noise on the rewards the optimiser is told (0: none).
-    eval_every : int
-        Iterations between evaluations of every option mean (their winding directions).
-    episode_duration : float
-    """
-
-    iterations: int = 100
-    samples_per_iteration: int = 50
-    keep_samples: int = 400
-    reward_noise: float = 0.0
-    eval_every: int = 10
-    episode_duration: float = 4.5
-
-    def start(
-        self, method: MethodConfig, trial: int, seed: np.random.SeedSequence, threads: int | None = None
-    ) -> _TetherballTrial:
-        """Trial ``trial`` of ``method`` for the engine (`hireps.experiments.engine.run_trial`)."""
-        return _TetherballTrial(self, method, trial, seed, threads)
-
-    def __post_init__(self) -> None:
-        for name, least in (
-            ("iterations", 1),
-            ("samples_per_iteration", 2),
-            ("eval_every", 1),
-            ("keep_samples", 0),
-        ):
-            if getattr(self, name) < least:
-                raise ValueError(f"{name} must be >= {least}, got {getattr(self, name)}")
-        if not (np.isfinite(self.reward_noise) and self.reward_noise >= 0):
-            raise ValueError(f"reward_noise must be >= 0, got {self.reward_noise}")
-
-
-@dataclass(frozen=True)
-class TetherballResult:
-    """Per-iteration records and final options of one trial.
-
-    Per-iteration arrays (shape (iterations,)): ``samples`` (episodes so far), ``mean_reward`` (mean
-    reward of the iteration's episodes, noise-free), ``wound`` / ``left`` / ``right`` (how many of them
-    wound, and which way), ``n_options``, ``options_left`` / ``options_right`` (options whose mean winds
-    that way, at the evaluated iterations; −1 elsewhere). Final options: ``option_direction`` (+1, −1,
-    0), ``option_speed``, ``option_prior``, ``option_means``.
-    """
-
-    method: str
-    trial: int
-    samples: NDArray[np.intp]
-    mean_reward: Array
-    wound: NDArray[np.intp]
-    left: NDArray[np.intp]
-    right: NDArray[np.intp]
-    n_options: NDArray[np.intp]
-    options_left: NDArray[np.intp]
-    options_right: NDArray[np.intp]
-    option_direction: NDArray[np.intp]
-    option_speed: Array
-    option_prior: Array
-    option_means: Array
-    diverged: int
-    constraint_warnings: int
-    seconds: float = field(compare=False)
-    # The exploit guard: the final option means simulated again at the converged reference step, and the
-    # fastest each could physically wind (`Tetherball.speed_bound`).
-    reference_direction: NDArray[np.intp] = field(default_factory=lambda: np.zeros(0, dtype=np.intp))
-    reference_speed: Array = field(default_factory=lambda: np.zeros(0))
-    speed_bound: Array = field(default_factory=lambda: np.zeros(0))
-
-
-def _option_means(opt: Any) -> tuple[Array, Array]:
-    if isinstance(opt, HiREPS | VersatileHiREPS):  # REPS is HiREPS with one option
-        return np.array(opt.policy_.means_), np.array(opt.policy_.priors_, dtype=float)
-    raise TypeError(f"no options in a {type(opt).__name__}")
-
-
-_COUNTS = ("wound", "left", "right", "n_options", "options_left", "options_right")
-
-
-class _TetherballTrial:
-    """One tetherball trial for the engine (see the module docstring): its records are the columns of
-    ``curves.csv``; ``options_left`` / ``options_right`` are NaN where the option means were not simulated."""
-
-    result_type: ClassVar[type] = TetherballResult
-    columns: ClassVar[Mapping[str, str]] = {
-        "samples": "int",
-        "mean_reward": "float",
-        **dict.fromkeys(_COUNTS, "int"),
-    }
-
+class TetherballTrial(Trial):
     def __init__(
-        self,
-        settings: TetherballSettings,
-        method: MethodConfig,
-        trial: int,
-        seed: np.random.SeedSequence,
-        threads: int | None,
+        self, spec: TetherballRun, opt: Any, task: Tetherball, noise: np.random.Generator, name: str, k: int
     ):
-        s = self.settings = settings
-        self.method, self.trial, self.iterations = method, trial, s.iterations
-        self.task = Tetherball(episode_duration=s.episode_duration, threads=threads)
-        # Children derived without `seed.spawn`, which would change ``seed`` (a second call would differ).
-        opt_seed, noise_seed = (
-            np.random.SeedSequence(seed.entropy, spawn_key=(*seed.spawn_key, k), pool_size=seed.pool_size)
-            for k in range(2)
-        )
-        self.noise_rng = np.random.default_rng(noise_seed)
-        t = self.task
-        opt = method.build(
-            t.action_dim,
-            t.init_mean,
-            t.init_cov,
-            s.samples_per_iteration,
-            s.keep_samples,
-            np.random.default_rng(opt_seed),
-        )
-        if not isinstance(opt, HiREPS | VersatileHiREPS):
-            raise TypeError(f"tetherball trials run HiREPS, REPS or VersatileHiREPS, not {method.kind}")
-        self.opt: HiREPS | VersatileHiREPS = opt
-        self.diverged = 0
+        self.spec, self.opt, self.task, self.noise, self.name, self.k = spec, opt, task, noise, name, k
+        self.iterations, self.diverged = spec.iterations, 0
 
     def step(self, i: int) -> dict[str, float]:
-        s = self.settings
+        s = self.spec
         actions = self.opt.ask(s.samples_per_iteration)
         ep = self.task.simulate(actions)
-        told = ep.reward
-        if s.reward_noise > 0:
-            told = told + s.reward_noise * self.noise_rng.standard_normal(told.size)
+        told = (
+            ep.reward + s.reward_noise * self.noise.standard_normal(ep.reward.size)
+            if s.reward_noise > 0
+            else ep.reward
+        )
         self.opt.tell(actions, told)
         self.diverged += int(ep.diverged.sum())
-        means, _ = _option_means(self.opt)
+        means = means_and_priors(self.opt)[0]
         row = {
             "samples": (i + 1) * s.samples_per_iteration,
             "mean_reward": ep.reward.mean(),
@@ -296,324 +102,382 @@ class _TetherballTrial:
             row["options_left"], row["options_right"] = (directions > 0).sum(), (directions < 0).sum()
         return row
 
-    def describe(self, i: int, row: Mapping[str, float]) -> str:
-        """The progress line of iteration ``i``."""
-        winding = ""
-        if np.isfinite(row["options_left"]):
-            winding = f" (winding L/R {row['options_left']:.0f}/{row['options_right']:.0f})"
+    def describe(self, i: int, row: Any) -> str:
+        winding = (
+            f" (winding L/R {row['options_left']:.0f}/{row['options_right']:.0f})"
+            if np.isfinite(row["options_left"])
+            else ""
+        )
         return (
-            f"{self.method.name} trial {self.trial}: iteration {i + 1}/{self.iterations}, reward "
-            f"{row['mean_reward']:.2f}, wound {row['wound']:.0f}/{self.settings.samples_per_iteration} "
-            f"(left {row['left']:.0f}, right {row['right']:.0f}), options {row['n_options']:.0f}{winding}"
+            f"{self.name} trial {self.k}: iteration {i + 1}/{self.iterations}, reward {row['mean_reward']:.2f}, wound "
+            f"{row['wound']:.0f}/{self.spec.samples_per_iteration} (left {row['left']:.0f}, right {row['right']:.0f}), "
+            f"options {row['n_options']:.0f}{winding}"
         )
 
-    def state(self) -> tuple[dict[str, Any], dict[str, NDArray[Any]]]:
-        return {"diverged": self.diverged, "noise_rng": self.noise_rng.bit_generator.state}, {}
+    def state(self) -> dict[str, Any]:
+        return {"diverged": self.diverged, "noise": self.noise.bit_generator.state}
 
-    def restore(self, meta: dict[str, Any], arrays: dict[str, NDArray[Any]]) -> None:
-        self.diverged = int(meta["diverged"])
-        self.noise_rng.bit_generator.state = meta["noise_rng"]
+    def restore(self, state: dict[str, Any]) -> None:
+        self.diverged, self.noise.bit_generator.state = int(state["diverged"]), state["noise"]
 
-    def finish(
-        self, records: dict[str, Array], warnings: int, seconds: float, directory: Path | None
-    ) -> TetherballResult:
-        means, priors = _option_means(self.opt)
-        final = self.task.simulate(means)
-        at_reference = self.task.reference().simulate(means)
-        if directory is not None:  # the final optimiser, for `reproduce tetherball-degeneration`
-            save(self.opt, directory / f"{self.method.name}-{self.trial}.npz")
-        counts = {k: np.where(np.isnan(records[k]), -1, records[k]).astype(np.intp) for k in _COUNTS}
-        return TetherballResult(
-            self.method.name,
-            self.trial,
-            records["samples"].astype(np.intp),
-            records["mean_reward"].copy(),
-            counts["wound"],
-            counts["left"],
-            counts["right"],
-            counts["n_options"],
-            counts["options_left"],
-            counts["options_right"],
-            final.direction.astype(np.intp),
-            final.speed,
-            priors,
-            means,
-            self.diverged,
-            warnings,
-            seconds,
-            reference_direction=at_reference.direction.astype(np.intp),
-            reference_speed=at_reference.speed,
-            speed_bound=self.task.speed_bound(means),
-        )
-
-
-def run_tetherball_trial(
-    method: MethodConfig,
-    settings: TetherballSettings,
-    trial: int,
-    seed: np.random.SeedSequence,
-    out_dir: Path | None = None,
-    threads: int | None = None,
-    progress: Callable[[str], None] | None = None,
-) -> TetherballResult:
-    """Run one trial (`engine.run_trial`); with ``out_dir`` it checkpoints in ``out_dir/trials``, continues
-    from its own checkpoint there, and saves its final optimiser there."""
-    job = Job(method, settings, trial, seed)
-    directory = None if out_dir is None else out_dir / "trials"
-    result: TetherballResult = engine.run_trial(job, directory, threads, progress)
-    return result
-
-
-# ---------------------------------------------------------------------------------------------- reports
-
-
-def summarise_tetherball(results: Sequence[TetherballResult], settings: TetherballSettings) -> dict[str, Any]:
-    """Per method: success of the final options, their speeds per direction, the curves' end points."""
-    summary: dict[str, Any] = {}
-    for name in dict.fromkeys(r.method for r in results):
-        rs = [r for r in results if r.method == name]
-        both = [bool((r.option_direction > 0).any() and (r.option_direction < 0).any()) for r in rs]
-        any_wind = [bool((r.option_direction != 0).any()) for r in rs]
-
-        def best(r: TetherballResult, sign: int) -> float | None:
-            sel = r.option_direction == sign
-            return float(r.option_speed[sel].max()) if sel.any() else None
-
-        summary[name] = {
-            "trials": len(rs),
-            "reference_check": reference_check(rs),
-            "final_mean_reward": float(np.mean([r.mean_reward[-1] for r in rs])),
-            "final_wound_fraction": float(
-                np.mean([r.wound[-1] for r in rs]) / settings.samples_per_iteration
-            ),
-            "trials_winding": int(sum(any_wind)),
-            "trials_both_directions": int(sum(both)),
-            "per_trial": [
-                {
-                    "trial": r.trial,
-                    "options": len(r.option_direction),
-                    "options_left": int((r.option_direction > 0).sum()),
-                    "options_right": int((r.option_direction < 0).sum()),
-                    "best_speed_left": best(r, 1),
-                    "best_speed_right": best(r, -1),
-                    "diverged_episodes": r.diverged,
-                    "seconds": round(r.seconds, 1),
-                }
-                for r in rs
-            ],
+    def finish(self) -> dict[str, Any]:
+        means, priors = means_and_priors(self.opt)
+        final, at_reference = self.task.simulate(means), self.task.reference().simulate(means)
+        return {
+            "option_direction": final.direction.astype(np.intp),
+            "option_speed": final.speed,
+            "option_prior": priors,
+            "option_means": means,
+            "reference_direction": at_reference.direction.astype(np.intp),
+            "reference_speed": at_reference.speed,
+            "speed_bound": self.task.speed_bound(means),
+            "diverged": self.diverged,
         }
-    return summary
 
 
-SPEED_TOLERANCE = 0.25
-"""Relative difference of a winding speed at the reference step within which `reference_check` counts it
-as the same."""
-
-
-def reference_check(results: Sequence[TetherballResult]) -> dict[str, Any]:
-    """The exploit guard over some trials: of the final option means that wind at the task's step, how many
-    wind the same way at the converged reference step, their speeds at both, and how many wind faster than
-    the ball physically can (`Tetherball.speed_bound`: an integration artefact, counted as diverged). Of those
-    that still wind, ``speed_agrees`` counts the ones whose speed there is within `SPEED_TOLERANCE` of the
-    task's: a verdict can survive while the speed, the reward, does not.
-
-    ``trials_both_directions_at_reference`` recounts the table's "both dirs" with only the surviving option
-    means (those that wind the same way at the reference): the trials whose result does not rest on an
-    artefact. ``trials_checked`` is how many trials have the check."""
-    winding = still = implausible = agrees = checked = both = 0
+def reference_check(trials: list[dict[str, Any]]) -> dict[str, Any]:
+    """The exploit guard over some trials: of the final option means that wind, how many wind the same way
+    at the reference step and no faster than the ball physically can (``still_wind_at_reference``; faster:
+    ``implausible_speed``, an integration artefact), of those how many keep their speed within
+    `SPEED_TOLERANCE` (``speed_agrees``), and the trials that wind both ways with the survivors only."""
+    winding = still = implausible = agrees = both = 0
     speeds, speeds_ref = [], []
-    for r in results:
-        if not len(r.reference_direction):
-            continue  # a result from before the check existed
-        wind = r.option_direction != 0
-        same = wind & (r.reference_direction == r.option_direction)
-        fast = wind & (r.option_speed > r.speed_bound)
-        close = np.abs(r.reference_speed - r.option_speed) <= SPEED_TOLERANCE * r.option_speed
+    for t in trials:
+        direction, speed, ref = t["option_direction"], t["option_speed"], t["reference_direction"]
+        wind = direction != 0
+        same, fast = wind & (ref == direction), wind & (speed > t["speed_bound"])
         survive = same & ~fast
-        checked += 1
-        kept = r.option_direction[survive]
+        kept = direction[survive]
         both += int(bool((kept > 0).any() and (kept < 0).any()))
-        winding += int(wind.sum())
-        still += int(survive.sum())
-        agrees += int((survive & close).sum())
-        implausible += int(fast.sum())
-        speeds += r.option_speed[wind].tolist()
-        speeds_ref += r.reference_speed[same].tolist()
+        winding, still, implausible = (
+            winding + int(wind.sum()),
+            still + int(survive.sum()),
+            implausible + int(fast.sum()),
+        )
+        agrees += int((survive & (np.abs(t["reference_speed"] - speed) <= SPEED_TOLERANCE * speed)).sum())
+        speeds += speed[wind].tolist()
+        speeds_ref += t["reference_speed"][same].tolist()
     return {
         "winding_means": winding,
         "still_wind_at_reference": still,
         "fraction": still / winding if winding else None,
         "speed_agrees": agrees,
         "implausible_speed": implausible,
-        "trials_checked": checked,
+        "trials_checked": len(trials),
         "trials_both_directions_at_reference": both,
         "mean_speed": float(np.mean(speeds)) if speeds else None,
         "mean_speed_at_reference": float(np.mean(speeds_ref)) if speeds_ref else None,
     }
 
 
-def format_reference_check(summary: dict[str, Any]) -> str:
-    """One line per method: how many final winding option means still wind at the reference step."""
-    from ..tasks.tetherball.task import REFERENCE_TIMESTEP
-
-    lines = []
-    for name, s in summary.items():
-        c = s.get("reference_check")
-        if not c or not c["winding_means"]:
-            continue
-        speed, ref = c["mean_speed"], c["mean_speed_at_reference"]
-        lines.append(
-            f"{name:<10} {c['still_wind_at_reference']:>4} / {c['winding_means']:<4} winding option means "
-            f"wind the same way at the {REFERENCE_TIMESTEP * 1e3:g} ms reference ({c['fraction']:.0%}), "
-            + (
-                f"{c['speed_agrees']} of them within {SPEED_TOLERANCE:.0%} of their speed; "
-                if "speed_agrees" in c
-                else ""
-            )
-            + f"speed {speed:.2f} -> {ref if ref is None else round(ref, 2)} m/s; "
-            f"{c['implausible_speed']} faster than physically possible"
-            + (
-                f"; both directions at the reference in {c['trials_both_directions_at_reference']}"
-                f"/{c['trials_checked']} trials"
-                if "trials_checked" in c
-                else ""
-            )
-        )
-    return "\n".join(lines)
-
-
-def format_tetherball_table(summary: dict[str, Any]) -> str:
-    """Per method: trials whose final option means wind (one way, both ways), the fraction of the last
-    iteration's episodes that wound, the fastest final option per direction over all trials; then, per
-    method, the options winding left / right in each trial (a line of its own: it grows with the trials)."""
-    lines = [
-        f"{'method':<10}{'trials':>7}{'winding':>9}{'both dirs':>11}{'wound/iter':>12}"
-        f"{'best left':>11}{'best right':>12}"
-    ]
-    per_trial = []
-    for name, s in summary.items():
-        lefts = [t["best_speed_left"] for t in s["per_trial"] if t["best_speed_left"] is not None]
-        rights = [t["best_speed_right"] for t in s["per_trial"] if t["best_speed_right"] is not None]
-        per = " ".join(f"{t['options_left']}/{t['options_right']}" for t in s["per_trial"])
-        lines.append(
-            f"{name:<10}{s['trials']:>7}{s['trials_winding']:>9}{s['trials_both_directions']:>11}"
-            f"{s['final_wound_fraction']:>12.2f}"
-            f"{(f'{max(lefts):.2f} m/s' if lefts else '-'):>11}"
-            f"{(f'{max(rights):.2f} m/s' if rights else '-'):>12}"
-        )
-        per_trial.append(f"{name:<10} final options winding left/right per trial: {per}")
-    return "\n".join(lines + per_trial)
-
-
-def write_tetherball_curves(path: Path, results: Sequence[TetherballResult]) -> None:
-    """Write ``curves.csv``: one row per method, trial and iteration (the columns of the trial's records)."""
-    rows = []
-    for r in results:
-        records = {k: getattr(r, k).astype(float) for k in ("samples", "mean_reward", *_COUNTS)}
-        for k in ("options_left", "options_right"):  # -1: not simulated at that iteration
-            records[k][records[k] < 0] = np.nan
-        rows.append((r.method, r.trial, records))
-    write_records(path, _TetherballTrial.columns, rows)
-
-
-def write_films(task: Tetherball, chosen: dict[int, Array], out: Path) -> str:
-    """``filmstrip.png`` (a row per winding direction) and ``best_left.gif`` / ``best_right.gif`` of the
-    chosen option means; returns "" or why they could not be rendered (no OpenGL backend)."""
-    from .tetherball_film import write_animation, write_filmstrip
-
-    if not chosen:
-        return "no option winds"
-    names = {1: "left", -1: "right"}
-    labelled = {f"best {names[sign]}": chosen[sign] for sign in (1, -1) if sign in chosen}
-    why = write_filmstrip(task, labelled, out / "filmstrip.png")
-    if why:
-        return why
-    for sign, action in chosen.items():
-        write_animation(task, action, out / f"best_{names[sign]}.gif")
-    return ""
-
-
-def best_options(results: Sequence[TetherballResult], method: str) -> dict[int, Array]:
-    """The fastest-winding final option mean of ``method`` per direction, over all its trials (of those
-    that also wind that way at the reference step, where that was checked)."""
-    out: dict[int, Array] = {}
+def best_options(trials: list[dict[str, Any]]) -> dict[int, Any]:
+    """The fastest final option mean per direction over ``trials``, of those that wind that way at the
+    reference step too."""
+    out = {}
     for sign in (1, -1):
-        candidates = [
-            (r.option_speed[j], r.option_means[j])
-            for r in results
-            if r.method == method
-            for j in np.flatnonzero(r.option_direction == sign)
-            if not len(r.reference_direction) or r.reference_direction[j] == sign
+        found = [
+            (t["option_speed"][j], t["option_means"][j])
+            for t in trials
+            for j in np.flatnonzero(t["option_direction"] == sign)
+            if t["reference_direction"][j] == sign
         ]
-        if candidates:
-            out[sign] = max(candidates, key=lambda c: c[0])[1]
+        if found:
+            out[sign] = max(found, key=lambda c: c[0])[1]
     return out
 
 
-# ---------------------------------------------------------------------------------------------- command
+@dataclass(frozen=True)
+class TetherballRun(Trials):
+    """Robot tetherball (a simulated WAM in MuJoCo) with the versatile optimiser.
 
-
-def run_command(
-    methods: Sequence[MethodConfig],
-    settings: TetherballSettings,
-    config: Any,
-    args: argparse.Namespace,
-    command: str,
-    run_args: dict[str, Any] | None = None,
-) -> None:
-    """Run ``hireps tetherball`` / ``reproduce fig8`` / ``reproduce fig9``: ``methods`` and ``settings``
-    from the checked ``config`` (`hireps.experiments.commands.TetherballConfig`: seed, trials), where and how
-    from ``args`` (out, workers, quiet, executor, address, resume).
-
-    ``run_args`` (the flags that define the results, JSON-normalised) go into ``config.json`` for
-    ``--resume``. Without ``args.resume`` the checkpoints a previous run left in ``args.out`` are removed
-    first; with it every trial continues from its own.
+    Learns the 29 meta-parameters of the two chained hitting DMPs (--methods hireps: the paper's HiREPS, 30
+    options, reusing the last 400). Prints per iteration the reward, the winding episodes and their
+    directions; at the end a table (trials whose options wind, in both directions, best speeds) and the
+    exploit guard (the solutions re-simulated at the converged reference step); writes the learning curves,
+    a top view with the best left and right option's ball paths, their swings, a filmstrip and GIFs.
     """
-    from .tetherball_plots import plot_swings, plot_tetherball_curves, plot_topview
 
-    out: Path = args.out
-    run_config = {
-        "command": command,
-        "seed": config.seed,
-        "trials": config.trials,
-        "settings": asdict(settings),
-        "methods": [{"name": m.name, "kind": m.kind, "params": dict(m.params)} for m in methods],
-        "physics": physics_record(),
+    command: ClassVar = "tetherball"
+    runtime: ClassVar = "about 6 min"
+    out: ClassVar = "results/tetherball"
+    columns: ClassVar = {
+        "samples": "int",
+        "mean_reward": "float",
+        **dict.fromkeys(("wound", "left", "right", "n_options", "options_left", "options_right"), "int"),
     }
-    if run_args is not None:
-        run_config["args"] = run_args
+    catalogue: ClassVar = CONFIGS
+    action_dim: ClassVar = 29
+    workers: ClassVar = 1  # one trial at a time, each simulation batch on every core
+    KEEP: ClassVar = 400
+    episode_duration: ClassVar = 4.5
 
-    def progress(line: str) -> None:
-        if not args.quiet:
-            print(line, file=sys.stderr, flush=True)
-
-    progress(
-        "per iteration: the mean reward of its episodes, how many of them wound the ball round the pole "
-        "(left, right), the live options, and where the option means were simulated (every "
-        f"{settings.eval_every} iterations) how many of them wind left / right"
+    trials: int = option(1, "trials per method", at_least(1))
+    iterations: int = option(60, "updates per trial", at_least(1))
+    samples_per_iteration: int = option(50, "new episodes per update", at_least(2))
+    keep_samples: int | None = option(
+        None, "episodes reused with importance sampling (default: 400)", non_negative, used_by=REUSE
+    )
+    options: int | None = option(
+        None, "initial HiREPS options (default: 30)", at_least(1), used_by=HIREPS_ONLY, param="n_options"
+    )
+    min_options: int | None = option(
+        None, "fewest HiREPS options (default: 5)", at_least(1), used_by=HIREPS_ONLY, param="min_options"
+    )
+    epsilon: float | None = option(None, "KL bound ε (default: 1)", positive, used_by=REUSE, param="epsilon")
+    cov_shrinkage: float | None = option(
+        None,
+        "pseudo-samples of the previous covariance in each weighted-ML fit (default: 0, the paper's plain "
+        "weighted ML)",
+        non_negative,
+        used_by=REUSE,
+        param="cov_shrinkage",
+    )
+    max_entropy_loss: float | None = option(
+        None,
+        "bound each option fit's entropy loss to this many nats per dimension and update (not in the "
+        "paper; default: no bound)",
+        positive,
+        used_by=REUSE,
+        param="max_entropy_loss",
+    )
+    reward_noise: float = option(
+        0.0, "std of the Gaussian noise on the rewards the optimiser is told [m/s]", non_negative
+    )
+    eval_every: int = option(
+        10, "iterations between simulations of every option mean (their directions)", at_least(1)
+    )
+    methods: tuple[str, ...] = option(
+        ("versatile",), "comma-separated, among hireps, reps, versatile", methods_among(CONFIGS), parse=names
     )
 
-    results, seconds = engine.run_experiment(
-        methods, settings, config.trials, config.seed, args, run_config, args.workers or 1, False, progress
+    def trial(self, method: MethodConfig, k: int, seed: np.random.SeedSequence, threads: int | None) -> Trial:
+        from .engine import streams
+
+        rng = streams(seed)
+        task = Tetherball(episode_duration=self.episode_duration, threads=threads)
+        opt = method.build(
+            task.action_dim,
+            task.init_mean,
+            task.init_cov,
+            self.samples_per_iteration,
+            self.keep(method),
+            rng.optimiser,
+        )
+        return TetherballTrial(self, opt, task, rng.noise, method.name, k)
+
+    def provenance(self) -> dict[str, Any]:
+        return {"physics": physics_record()}
+
+    def summarise(self, records: Any, trials: list[dict[str, Any]]) -> dict[str, Any]:
+        """Per method: the trials whose final option means wind (one way, both ways), the last iteration's
+        reward and winding fraction, the exploit guard, and per trial its options and best speeds."""
+        summary = {}
+        for name, ts in by_method(trials).items():
+            cols, n = records[name], self.samples_per_iteration
+            direction = [t["option_direction"] for t in ts]
+
+            def best(t: dict[str, Any], sign: int) -> float | None:
+                sel = t["option_direction"] == sign
+                return float(t["option_speed"][sel].max()) if sel.any() else None
+
+            summary[name] = {
+                "trials": len(ts),
+                "reference_check": reference_check(ts),
+                "final_mean_reward": float(np.mean(cols["mean_reward"][:, -1])),
+                "final_wound_fraction": float(np.mean(cols["wound"][:, -1]) / n),
+                "final_reward": stat(cols["mean_reward"][:, -1]),
+                "final_wound": stat(cols["wound"][:, -1] / n),
+                "trials_winding": int(sum(bool((d != 0).any()) for d in direction)),
+                "trials_both_directions": int(sum(bool((d > 0).any() and (d < 0).any()) for d in direction)),
+                "per_trial": [
+                    {
+                        "trial": t["trial"],
+                        "options": len(t["option_direction"]),
+                        "options_left": int((t["option_direction"] > 0).sum()),
+                        "options_right": int((t["option_direction"] < 0).sum()),
+                        "best_speed_left": best(t, 1),
+                        "best_speed_right": best(t, -1),
+                        "diverged_episodes": t["diverged"],
+                        "seconds": round(t["seconds"], 1),
+                    }
+                    for t in ts
+                ],
+            }
+        return summary
+
+    def report(self, summary: dict[str, Any]) -> list[Any]:
+        from ..tasks.tetherball.task import REFERENCE_TIMESTEP
+
+        methods = {k: v for k, v in summary.items() if k != "trial_seconds"}
+        rows, lines = [], []
+        for name, s in methods.items():
+            speeds = {
+                side: [t[f"best_speed_{side}"] for t in s["per_trial"] if t[f"best_speed_{side}"] is not None]
+                for side in ("left", "right")
+            }
+            rows.append(
+                [
+                    name,
+                    s["trials"],
+                    s["trials_winding"],
+                    s["trials_both_directions"],
+                    (s["final_reward"], ".2f"),
+                    (s["final_wound"], ".2f"),
+                    *(f"{max(v):.2f} m/s" if v else "-" for v in speeds.values()),
+                ]
+            )
+            lines.append(
+                f"{name}: final options winding left/right per trial: "
+                + " ".join(f"{t['options_left']}/{t['options_right']}" for t in s["per_trial"])
+            )
+            c = s["reference_check"]
+            if c["winding_means"]:
+                ref = c["mean_speed_at_reference"]
+                lines.append(
+                    f"{name}: {c['still_wind_at_reference']} / {c['winding_means']} winding option means wind the same way at "
+                    f"the {REFERENCE_TIMESTEP * 1e3:g} ms reference ({c['fraction']:.0%}), {c['speed_agrees']} of them within "
+                    f"{SPEED_TOLERANCE:.0%} of their speed; speed {c['mean_speed']:.2f} -> {'-' if ref is None else f'{ref:.2f}'} "
+                    f"m/s; {c['implausible_speed']} faster than physically possible; both directions at the reference in "
+                    f"{c['trials_both_directions_at_reference']}/{c['trials_checked']} trials"
+                )
+        columns = [
+            "method",
+            "trials",
+            "winding",
+            "both\ndirs",
+            "last iteration's\nmean reward",
+            "episodes\nwinding",
+            "best left",
+            "best right",
+        ]
+        note = (
+            "winding, both dirs: trials whose final option means wind (one way, both ways); the last iteration's "
+            "episodes: mean ± std over trials, [95% bootstrap interval]; best: the fastest final option."
+        )
+        return [self.title(), Table(columns, rows, note), *lines]
+
+    def title(self) -> str:
+        noise = f", reward noise σ = {self.reward_noise:g} m/s" if self.reward_noise else ""
+        figure_of = {"reproduce fig8": "Fig 8, ", "reproduce fig9": "Fig 9, "}.get(self.command, "")
+        return (
+            f"hireps {self.command} — {figure_of}tetherball (simulated WAM): {self.trials} trial{'s' * (self.trials > 1)} "
+            f"per method, {self.iterations} iterations of {self.samples_per_iteration} episodes{noise}"
+        )
+
+    def figure(self, records: Any, trials: list[dict[str, Any]]) -> dict[str, Any]:
+        """The learning curves (gids ``reward``, ``wound``, ``options``), the top view, the swings, the
+        filmstrip and a GIF per direction of the fastest option means of the first mixture method."""
+        from matplotlib.lines import Line2D
+
+        fig = figure(self.title(), (14, 5.2))
+        ax_r, ax_w, ax_o = fig.subplots(1, 3)
+        for i, (name, cols) in enumerate(records.items()):
+            colour, it = f"C{i % 10}", np.arange(1, cols["samples"].shape[1] + 1)
+            band(ax_r, it, cols["mean_reward"], colour, name, linewidth=1.6)
+            band(ax_w, it, cols["wound"] / self.samples_per_iteration, colour, name, linewidth=1.6)
+            done = np.flatnonzero(np.isfinite(cols["options_left"]).all(axis=0))
+            left, right = cols["options_left"][:, done] > 0, cols["options_right"][:, done] > 0
+            # "at least one way" wide and pale under "both ways": equal fractions stay visible
+            ax_o.plot(it[done], (left | right).mean(0), color=colour, lw=5, alpha=0.3, label=f"{name} any")
+            ax_o.plot(it[done], (left & right).mean(0), color=colour, marker="o", ms=3, label=f"{name} both")
+        ax_r.axhline(0.0, color="grey", linewidth=0.8, linestyle=":")
+        ax_r.set(
+            title="mean reward of the iteration's episodes",
+            ylabel="episode reward [m/s if it winds, else rad short of π]",
+        )
+        ax_w.set(
+            title="episodes that wind",
+            ylabel="fraction of the iteration's episodes [0–1]",
+            ylim=(-0.03, 1.03),
+        )
+        ax_o.set(
+            title="trials whose option means wind", ylabel="fraction of trials [0–1]", ylim=(-0.03, 1.03)
+        )
+        for gid, ax in (("reward", ax_r), ("wound", ax_w), ("options", ax_o)):
+            ax.set(xlabel="iteration [updates]", gid=gid)
+            ax.title.set_fontsize("medium")
+        legend(
+            fig,
+            {m: f"{len(c['samples'])} trials" for m, c in records.items()},
+            [
+                Line2D([], [], color="black", marker="o", ms=3, label="both directions (right)"),
+                Line2D([], [], color="black", lw=5, alpha=0.3, label="at least one direction (right)"),
+            ],
+        )
+        kinds = {m.name: m.kind for m in self.plan()}
+        groups = by_method(trials)
+        mixtures = [m for m in groups if kinds.get(m) in ("hireps", "versatile")]
+        chosen = best_options(groups[mixtures[0]]) if mixtures else {}
+        chosen = chosen or best_options(groups[list(groups)[-1]])
+        task = Tetherball(episode_duration=self.episode_duration)
+        out: dict[str, Any] = {
+            "curves": fig,
+            "topview": draw.topview(task, chosen),
+            "swings": draw.swings(task, chosen),
+        }
+        labelled = {f"best {draw.NAMES[s]}": chosen[s] for s in (1, -1) if s in chosen}
+        strip = draw.filmstrip(task, labelled) if labelled else "no option mean winds: no film"
+        if isinstance(strip, str):
+            strip_fig = figure("tetherball filmstrip", (6, 2.5))
+            nothing(strip_fig.subplots(), strip)
+            strip = strip_fig
+        out["filmstrip"] = strip
+        for sign, action in chosen.items():
+            out[f"best_{draw.NAMES[sign]}.gif"] = lambda path, a=action: (
+                draw.write_animation(task, a, path) or None
+            )
+        return out
+
+
+@dataclass(frozen=True)
+class Fig8(TetherballRun):
+    """Fig 8: the versatile optimiser against REPS on tetherball (--methods hireps,reps: the paper's).
+
+    The paper's HiREPS starts from 30 options, deleting down to no fewer than 5, reusing the last 400; 50 new
+    episodes per iteration, 200 iterations; learning curves (median over trials, 25–75% band) and, per
+    trial, which directions its options wind.
+    """
+
+    command: ClassVar = "reproduce fig8"
+    runtime: ClassVar = "about 90 min"
+    out: ClassVar = "results/fig8"
+
+    trials: int = option(5, "trials per method", at_least(1))
+    iterations: int = option(200, "updates per trial", at_least(1))
+    methods: tuple[str, ...] = option(
+        ("versatile", "reps"),
+        "comma-separated, among hireps, reps, versatile",
+        methods_among(CONFIGS),
+        parse=names,
     )
-    write_tetherball_curves(out / "curves.csv", results)
-    summary = summarise_tetherball(results, settings)
-    summary["seconds"] = round(seconds, 1)  # this invocation's wall time
-    summary["trial_seconds"] = round(sum(r.seconds for r in results), 1)  # every session's, summed
-    write_json(out / "summary.json", summary)
-    plot_tetherball_curves(results, settings, out / "curves.png", title=command)
-    task = Tetherball(episode_duration=settings.episode_duration)
-    mixtures = [m for m in methods if m.kind in ("hireps", "versatile")]
-    chosen = best_options(results, mixtures[0].name) if mixtures else {}
-    if not chosen:
-        chosen = best_options(results, methods[-1].name)
-    plot_topview(task, chosen, out / "topview.png")
-    plot_swings(task, chosen, out / "swings.png")
-    films = write_films(task, chosen, out)
-    print(format_tetherball_table({k: v for k, v in summary.items() if isinstance(v, dict)}))
-    print(format_reference_check({k: v for k, v in summary.items() if isinstance(v, dict)}))
-    if films:
-        print(f"no filmstrip or animation: {films}")
-    resumed = getattr(args, "resume", None) is not None
-    spent = f"; the trials' own time, summed: {summary['trial_seconds']:.0f} s" if resumed else ""
-    print(f"{seconds:.0f} s{' this invocation' if resumed else ''}{spent}; files in {out}")
+
+
+FIG9_CONFIGS = {**CONFIGS, "hireps": CONFIGS["hireps"].with_params(n_options=15)}
+
+
+@dataclass(frozen=True)
+class Fig9(TetherballRun):
+    """Fig 9 in simulation, the real-robot protocol: 15 episodes per iteration, a noisy reward.
+
+    The versatile optimiser (--methods hireps: the paper's HiREPS with 15 options, reusing the last 120),
+    reward noise of std 0.2 m/s (a Kinect-like speed estimate).
+    """
+
+    command: ClassVar = "reproduce fig9"
+    runtime: ClassVar = "about 12 min"
+    out: ClassVar = "results/fig9"
+    catalogue: ClassVar = FIG9_CONFIGS
+    KEEP: ClassVar = 120
+
+    trials: int = option(5, "trials per method", at_least(1))
+    iterations: int = option(100, "updates per trial", at_least(1))
+    samples_per_iteration: int = option(15, "new episodes per update", at_least(2))
+    keep_samples: int | None = option(
+        None, "episodes reused with importance sampling (default: 120)", non_negative, used_by=REUSE
+    )
+    options: int | None = option(
+        None, "initial HiREPS options (default: 15)", at_least(1), used_by=HIREPS_ONLY, param="n_options"
+    )
+    reward_noise: float = option(
+        0.2, "std of the Gaussian noise on the rewards the optimiser is told [m/s]", non_negative
+    )

@@ -1,7 +1,7 @@
 """Robot tetherball in MuJoCo (Section III-C of the paper): `Tetherball`, its scene and demonstration.
 
 Importing it without a display (no ``DISPLAY``) and without a ``MUJOCO_GL`` choice selects MuJoCo's EGL
-backend for offscreen rendering (`hireps.experiments.tetherball_film`): the default, GLFW, cannot open a
+backend for offscreen rendering (`hireps.tasks.tetherball.drawings`): the default, GLFW, cannot open a
 context there. It must happen before MuJoCo is first imported; simulation does not use it.
 """
 

@@ -1,0 +1,191 @@
+"""An experiment is one frozen dataclass whose fields are its command's flags.
+
+A field is declared once, with `option`: its default, its ``--help`` text, the check of its value and, for
+a setting that only some optimisers use, their kinds (``used_by``) and the constructor keyword it sets
+(``param``). `Experiment.__post_init__` runs every check (a ValueError that names the flag, before anything
+touches the disk), and `Experiment.plan` refuses a setting that none of the chosen methods uses. The class
+docstring is the command's ``--help``; ``dataclasses.asdict`` of it is ``config.json``'s ``settings``.
+
+An experiment then says what differs between experiments: ``trial`` (build one trial for the engine),
+``summarise`` (``summary.json`` from the files the run wrote), ``report`` (what the table shows) and
+``figure`` (the figures, from the same files); `hireps.experiments.engine` and `.results` do the rest.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+
+from .methods import MethodConfig
+
+__all__ = ["Experiment", "Trials", "at_least", "flag", "methods_among", "one_of", "option", "positive"]
+
+Check = Callable[[Any], str | None]
+
+
+def option(
+    default: Any, help: str, check: Check | None = None, *, used_by: Iterable[str] = (), **kw: Any
+) -> Any:
+    """A field of an experiment: ``check(value)`` returns what is wrong with a value (None: fine);
+    ``used_by`` the method kinds that use it (a value None means: each method's own default); ``param`` the
+    constructor keyword it sets on them; ``parse`` its argparse type and other keywords ``add_argument``'s."""
+    meta = {"help": help, "check": check, "used_by": tuple(used_by), "param": kw.pop("param", None)}
+    meta["parse"] = kw.pop("parse", None)
+    return field(default=default, metadata={**meta, "kw": kw})
+
+
+def flag(name: str) -> str:
+    """The command-line flag of a field: ``samples_per_iteration`` → ``--samples-per-iteration``."""
+    return "--" + name.replace("_", "-")
+
+
+def at_least(low: float) -> Check:
+    return lambda v: None if v >= low else f"must be >= {low}, got {v}"
+
+
+def positive(v: float) -> str | None:
+    return None if math.isfinite(v) and v > 0 else f"must be a positive number, got {v}"
+
+
+def non_negative(v: float) -> str | None:
+    return None if math.isfinite(v) and v >= 0 else f"must be >= 0, got {v}"
+
+
+def methods_among(known: Iterable[str]) -> Check:
+    """The check of a ``--methods`` list: at least one, each known, none empty or twice."""
+    known = list(known)
+
+    def check(names: tuple[str, ...]) -> str | None:
+        if not names:
+            return f"gives no method; choose among {', '.join(known)}"
+        if "" in names:
+            return "holds an empty method name"
+        unknown = [n for n in names if n not in known]
+        twice = [n for n in names if names.count(n) > 1]
+        if unknown:
+            return f"names an unknown method {unknown[0]!r}; known: {', '.join(known)}"
+        return f"gives method {twice[0]!r} twice" if twice else None
+
+    return check
+
+
+def one_of(known: Iterable[str]) -> Check:
+    """The check of a field naming one method."""
+    check = methods_among(known)
+    return lambda name: check((name,))
+
+
+def names(text: str) -> tuple[str, ...]:
+    """A comma-separated list, as ``--methods`` takes it."""
+    return tuple(n.strip() for n in text.split(",")) if text.strip() else ()
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """Base of every experiment (see the module docstring); its subclasses are frozen dataclasses."""
+
+    command: ClassVar[str]  # "viapoint", "reproduce fig2", ...
+    runtime: ClassVar[str]  # measured on the project's 2-core machine, shown in --help and the README
+    out: ClassVar[str]  # the default --out
+    columns: ClassVar[Mapping[str, str]]  # per-iteration records: name → "int" or "float"
+    catalogue: ClassVar[Mapping[str, MethodConfig]] = {}  # the methods --methods names
+    action_dim: ClassVar[int] = 10  # of the task: every method is built once on it, as a check
+    workers: ClassVar[int | None] = None  # the default --workers (None: every core)
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            value, check = getattr(self, f.name), f.metadata.get("check")
+            if value is not None and check is not None and (why := check(value)):
+                raise ValueError(f"{flag(f.name)} {why}")
+        self.check()
+
+    def check(self) -> None:
+        """Checks between fields (ValueError naming the flags)."""
+
+    @property
+    def n_trials(self) -> int:
+        return int(getattr(self, "trials", 1))
+
+    @property
+    def seed_value(self) -> int:
+        return int(getattr(self, "seed", 0))
+
+    def configs(self) -> list[MethodConfig]:
+        """The methods before the flags' hyper-parameters are applied (default: ``--methods``)."""
+        return [self.catalogue[n] for n in getattr(self, "methods", ())]
+
+    def plan(self) -> list[MethodConfig]:
+        """The methods of the run, with the hyper-parameters the flags set; ValueError for a flag that no
+        chosen method uses, or a method that does not build."""
+        methods = self.configs()
+        for f in dataclasses.fields(self):
+            value, used_by, param = getattr(self, f.name), f.metadata.get("used_by"), f.metadata.get("param")
+            if value is None or not used_by:
+                continue
+            if not {m.kind for m in methods} & set(used_by):
+                chosen = ",".join(m.name for m in methods)
+                raise ValueError(f"{flag(f.name)} is used by {' and '.join(used_by)} only; not by {chosen}")
+            if param is not None:
+                methods = [m.with_params(**{param: value}) if m.kind in used_by else m for m in methods]
+        d = self.action_dim
+        for m in methods:
+            try:
+                m.build(d, np.zeros(d), np.eye(d), self.batch(m), self.keep(m), np.random.default_rng(0))
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"method {m.name}: {exc}") from None
+        return methods
+
+    def batch(self, method: MethodConfig) -> int:
+        """Samples per iteration of ``method`` (CMA-ES: its population)."""
+        return int(getattr(self, "samples_per_iteration", 2))
+
+    def keep(self, method: MethodConfig) -> int:
+        """Samples ``method`` reuses with importance weights: ``--keep-samples`` or the command's default."""
+        keep = getattr(self, "keep_samples", None)
+        return (self.KEEP if keep is None else keep) if method.reuse else 0
+
+    KEEP: ClassVar[int] = 0
+
+    def inputs(self) -> dict[str, Path]:
+        """Directories the run reads (flag → path): refused as its --out, and checked for provenance."""
+        return {}
+
+    def provenance(self) -> dict[str, Any]:
+        """What ``config.json`` records besides the settings, which no flag sets (e.g. the physics)."""
+        return {}
+
+    def trial(self, method: MethodConfig, k: int, seed: np.random.SeedSequence, threads: int | None) -> Any:
+        raise NotImplementedError
+
+    def summarise(self, records: Any, trials: list[dict[str, Any]]) -> dict[str, Any]:
+        raise NotImplementedError
+
+    def report(self, summary: dict[str, Any]) -> list[Any]:
+        raise NotImplementedError
+
+    def figure(self, records: Any, trials: list[dict[str, Any]]) -> dict[str, Any]:
+        return {}
+
+
+@dataclass(frozen=True)
+class Trials(Experiment):
+    """An experiment of independent seeded trials (every one but tetherball-degeneration)."""
+
+    seed: int = option(
+        0, "root seed: trial k of every method draws from SeedSequence(seed).spawn(trials)[k]", at_least(0)
+    )
+    trials: int = option(10, "independent trials per method", at_least(1))
+
+
+def by_method(trials: list[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:
+    """The trials of each method, in the order of the methods and trials."""
+    out: dict[str, list[dict[str, Any]]] = {}
+    for t in trials:
+        out.setdefault(t["method"], []).append(t)
+    return out

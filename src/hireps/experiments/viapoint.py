@@ -1,0 +1,410 @@
+"""The via-point runs: ``hireps viapoint`` (the main job) and the paper's Fig 2, 3 and 5.
+
+A trial runs one optimiser from its own seed until the sample budget is spent: ask N, evaluate, tell. After
+each update it records the sampling-average reward (the mean reward of the new batch), the options, and per
+mode the best reward of an option *mean* in the mode (NaN if none lies there); a mode is *found* when that
+reward is within `FOUND_WITHIN` of the mode's exact optimum (`hireps.tasks.ViaPoint.mode_optima`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .. import HiREPS, VersatileHiREPS
+from ..tasks.viapoint import MODES, ViaPoint
+from .engine import Trial
+from .methods import CONFIGS, REUSE, MethodConfig, get_config
+from .plotting import MODE_COLOURS, curves_figure, figure
+from .results import Table, stat
+from .spec import Trials, at_least, methods_among, names, non_negative, one_of, option, positive
+
+__all__ = ["FOUND_WITHIN", "Fig2", "Fig3", "Fig5", "ViaPointRun", "best_mode_rewards"]
+
+Array = NDArray[np.float64]
+FOUND_WITHIN = 2.0
+"""A mode counts as found when an option mean in it has a reward within this of the mode's exact optimum."""
+BEST = tuple(f"best_{m}" for m in MODES)
+NOTE = (
+    "held: trials ending with an option mean in the mode; best option reward: per held trial, the reward of "
+    "its best option mean in the mode, mean ± std over the held trials; gap: the mode's optimum − that mean; "
+    f"found: trials within {FOUND_WITHIN} of the optimum. [a, b]: 95% bootstrap interval of the mean over "
+    "trials. Trial time: the trials' wall seconds, summed (with several workers, more than the run's)."
+)
+
+
+def means_and_priors(opt: Any) -> tuple[Array, Array]:
+    """The option means (one row for REPS and CMA-ES) and their priors."""
+    if isinstance(opt, HiREPS | VersatileHiREPS):
+        return np.array(opt.policy_.means_, dtype=float), np.array(opt.policy_.priors_, dtype=float)
+    means = np.array(opt.means_, dtype=float)
+    return means, np.ones(len(means))
+
+
+def best_mode_rewards(task: ViaPoint, means: Array) -> Array:
+    """Best reward of a mean in each mode, shape (4,) in the order of `MODES`; NaN where none lies."""
+    rewards, modes = task.evaluate(means), task.mode_of(means)
+    return np.array([rewards[modes == m].max() if np.any(modes == m) else np.nan for m in MODES])
+
+
+class ViaPointTrial(Trial):
+    def __init__(self, task: ViaPoint, opt: Any, n: int, iterations: int):
+        self.task, self.opt, self.n, self.iterations = task, opt, n, iterations
+
+    def step(self, i: int) -> dict[str, float]:
+        actions = self.opt.ask(self.n)
+        rewards = self.task.evaluate(actions)
+        self.opt.tell(actions, rewards)
+        means, _ = means_and_priors(self.opt)
+        best = dict(zip(BEST, best_mode_rewards(self.task, means), strict=True))
+        return {"samples": (i + 1) * self.n, "mean_reward": rewards.mean(), "n_options": len(means), **best}
+
+    def finish(self) -> dict[str, Any]:
+        means, priors = means_and_priors(self.opt)
+        return {"final_means": means, "final_priors": priors}
+
+
+@dataclass(frozen=True)
+class _ViaPoint(Trials):
+    """What every via-point command shares: the task, the trial, the summary, the table and the curves."""
+
+    columns: ClassVar = {
+        "samples": "int",
+        "mean_reward": "float",
+        "n_options": "int",
+        **dict.fromkeys(BEST, "float"),
+    }
+    catalogue: ClassVar = CONFIGS
+
+    init_std: float = option(500.0, "initial std of every DMP weight", positive)
+
+    def n_iterations(self, method: MethodConfig) -> int:
+        return int(self.total_samples) // self.batch(method)  # type: ignore[attr-defined]
+
+    def describe(self) -> str:
+        raise NotImplementedError
+
+    def trial(
+        self, method: MethodConfig, k: int, seed: np.random.SeedSequence, threads: int | None
+    ) -> ViaPointTrial:
+        task, n = ViaPoint(init_std=self.init_std), self.batch(method)
+        rng = np.random.default_rng(seed)
+        opt = method.build(task.action_dim, task.init_mean, task.init_cov, n, self.keep(method), rng)
+        return ViaPointTrial(task, opt, n, self.n_iterations(method))
+
+    def summarise(self, records: Any, trials: list[dict[str, Any]]) -> dict[str, Any]:
+        """Per method: the final sampling-average reward, and per mode its exact ``optimum``, the trials that
+        ``held`` an option mean in it and ``found`` it, and the best option mean's reward over the held
+        trials (``best_option_reward`` its mean, None if no trial holds the mode)."""
+        optima, summary = ViaPoint().mode_optima(), {}
+        for method, cols in records.items():
+            modes = {}
+            for m in MODES:
+                best, optimum = cols[f"best_{m}"][:, -1], optima[m].reward
+                held = ~np.isnan(best)
+                found = held & (optimum - np.where(held, best, -np.inf) <= FOUND_WITHIN)
+                modes[m] = {
+                    "optimum": optimum,
+                    "best_option_reward": float(np.mean(best[held])) if held.any() else None,
+                    "found_fraction": float(np.mean(found)),
+                    **{"held": int(held.sum()), "found": int(found.sum()), "best_option": stat(best[held])},
+                }
+            final = cols["mean_reward"][:, -1]
+            summary[method] = {
+                "mean_reward": float(np.mean(final)),
+                "final_reward": stat(final),
+                "modes": modes,
+            }
+        return summary
+
+    def report(self, summary: dict[str, Any]) -> list[Any]:
+        methods = {k: v for k, v in summary.items() if k != "trial_seconds"}
+        seconds = summary.get("trial_seconds", {})
+        first = Table(
+            ["method", "final sampling-avg reward\nmean ± std over trials", "trial time [s]\n(wall, summed)"],
+            [
+                [m, (s["final_reward"], ".1f"), f"{seconds.get(m, float('nan')):.1f}"]
+                for m, s in methods.items()
+            ],
+        )
+        rows = []
+        for mode in MODES:
+            for k, (m, s) in enumerate(methods.items()):
+                c, n = s["modes"][mode], s["final_reward"]["n"]
+                gap = (
+                    "-"
+                    if c["best_option_reward"] is None
+                    else f"{c['optimum'] - c['best_option_reward']:.3g}"
+                )
+                head = [mode, f"{c['optimum']:.2f}"] if k == 0 else ["", ""]
+                rows.append(
+                    [*head, m, f"{c['held']}/{n}", (c["best_option"], ".2f"), gap, f"{c['found']}/{n}"]
+                )
+        second = Table(
+            ["mode", "optimum", "method", "held", "best option reward", "gap", "found"], rows, NOTE, left=3
+        )
+        return [self.describe(), first, "", second]
+
+    def figure(self, records: Any, trials: list[dict[str, Any]]) -> dict[str, Any]:
+        optima = {m: o.reward for m, o in ViaPoint().mode_optima().items()}
+        return {"curves": curves_figure(records, optima, f"hireps {self.command} — {self.describe()}")}
+
+
+def _reuse(keep: int) -> str:
+    return f"reuse of the last {keep}" if keep else "no reuse"
+
+
+@dataclass(frozen=True)
+class ViaPointRun(_ViaPoint):
+    """The main job: the versatile optimiser, REPS and CMA-ES on the via-point task.
+
+    A 1-D point moved by a 10-basis DMP through via points at 0.25 s (±0.5), 0.5 s (0) and 0.75 s (∓0.2):
+    four modes, two of them optimal. Every method runs --trials independent trials of ⌊total / N⌋
+    iterations. Prints per method the final sampling-average reward and, per mode, in how many trials an
+    option mean ends in it (held), the best such option mean's reward, its gap to the mode's exact optimum
+    and in how many trials it came within 2.0 (found), as mean ± std over trials and a 95% bootstrap
+    interval. Writes records.csv, trials.csv, summary.json, config.json and curves.png.
+    """
+
+    command: ClassVar = "viapoint"
+    runtime: ClassVar = "about 40 s"
+    out: ClassVar = "results/viapoint"
+    KEEP: ClassVar = 200
+
+    samples_per_iteration: int = option(
+        30, "new samples N per iteration (CMA-ES: its population)", at_least(2)
+    )
+    total_samples: int = option(6200, "budget of new samples: ⌊total / N⌋ iterations", at_least(1))
+    keep_samples: int | None = option(
+        None,
+        "latest samples reused with importance weights (default: 200; 0: none)",
+        non_negative,
+        used_by=REUSE,
+    )
+    methods: tuple[str, ...] = option(
+        ("versatile", "reps", "cmaes"),
+        f"comma-separated, among {', '.join(CONFIGS)}",
+        methods_among(CONFIGS),
+        parse=names,
+    )
+    faithful: bool = option(False, "also run hireps (improved), hireps-faithful and reps-faithful")
+
+    def check(self) -> None:
+        if self.total_samples < self.samples_per_iteration:
+            raise ValueError("--total-samples must be at least --samples-per-iteration")
+
+    def configs(self) -> list[MethodConfig]:
+        extra = ("hireps", "hireps-faithful", "reps-faithful") if self.faithful else ()
+        return [CONFIGS[n] for n in dict.fromkeys((*self.methods, *extra))]
+
+    def describe(self) -> str:
+        n = self.samples_per_iteration
+        it = self.total_samples // n
+        return (
+            f"via-point task: {self.trials} trials, {it} iterations of N = {n} ({it * n} samples), "
+            + _reuse(max(self.keep(m) for m in self.configs()))
+        )
+
+
+@dataclass(frozen=True)
+class Fig2(_ViaPoint):
+    """Fig 2: HiREPS with N new samples per iteration, with and without importance sampling.
+
+    For each N, one run reusing the last --keep-samples samples by importance sampling (N30+IS, ...) and one
+    without (N30, ...), until --total-samples are spent; learning curves against samples.
+    """
+
+    command: ClassVar = "reproduce fig2"
+    runtime: ClassVar = "about 30 s"
+    out: ClassVar = "results/fig2"
+
+    sizes: tuple[int, ...] = option(
+        (30, 50, 100, 200), "values of N", lambda v: _distinct(v, 2), parse=int, nargs="+"
+    )
+    total_samples: int = option(6200, "budget of new samples", at_least(1))
+    keep_samples: int = option(200, "samples reused with importance sampling by the +IS runs", at_least(1))
+    method: str = option("hireps-faithful", "HiREPS configuration", one_of(CONFIGS))
+
+    def check(self) -> None:
+        if self.total_samples < max(self.sizes):
+            raise ValueError("--total-samples must be at least every one of --sizes")
+
+    def _runs(self) -> dict[str, tuple[int, int]]:
+        return {f"N{n}{'+IS' * bool(k)}": (n, k) for n in self.sizes for k in (self.keep_samples, 0)}
+
+    def configs(self) -> list[MethodConfig]:
+        return [get_config(self.method).with_params(name=name) for name in self._runs()]
+
+    def batch(self, method: MethodConfig) -> int:
+        return self._runs()[method.name][0]
+
+    def keep(self, method: MethodConfig) -> int:
+        return self._runs()[method.name][1]
+
+    def describe(self) -> str:
+        return f"Fig 2, N new samples per iteration with (+IS: reuse of the last {self.keep_samples}) and without reuse: {self.trials} trials"
+
+
+def _distinct(values: tuple[Any, ...], least: float) -> str | None:
+    twice = [v for v in values if values.count(v) > 1]
+    small = [v for v in values if v is not None and v < least]
+    return f"gives {twice[0]} twice" if twice else f"must be >= {least}, got {small[0]}" if small else None
+
+
+def kappa(text: str) -> float | None:
+    return None if text.lower() in ("none", "inf") else float(text)
+
+
+@dataclass(frozen=True)
+class Fig3(_ViaPoint):
+    """Fig 3: HiREPS with several entropy bounds κ against REPS (and the versatile optimiser beside).
+
+    κ × the current responsibility entropy bounds the entropy after each update ('none': no bound); 200
+    samples per iteration, no importance sampling; learning curves: median over trials, 25–75% band.
+    """
+
+    command: ClassVar = "reproduce fig3"
+    runtime: ClassVar = "about 70 s"
+    out: ClassVar = "results/fig3"
+
+    trials: int = option(20, "independent trials per method", at_least(1))
+    samples_per_iteration: int = option(200, "new samples per iteration", at_least(2))
+    iterations: int = option(100, "updates per trial", at_least(1))
+    kappas: tuple[float | None, ...] = option(
+        (None, 0.5, 0.9, 1.0),
+        "κ values, 'none' for no bound",
+        lambda v: _distinct(v, 0),
+        parse=kappa,
+        nargs="+",
+    )
+    method: str = option("hireps-faithful", "HiREPS configuration", one_of(CONFIGS))
+    baseline: str = option("reps-faithful", "REPS configuration", one_of(CONFIGS))
+    extra: tuple[str, ...] = option(
+        ("versatile",),
+        "comma-separated configurations run beside ('' for none)",
+        lambda v: v and methods_among(CONFIGS)(v),
+        parse=names,
+    )
+
+    def configs(self) -> list[MethodConfig]:
+        base = get_config(self.method)
+        sweep = [
+            base.with_params(name="kappa=none" if k is None else f"kappa={k:g}", kappa=k) for k in self.kappas
+        ]
+        return [*sweep, get_config(self.baseline).with_params(name="reps"), *(CONFIGS[n] for n in self.extra)]
+
+    def n_iterations(self, method: MethodConfig) -> int:
+        return self.iterations
+
+    def describe(self) -> str:
+        return f"Fig 3, entropy bound κ against REPS: {self.trials} trials, N = {self.samples_per_iteration}, no reuse"
+
+
+@dataclass(frozen=True)
+class Fig5(_ViaPoint):
+    """Fig 5: the option means of one trial at the end, against the via points, coloured by mode.
+
+    Each mode's exact optimal trajectory is dashed; one figure per trial, trajectories_trial{k}.png (the
+    paper's setting: --method hireps-faithful).
+    """
+
+    command: ClassVar = "reproduce fig5"
+    runtime: ClassVar = "about 5 s"
+    out: ClassVar = "results/fig5"
+
+    trials: int = option(1, "independent trials", at_least(1))
+    samples_per_iteration: int = option(200, "new samples per iteration", at_least(2))
+    total_samples: int = option(20000, "budget of new samples", at_least(1))
+    keep_samples: int | None = option(
+        None, "samples reused with importance sampling (default: 0)", non_negative, used_by=REUSE
+    )
+    method: str = option("versatile", "configuration (the paper's: hireps-faithful)", one_of(CONFIGS))
+
+    def configs(self) -> list[MethodConfig]:
+        return [get_config(self.method)]
+
+    def describe(self) -> str:
+        return (
+            f"Fig 5 run, {self.method}: {self.trials} trial(s), N = {self.samples_per_iteration}, "
+            + _reuse(self.keep(get_config(self.method)))
+        )
+
+    def summarise(self, records: Any, trials: list[dict[str, Any]]) -> dict[str, Any]:
+        task, options = ViaPoint(), []
+        for t in trials:
+            means = t["final_means"]
+            modes, rewards = task.mode_of(means).tolist(), task.evaluate(means).tolist()
+            options.append(
+                {
+                    "trial": t["trial"],
+                    "modes": modes,
+                    "rewards": rewards,
+                    "priors": t["final_priors"].tolist(),
+                }
+            )
+        return {**super().summarise(records, trials), "options": options}
+
+    def report(self, summary: dict[str, Any]) -> list[Any]:
+        lines = [
+            f"trial {o['trial']}: options "
+            + ", ".join(
+                f"{m} (reward {r:.1f}, prior {p:.2f})"
+                for m, r, p in zip(o["modes"], o["rewards"], o["priors"], strict=True)
+            )
+            for o in summary["options"]
+        ]
+        return [*super().report({k: v for k, v in summary.items() if k != "options"}), *lines]
+
+    def figure(self, records: Any, trials: list[dict[str, Any]]) -> dict[str, Any]:
+        out = super().figure(records, trials)
+        for t in trials:
+            title = f"hireps reproduce fig5 — {t['method']}, trial {t['trial']}: the option means at the end"
+            out[f"trajectories_trial{t['trial']}"] = trajectories(t["final_means"], t["final_priors"], title)
+        return out
+
+
+def trajectories(means: Array, priors: Array, title: str) -> Any:
+    """The option means' trajectories (line width grows with the prior), coloured by mode, against the via
+    points, with each mode's exact optimal trajectory dashed."""
+    task = ViaPoint()
+    fig = figure(title, (8, 4.2))
+    ax = fig.subplots()
+    for label, opt in task.mode_optima().items():
+        x = task.rollout(opt.weights)[0][0]
+        ax.plot(
+            task.times,
+            x,
+            color=MODE_COLOURS[label],
+            ls="--",
+            lw=1,
+            label=f"optimum {label} ({opt.reward:.2f})",
+        )
+    seen: set[str] = set()
+    for x, mode, prior in zip(task.rollout(means)[0], task.mode_of(means), priors, strict=True):
+        label = None if mode in seen else f"options in mode {mode}"
+        seen.add(str(mode))
+        ax.plot(task.times, x, color=MODE_COLOURS[str(mode)], linewidth=1 + 3 * float(prior), label=label)
+    for k, (time, choices) in enumerate(zip(task.via_times, task.via_choices, strict=True)):
+        values = sorted(set(choices))
+        ax.plot(
+            [time] * len(values),
+            values,
+            "o",
+            color="red",
+            fillstyle="none",
+            ms=9,
+            label=None if k else "via points",
+        )
+    ax.set(xlabel="time t [s]", ylabel="position x [unitless]", xlim=(task.times[0], task.times[-1]))
+    title = "solid: option means (width ∝ prior)\ndashed: each mode's exact optimum"
+    fig.legend(
+        *ax.get_legend_handles_labels(),
+        fontsize="small",
+        title=title,
+        title_fontsize="small",
+        loc="outside right center",
+    )
+    return fig
