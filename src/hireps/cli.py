@@ -34,10 +34,11 @@ from .experiments import results
 from .experiments.contextual import Contextual
 from .experiments.degeneration import Degeneration
 from .experiments.executors import EXECUTORS, TrialStopped
+from .experiments.figures import Fig2, Fig3, Fig5, Fig8, Fig9
 from .experiments.spec import at_least, flag, option
-from .experiments.tetherball import Fig8, Fig9, TetherballRun
+from .experiments.tetherball import TetherballRun
 from .experiments.tetherball_degeneration import TetherballDegeneration
-from .experiments.viapoint import Fig2, Fig3, Fig5, ViaPointRun
+from .experiments.viapoint import ViaPointRun
 
 __all__ = ["SPECS", "main"]
 

@@ -5,7 +5,11 @@ backend for offscreen rendering (`hireps.tasks.tetherball.drawings`): the defaul
 context there. It must happen before MuJoCo is first imported; simulation does not use it.
 """
 
+import hashlib
+import json
 import os
+from dataclasses import asdict
+from typing import Any
 
 if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
     os.environ["MUJOCO_GL"] = "egl"
@@ -14,6 +18,18 @@ from .demonstration import Demonstration, load_demonstration, synthesise
 from .model import Scene, scene_xml
 from .task import FAILURE_REWARD, Episodes, Tetherball, winding
 
+
+def physics_record() -> dict[str, Any]:
+    """The model this hireps simulates, as a run's ``config.json`` records it: every field of the default
+    `Scene`, the SHA-256 of its MJCF (the robot's masses, gains and torque limits are in it) and MuJoCo's
+    version; JSON-normalised (tuples as lists)."""
+    import mujoco
+
+    scene = Scene()
+    record = {"scene": asdict(scene), "mjcf_sha256": hashlib.sha256(scene_xml(scene).encode()).hexdigest()}
+    return dict(json.loads(json.dumps({**record, "mujoco": mujoco.__version__})))
+
+
 __all__ = [
     "FAILURE_REWARD",
     "Demonstration",
@@ -21,6 +37,7 @@ __all__ = [
     "Scene",
     "Tetherball",
     "load_demonstration",
+    "physics_record",
     "scene_xml",
     "synthesise",
     "winding",
