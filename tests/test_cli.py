@@ -1,4 +1,4 @@
-"""Smoke tests of every command, in a subprocess, with tiny budgets."""
+"""Every command with tiny budgets, its help, its files, and `hireps show`."""
 
 import json
 import subprocess
@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from hireps.cli import main
+from hireps.cli import SPECS, main
 from hireps.tasks import MODES
 
 
@@ -16,32 +16,41 @@ def _run(*args: str) -> subprocess.CompletedProcess[str]:
     )
 
 
+TINY = ["--trials", "2", "--samples-per-iteration", "20", "--total-samples", "100", "--keep-samples", "40"]
+
+
 def test_viapoint_writes_its_files_and_table(tmp_path):
     out = tmp_path / "vp"
-    tiny = [
-        "--trials",
-        "2",
-        "--samples-per-iteration",
-        "20",
-        "--total-samples",
-        "100",
-        "--keep-samples",
-        "40",
-    ]
-    done = _run("viapoint", "--out", str(out), *tiny, "--workers", "2")
-    for name in ("curves.csv", "summary.json", "config.json", "curves.png"):
+    done = _run("viapoint", "--out", str(out), *TINY, "--workers", "2")
+    for name in ("records.csv", "trials.csv", "trials.npz", "summary.json", "config.json", "curves.png"):
         assert (out / name).stat().st_size > 0
     summary = json.loads((out / "summary.json").read_text())
-    assert set(summary) == {"versatile", "reps", "cmaes"}
+    assert set(summary) == {"versatile", "reps", "cmaes", "trial_seconds"}
     assert set(summary["versatile"]["modes"]) == set(MODES)
-    for method in summary:
+    for method in ("versatile", "reps", "cmaes"):
         assert method in done.stdout
     assert "[" in done.stderr and "6/6 trials" in done.stderr  # the progress bar
     # Same seed, one worker: identical results files.
-    _run("viapoint", "--out", str(tmp_path / "vp1"), *tiny, "--workers", "1", "--quiet")
-    assert (tmp_path / "vp1" / "curves.csv").read_text() == (out / "curves.csv").read_text()
-    assert json.loads((tmp_path / "vp1" / "summary.json").read_text()) == summary
-    _run("plot", str(out))
+    _run("viapoint", "--out", str(tmp_path / "vp1"), *TINY, "--workers", "1", "--quiet")
+    for name in ("records.csv", "trials.npz"):
+        assert (tmp_path / "vp1" / name).read_bytes() == (out / name).read_bytes()
+    again = json.loads((tmp_path / "vp1" / "summary.json").read_text())
+    assert {k: v for k, v in again.items() if k != "trial_seconds"} == {
+        k: v for k, v in summary.items() if k != "trial_seconds"
+    }
+
+
+def test_show_prints_a_finished_runs_table_again(tmp_path, capsys):
+    out = tmp_path / "vp"
+    assert main(["viapoint", "--out", str(out), *TINY, "--workers", "1", "--quiet"]) == 0
+    printed = capsys.readouterr().out
+    assert main(["show", str(out)]) == 0
+    shown = capsys.readouterr().out
+    assert shown.strip() and shown in printed  # the same table (the run's last line, its time, aside)
+    assert main(["show", str(tmp_path / "none")]) == 2
+    (out / "summary.json").unlink()
+    assert main(["show", str(out)]) == 2
+    assert "unfinished? continue it with --resume" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize(
@@ -54,25 +63,48 @@ def test_viapoint_writes_its_files_and_table(tmp_path):
 )
 def test_reproduce_runs_tiny(tmp_path, figure, flags):
     out = tmp_path / figure
-    _run("reproduce", figure, "--out", str(out), "--trials", "2", "--workers", "2", "--quiet", *flags)
+    assert (
+        main(["reproduce", figure, "--out", str(out), "--trials", "2", "--workers", "2", "--quiet", *flags])
+        == 0
+    )
     summary = json.loads((out / "summary.json").read_text())
     assert (out / "curves.png").exists()
+    methods = set(summary) - {"trial_seconds", "options"}
     if figure == "fig3":
-        assert set(summary) == {"kappa=none", "kappa=1", "reps", "versatile"}
+        assert methods == {"kappa=none", "kappa=1", "reps", "versatile"}
     if figure == "fig2":
-        assert set(summary) == {"N30+IS", "N30", "N60+IS", "N60"}
+        assert methods == {"N30+IS", "N30", "N60+IS", "N60"}
     if figure == "fig5":
-        assert (out / "trajectories_trial0.png").exists()
+        assert (out / "trajectories_trial0.png").exists() and len(summary["options"]) == 2
 
 
-@pytest.mark.parametrize("command", [[], ["viapoint"], ["reproduce"], ["reproduce", "fig2"], ["plot"]])
+@pytest.mark.parametrize(
+    "command", [[], ["viapoint"], ["reproduce"], ["reproduce", "fig2"], ["plot"], ["show"]]
+)
 def test_help_describes_each_command(command, capsys):
     with pytest.raises(SystemExit) as exit_:
         main([*command, "--help"])
     assert exit_.value.code == 0
     text = capsys.readouterr().out
-    assert "usage: hireps" in text
-    assert len(text.splitlines()) > 4
+    assert "usage: hireps" in text and len(text.splitlines()) > 4
+
+
+def test_every_command_says_its_runtime_and_the_readme_and_docs_say_the_same(capsys):
+    """One measured runtime per command, the same in ``--help``, the README and docs/experiments.md."""
+    from pathlib import Path
+
+    root = Path(__file__).parents[1]
+    readme, docs = (root / "README.md").read_text(), (root / "docs" / "experiments.md").read_text()
+    listings = []
+    for argv in (["--help"], ["reproduce", "--help"]):
+        with pytest.raises(SystemExit):
+            main(argv)
+        listings.append(capsys.readouterr().out)
+    for spec in SPECS:
+        assert f"({spec.runtime} on 2 cores)" in " ".join(" ".join(listings).split()), spec.command
+        for text in (readme, docs):
+            (line,) = [x for x in text.splitlines() if x.startswith(f"| `hireps {spec.command}")]
+            assert f"| {spec.runtime} |" in line, (spec.command, line)
 
 
 def test_bad_arguments_fail_cleanly(tmp_path, capsys):
@@ -94,27 +126,47 @@ def test_an_unwritable_output_directory_fails_before_any_work(tmp_path):
 
 
 def test_version_and_python_m_hireps():
-    import subprocess
-    import sys
-
     import hireps
 
     out = subprocess.run(
         [sys.executable, "-m", "hireps", "--version"], capture_output=True, text=True, check=True
-    ).stdout
-    assert out.strip() == f"hireps {hireps.__version__}"
+    )
+    assert out.stdout.strip() == f"hireps {hireps.__version__}"
     failed = subprocess.run(
         [sys.executable, "-m", "hireps", "no-such-command"], capture_output=True, text=True
     )
     assert failed.returncode == 2 and "invalid choice" in failed.stderr
 
 
-def test_plot_of_a_run_it_cannot_redraw_is_a_clear_usage_error(tmp_path, capsys):
-    out = tmp_path / "tb"
-    out.mkdir()
-    (out / "config.json").write_text(json.dumps({"command": "tetherball"}))
-    (out / "curves.csv").write_text("method,trial,iteration,samples,mean_reward\n")  # not its columns
-    assert main(["plot", str(out)]) == 2
-    err = capsys.readouterr().err
-    assert "tetherball run" in err and "wound" in err and "Traceback" not in err
-    assert not (out / "curves.png").exists()
+def test_every_table_fits_in_100_columns(tmp_path, capsys):
+    """Before, tetherball's table was up to 238 columns wide."""
+    runs = {
+        "viapoint": ["viapoint", *TINY, "--faithful"],
+        "degeneration": ["reproduce", "degeneration", "--trials", "2", "--samples-per-iteration", "20"]
+        + ["--total-samples", "60", "--recover-samples", "40"],
+        "tetherball": [
+            "tetherball",
+            "--iterations",
+            "2",
+            "--samples-per-iteration",
+            "6",
+            "--methods",
+            "hireps,reps",
+        ]
+        + [
+            "--options",
+            "3",
+            "--min-options",
+            "2",
+            "--keep-samples",
+            "12",
+            "--trials",
+            "2",
+            "--eval-every",
+            "1",
+        ],
+    }
+    for name, argv in runs.items():
+        assert main([*argv, "--out", str(tmp_path / name), "--workers", "1", "--quiet"]) == 0
+        lines = capsys.readouterr().out.splitlines()[:-1]  # the last: the time and the (long) --out path
+        assert max(len(line) for line in lines) <= 100, (name, max(lines, key=len))

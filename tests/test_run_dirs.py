@@ -4,6 +4,7 @@ run is refused unless --resume or --overwrite, and --out reaches the workers as 
 import json
 import os
 import re
+import shutil
 from pathlib import Path
 
 import pytest
@@ -30,11 +31,18 @@ def _snapshot(directory: Path) -> dict[str, tuple[bytes, int]]:
     }
 
 
-@pytest.fixture
-def finished(tmp_path):
-    """A finished ``hireps viapoint`` run (with its checkpoints) and its files."""
-    out = tmp_path / "vp"
+@pytest.fixture(scope="module")
+def finished_once(tmp_path_factory):
+    out = tmp_path_factory.mktemp("finished") / "vp"
     assert main(["viapoint", "--out", str(out), *TINY]) == 0
+    return out
+
+
+@pytest.fixture
+def finished(finished_once, tmp_path):
+    """A finished ``hireps viapoint`` run (with its checkpoints), copied for this test, and its files."""
+    out = tmp_path / "vp"
+    shutil.copytree(finished_once, out)
     assert (out / "trials" / "reps-0.ckpt.npz").is_file()
     return out, _snapshot(out)
 
@@ -70,6 +78,17 @@ BAD = {
     "tetherball: --keep-samples -1": ["tetherball", "--keep-samples", "-1"],
     "tetherball: --workers 0 (argparse)": ["tetherball", "--workers", "0"],
     "an unknown flag": ["viapoint", "--bogus"],
+    "a negative --seed": ["viapoint", "--seed", "-1"],
+    "tetherball: --epsilon for the versatile optimiser": ["tetherball", "--epsilon", "0.5"],
+    "tetherball: --options for REPS": ["tetherball", "--methods", "reps", "--options", "3"],
+    "viapoint: --keep-samples without a method that reuses": [
+        "viapoint",
+        "--methods",
+        "cmaes",
+        "--keep-samples",
+        "9",
+    ],
+    "fig8: --options without hireps": ["reproduce", "fig8", "--options", "3"],
 }
 
 
@@ -98,7 +117,7 @@ def test_a_second_run_into_the_same_out_is_refused(finished, capsys):
     assert _snapshot(out) == before
     # An interrupted run (config.json and checkpoints, no results yet) is refused the same way.
     (out / "summary.json").unlink()
-    (out / "curves.csv").unlink()
+    (out / "records.csv").unlink()
     assert main(["viapoint", "--out", str(out), *TINY]) == 2
     (out / "config.json").unlink()  # only checkpoints left: still a run
     assert main(["viapoint", "--out", str(out), *TINY]) == 2
@@ -112,17 +131,17 @@ def test_overwrite_removes_the_old_run_first_and_nothing_else(finished, capsys):
     (out / "trials" / "stale.ckpt.npz").write_bytes(b"not a checkpoint")  # a file of the old run
     argv = ["viapoint", "--out", str(out), *TINY, "--methods", "cmaes", "--seed", "3", "--overwrite"]
     assert main(argv) == 0
-    assert json.loads((out / "config.json").read_text())["seed"] == 3
+    assert json.loads((out / "config.json").read_text())["settings"]["seed"] == 3
     assert (out / "notes.txt").read_text() == "mine"
-    left = sorted(p.name for p in (out / "trials").iterdir() if not p.name.endswith(".lock"))
-    assert left == ["cmaes-0.ckpt.npz", "cmaes-0.csv"]
+    left = sorted(p.name for p in (out / "trials").iterdir())
+    assert left == ["cmaes-0.ckpt.npz", "cmaes-0.csv", "cmaes-0.npz"]  # no stale .lock file
     assert main(["viapoint", "--resume", str(out), "--overwrite"]) == 2  # one or the other
     assert "give one" in capsys.readouterr().err
 
 
 def test_tetherball_degeneration_refuses_its_own_learned_directory_and_old_results(tmp_path, capsys):
     learned = tmp_path / "learned"
-    tiny = ["--iterations", "2", "--samples-per-iteration", "6", "--keep-samples", "12", "--options", "3"]
+    tiny = ["--iterations", "2", "--samples-per-iteration", "6", "--keep-samples", "12"]
     argv = ["reproduce", "fig8", "--methods", "reps", "--trials", "1", "--out", learned, *tiny, "--quiet"]
     assert _status(argv) == 0
     before = _snapshot(learned)
@@ -139,6 +158,7 @@ def test_tetherball_degeneration_refuses_its_own_learned_directory_and_old_resul
         capsys.readouterr().err
     )
     assert _snapshot(out) == results
+    assert _status(["reproduce", "tetherball-degeneration", "--learned", learned, "--resume", out]) == 0
     assert _status([*deg, "--out", out, "--overwrite"]) == 0
 
 
@@ -146,8 +166,8 @@ class _Reached(Exception):
     pass
 
 
-# command line (without --out); every command runs its trials through `engine.run_trials`, whose 8th
-# argument is the directory its workers write into
+# command line (without --out); every command runs its trials through `run_trials`, whose 6th argument is
+# the directory its workers write into
 WORKER_DIRS = {
     "viapoint": ["viapoint", *TINY],
     "fig2": ["reproduce", "fig2", "--sizes", "30", "--total-samples", "60", "--trials", "1", "--quiet"],
@@ -159,16 +179,16 @@ WORKER_DIRS = {
 
 @pytest.mark.parametrize("name", list(WORKER_DIRS))
 def test_a_relative_out_reaches_the_workers_as_an_absolute_path(name, tmp_path, monkeypatch):
-    from hireps.experiments import engine
+    from hireps.experiments import results
 
     argv, seen = WORKER_DIRS[name], []
 
     def capture(*args, **kwargs):
-        seen.append(args[7])
+        seen.append(args[5])
         raise _Reached
 
     monkeypatch.chdir(tmp_path)
-    monkeypatch.setattr(engine, "run_trials", capture)
+    monkeypatch.setattr(results, "run_trials", capture)
     with pytest.raises(_Reached):
         main([*argv, "--out", "rel"])
     with pytest.raises(_Reached):  # and so does a relative --resume
@@ -177,3 +197,24 @@ def test_a_relative_out_reaches_the_workers_as_an_absolute_path(name, tmp_path, 
         assert Path(directory).is_absolute() and Path(directory).is_relative_to(tmp_path / "rel")
     assert (tmp_path / "rel" / "config.json").is_file()
     assert os.path.isabs(seen[0]) and seen[0] == seen[1]
+
+
+def test_a_flag_a_method_does_not_use_is_refused_with_its_name(tmp_path, capsys):
+    """Before, ``hireps tetherball --epsilon 0.5`` ran the versatile optimiser, ignored --epsilon and recorded it."""
+    assert main(["tetherball", "--epsilon", "0.5", "--out", str(tmp_path / "tb")]) == 2
+    assert capsys.readouterr().err == (
+        "hireps: error: --epsilon is used by hireps and reps only; not by versatile\n"
+    )
+    assert not (tmp_path / "tb").exists()
+
+
+def test_a_negative_seed_is_refused_before_anything_is_written(tmp_path, capsys):
+    """Before, --seed -1 wrote config.json, then failed with numpy's message (no flag named)."""
+    assert main(["viapoint", "--seed", "-1", "--out", str(tmp_path / "vp")]) == 2
+    assert capsys.readouterr().err == "hireps: error: --seed must be >= 0, got -1\n"
+    assert not (tmp_path / "vp").exists()
+
+
+def test_a_finished_run_leaves_no_lock_file(finished):
+    out, _ = finished
+    assert not list(out.rglob("*.lock"))

@@ -110,12 +110,14 @@ def format_table(table: Table) -> str:
         max([len(x) for x in heads[j]] + [len(a) for r in cells for a in r[j]]) for j in range(len(heads))
     ]
 
+    gap = "  " if sum(widths) + 2 * len(widths) <= WIDTH else " "  # fits in 100 columns where it can
+
     def line(texts: Sequence[str]) -> str:
         cells = (
             t.ljust(w) if j < table.left else t.rjust(w)
             for j, (t, w) in enumerate(zip(texts, widths, strict=True))
         )
-        return "  ".join(cells).rstrip()
+        return gap.join(cells).rstrip()
 
     lines = [line([h[i] for h in heads]) for i in range(depth)]
     for row in cells:
