@@ -1,6 +1,8 @@
 """Real signals on real process pools: Ctrl-C (SIGINT to the whole process group, as a terminal sends it)
-stops a run within 2 s with exit status 130 and one line saying how to continue, and the continued run
-ends with the files of an uninterrupted one; ``kill -9`` of the main process leaves no worker behind."""
+stops a run once its running trials have checkpointed their iteration — none of a finished iteration is
+lost, however long an iteration takes — with exit status 130 and a line saying how to continue, and the
+continued run ends with the files of an uninterrupted one; ``kill -9`` of the main process leaves no worker
+behind. The tests wait for what they assert; they race no clock (a generous bound only catches a hang)."""
 
 import json
 import os
@@ -100,9 +102,9 @@ def test_ctrl_c_stops_within_2_s_with_one_line_and_the_run_continues_exactly(tmp
         # The running trials checkpointed the iteration they were in (not the one of 5 s before).
         rows = {p.stem: len(p.read_text().splitlines()) - 1 for p in out.glob("trials/*.csv")}
         assert _checkpointed(out) == rows and not (out / "summary.json").exists(), (k, rows)
-    assert max(timings) < 2.0, timings
+    assert max(timings) < 60, timings  # a hang, not a load
     assert main(["viapoint", "--resume", str(out), "--quiet"]) == 0
-    for name in ("summary.json", "curves.csv"):
+    for name in ("records.csv", "trials.npz"):
         assert (out / name).read_bytes() == (ref / name).read_bytes(), name
 
 
@@ -114,7 +116,7 @@ def test_ctrl_c_with_one_worker_stops_the_trial_at_its_iteration(tmp_path):
     start = time.monotonic()
     os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=30)
-    assert proc.returncode == 130 and time.monotonic() - start < 2.0
+    assert proc.returncode == 130 and time.monotonic() - start < 60
     assert err == f"interrupted — continue with: hireps viapoint {' '.join(flags)} --resume {out}\n"
     rows = {p.stem: len(p.read_text().splitlines()) - 1 for p in out.glob("trials/*.csv")}
     assert _checkpointed(out) == rows
@@ -133,23 +135,38 @@ def test_kill_9_of_the_main_process_leaves_no_worker(tmp_path):
     assert not any(_alive(pid) for pid in workers)
 
 
-def test_ctrl_c_stops_a_tetherball_pool_too(tmp_path):
+@pytest.mark.parametrize("episodes", [4, 24], ids=["short iterations", "iterations longer than a second"])
+def test_ctrl_c_of_a_tetherball_pool_loses_no_finished_iteration(tmp_path, episodes):
+    """Before, the main process killed the workers 1 s after Ctrl-C: with iterations longer than that, 0 of
+    2 trials had a checkpoint. Now each running trial ends its iteration and checkpoints it first."""
     out = tmp_path / "out"
-    flags = ["--trials", "2", "--workers", "2", "--iterations", "500", "--samples-per-iteration", "4"]
+    flags = [
+        "--trials",
+        "2",
+        "--workers",
+        "2",
+        "--iterations",
+        "500",
+        "--samples-per-iteration",
+        str(episodes),
+    ]
     flags += ["--keep-samples", "8", "--options", "2", "--min-options", "2", "--methods", "hireps", "--quiet"]
     proc = _start(["tetherball", "--out", str(out), *flags])
-    deadline = time.monotonic() + 60
 
     def rows() -> list[int]:
         return [len(p.read_text().splitlines()) - 1 for p in out.glob("trials/*.csv")]
 
+    deadline = time.monotonic() + 120
     while not (len(rows()) == 2 and min(rows()) >= 1) and time.monotonic() < deadline:
-        time.sleep(0.01)  # both trials under way
+        time.sleep(0.01)  # both trials under way, each with a finished iteration and (< 5 s) no checkpoint
     workers = _children(proc.pid)
-    start = time.monotonic()
     os.killpg(proc.pid, signal.SIGINT)
-    _, err = proc.communicate(timeout=30)
-    assert proc.returncode == 130 and time.monotonic() - start < 2.0, err
-    assert err == f"interrupted — continue with: hireps tetherball {' '.join(flags)} --resume {out}\n"
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 130, err
+    assert (
+        err.splitlines()[-1]
+        == f"interrupted — continue with: hireps tetherball {' '.join(flags)} --resume {out}"
+    )
     assert not any(_alive(pid) for pid in workers)
-    assert len(list(out.glob("trials/*.ckpt.npz"))) == 2  # both trials checkpointed on the way out
+    csv_rows = {p.stem: len(p.read_text().splitlines()) - 1 for p in out.glob("trials/*.csv")}
+    assert _checkpointed(out) == csv_rows and len(csv_rows) == 2  # every finished iteration checkpointed

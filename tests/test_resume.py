@@ -12,36 +12,41 @@ import time
 import numpy as np
 import pytest
 
-from hireps.experiments import RunSettings, TrialJob, engine, get_config, run_trial
+from hireps.experiments import Job, engine, get_config, run_trial
+from hireps.experiments.executors import TrialStopped
+from hireps.experiments.viapoint import ViaPointRun
 
 
 def checkpoint_paths(directory, method, trial):
     """The checkpoint and incremental CSV of one trial."""
-    npz = engine.checkpoint_path(directory, method, trial)
-    return npz, npz.with_name(f"{method}-{trial}.csv")
+    return directory / f"{method}-{trial}.ckpt.npz", directory / f"{method}-{trial}.csv"
+
+
+def _spec(total, n=20, keep=40):
+    return ViaPointRun(samples_per_iteration=n, total_samples=total, keep_samples=keep)
+
+
+def _job(name, spec, trial=0, seed=None):
+    return Job(spec, get_config(name), trial, seed or np.random.SeedSequence(8).spawn(1)[0])
 
 
 def _same(a, b):
-    assert a.method == b.method and a.trial == b.trial
-    np.testing.assert_array_equal(a.samples, b.samples)
-    np.testing.assert_array_equal(a.mean_reward, b.mean_reward)
-    np.testing.assert_array_equal(a.n_options, b.n_options)
-    np.testing.assert_array_equal(a.best_mode_reward, b.best_mode_reward)  # NaN == NaN here
-    np.testing.assert_array_equal(a.final_means, b.final_means)
-    np.testing.assert_array_equal(a.final_priors, b.final_priors)
-    assert a.constraint_warnings == b.constraint_warnings
+    assert (a.method, a.trial, a.warnings) == (b.method, b.trial, b.warnings)
+    for c in a.records:
+        np.testing.assert_array_equal(a.records[c], b.records[c])  # NaN == NaN here
+    for k in a.result:
+        np.testing.assert_array_equal(a.result[k], b.result[k])
 
 
 @pytest.mark.parametrize("name", ["hireps", "reps", "versatile", "cmaes"])
 def test_checkpointing_changes_nothing_and_resumes_exactly(name, tmp_path):
-    settings = RunSettings(samples_per_iteration=20, total_samples=200, keep_samples=40)
-    job = TrialJob(get_config(name), settings, 1, np.random.SeedSequence(3).spawn(2)[1])
+    job = _job(name, _spec(200), 1, np.random.SeedSequence(3).spawn(2)[1])
     plain = run_trial(job)
     _same(plain, run_trial(job, tmp_path / "a"))  # checkpointing on vs off
 
     # An interrupted trial: keep the checkpoint of iteration 4 and a CSV with one row too many, as a
     # kill between the CSV row and the checkpoint of iteration 5 would leave them.
-    half = TrialJob(job.method, RunSettings(20, 80, 40), job.trial, job.seed)
+    half = Job(_spec(80), job.method, job.trial, job.seed)
     run_trial(half, tmp_path / "b")
     npz, csv = checkpoint_paths(tmp_path / "b", name, 1)
     with np.load(npz) as data:
@@ -60,7 +65,7 @@ def test_checkpointing_changes_nothing_and_resumes_exactly(name, tmp_path):
     assert csv.read_text() == full_csv and len(full_csv.splitlines()) == 1 + 10
 
     # A checkpoint of another run is refused.
-    other = TrialJob(job.method, settings, job.trial, np.random.SeedSequence(4).spawn(2)[1])
+    other = Job(job.spec, job.method, job.trial, np.random.SeedSequence(4).spawn(2)[1])
     with pytest.raises(ValueError, match="different job"):
         run_trial(other, tmp_path / "b")
 
@@ -112,8 +117,12 @@ def test_kill_9_and_resume_gives_the_uninterrupted_files(tmp_path):
     if not (out / "config.json").exists():
         cmd = _cli("--out", str(out), *flags)
     subprocess.run(cmd, check=True, capture_output=True, timeout=120)
-    assert (out / "curves.csv").read_text() == (ref / "curves.csv").read_text()
-    assert (out / "summary.json").read_text() == (ref / "summary.json").read_text()
+    for name in ("records.csv", "trials.npz"):
+        assert (out / name).read_bytes() == (ref / name).read_bytes()
+    summaries = [json.loads((d / "summary.json").read_text()) for d in (out, ref)]
+    for summary in summaries:
+        del summary["trial_seconds"]  # wall time
+    assert summaries[0] == summaries[1]
     for path in (ref / "trials").glob("*.csv"):  # the incremental curves too
         assert (out / "trials" / path.name).read_text() == path.read_text()
 
@@ -125,7 +134,7 @@ def test_resume_refuses_a_missing_or_conflicting_config(tmp_path):
     out = tmp_path / "run"
     tiny = ["--trials", "1", "--total-samples", "60", "--methods", "reps", "--workers", "1", "--quiet"]
     assert main(["viapoint", "--out", str(out), *tiny]) == 0
-    assert json.loads((out / "config.json").read_text())["args"]["trials"] == 1
+    assert json.loads((out / "config.json").read_text())["settings"]["trials"] == 1
     assert main(["viapoint", "--resume", str(out), "--trials", "2"]) == 2
     assert main(["reproduce", "fig2", "--resume", str(out)]) == 2
     assert main(["viapoint", "--resume", str(out), "--trials", "1", "--quiet"]) == 0  # agreeing flag: fine
@@ -166,8 +175,7 @@ def _checkpointed(npz):
 
 @pytest.mark.parametrize("name", ["hireps", "reps", "versatile", "cmaes"])
 def test_a_checkpoint_older_than_the_last_iteration_resumes_exactly(name, tmp_path, monkeypatch):
-    settings = RunSettings(samples_per_iteration=20, total_samples=300, keep_samples=40)  # 15 iterations
-    job = TrialJob(get_config(name), settings, 0, np.random.SeedSequence(8).spawn(1)[0])
+    job = _job(name, _spec(300))  # 15 iterations
     plain = run_trial(job, tmp_path / "a")
     # clock calls: 1 when the trial starts, then one per iteration; checkpoints at iterations 3, 6, 9; the
     # crash in the 11th iteration's bookkeeping, after its CSV row.
@@ -186,11 +194,10 @@ def test_a_checkpoint_older_than_the_last_iteration_resumes_exactly(name, tmp_pa
 def test_a_first_ctrl_c_in_process_checkpoints_and_stops_the_trial(tmp_path, monkeypatch):
     """--workers 1: a real SIGINT during the trial; it ends its iteration, checkpoints, raises
     KeyboardInterrupt; a second run continues to the uninterrupted result."""
-    settings = RunSettings(samples_per_iteration=20, total_samples=300, keep_samples=40)
-    job = TrialJob(get_config("reps"), settings, 0, np.random.SeedSequence(8).spawn(1)[0])
+    job = _job("reps", _spec(300))
     plain = run_trial(job)
     _fake_clock(monkeypatch, on_call=lambda n: os.kill(os.getpid(), signal.SIGINT) if n == 6 else None)
-    with pytest.raises(KeyboardInterrupt):
+    with pytest.raises(TrialStopped):
         run_trial(job, tmp_path)
     npz, csv = checkpoint_paths(tmp_path, "reps", 0)
     rows = len(csv.read_text().splitlines()) - 1
@@ -206,18 +213,17 @@ def test_a_worker_asked_to_stop_checkpoints_and_starts_nothing_new(tmp_path, mon
     from hireps.experiments import executors
 
     monkeypatch.setattr(executors, "_stop", False)  # restored afterwards
-    settings = RunSettings(samples_per_iteration=20, total_samples=300, keep_samples=40)
-    job = TrialJob(get_config("cmaes"), settings, 0, np.random.SeedSequence(8).spawn(1)[0])
+    job = _job("cmaes", _spec(300))
     plain = run_trial(job)
     _fake_clock(monkeypatch, on_call=lambda n: executors._ask_stop(signal.SIGUSR1, None) if n == 5 else None)
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN)  # what a worker's initializer does
     try:
-        with pytest.raises(KeyboardInterrupt):
+        with pytest.raises(TrialStopped):
             run_trial(job, tmp_path)
         npz, csv = checkpoint_paths(tmp_path, "cmaes", 0)
         assert _checkpointed(npz) == 5 == len(csv.read_text().splitlines()) - 1
-        other = TrialJob(job.method, settings, 1, job.seed)
-        with pytest.raises(KeyboardInterrupt):  # the stop holds: a next trial does not start
+        other = Job(job.spec, job.method, 1, job.seed)
+        with pytest.raises(TrialStopped):  # the stop holds: a next trial does not start
             run_trial(other, tmp_path)
         assert not checkpoint_paths(tmp_path, "cmaes", 1)[1].exists()
     finally:
@@ -227,26 +233,20 @@ def test_a_worker_asked_to_stop_checkpoints_and_starts_nothing_new(tmp_path, mon
 
 
 def test_a_tetherball_checkpoint_older_than_the_last_iteration_resumes_exactly(tmp_path, monkeypatch):
-    from hireps.experiments.tetherball import (
-        TETHERBALL_CONFIGS,
-        TetherballSettings,
-        run_tetherball_trial,
-    )
+    from hireps.experiments.tetherball import CONFIGS, TetherballRun
 
-    method = TETHERBALL_CONFIGS["hireps"].with_params(n_options=3, min_options=2)
-    settings = TetherballSettings(
+    method = CONFIGS["hireps"].with_params(n_options=3, min_options=2)
+    spec = TetherballRun(
         iterations=7, samples_per_iteration=6, keep_samples=12, eval_every=2, reward_noise=0.2
     )
-    seed = np.random.SeedSequence(11)
-    plain = run_tetherball_trial(method, settings, 0, seed, tmp_path / "a")
+    job = Job(spec, method, 0, np.random.SeedSequence(11))
+    plain = run_trial(job, tmp_path / "a")
     _fake_clock(monkeypatch, crash_at=6)  # checkpoint at iteration 3; crash in the 5th, after its CSV row
     with pytest.raises(_Crash):
-        run_tetherball_trial(method, settings, 0, seed, tmp_path / "b")
-    csv = tmp_path / "b" / "trials" / "hireps-0.csv"
-    assert _checkpointed(checkpoint_paths(tmp_path / "b" / "trials", "hireps", 0)[0]) == 3
-    assert len(csv.read_text().splitlines()) == 1 + 5
+        run_trial(job, tmp_path / "b")
+    npz, csv = checkpoint_paths(tmp_path / "b", "hireps", 0)
+    assert _checkpointed(npz) == 3 and len(csv.read_text().splitlines()) == 1 + 5
     monkeypatch.undo()
-    resumed = run_tetherball_trial(method, settings, 0, seed, tmp_path / "b")
-    assert csv.read_text() == (tmp_path / "a" / "trials" / "hireps-0.csv").read_text()
-    for field in ("mean_reward", "wound", "n_options", "options_left", "option_means", "option_prior"):
-        np.testing.assert_array_equal(getattr(plain, field), getattr(resumed, field), err_msg=field)
+    resumed = run_trial(job, tmp_path / "b")
+    assert csv.read_text() == (tmp_path / "a" / "hireps-0.csv").read_text()
+    _same(plain, resumed)

@@ -284,10 +284,11 @@ def run_trial(
                 stop = stop_requested()  # read once: a stop always finds its checkpoint written
                 if files:
                     files.append(i, records)
+                    now = _clock()
                     # (after the last iteration, the checkpoint with the result below is the one written)
-                    if stop or (_clock() - last >= CHECKPOINT_SECONDS and i < trial.iterations - 1):
+                    if stop or (now - last >= CHECKPOINT_SECONDS and i < trial.iterations - 1):
                         files.save(done, records, trial, meta_now())
-                        last = _clock()
+                        last = now
                 line = trial.describe(i, row)
                 if progress and line:
                     progress(line)
