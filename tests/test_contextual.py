@@ -40,13 +40,20 @@ def slack_optimum(task, label, s):
         {"type": "ineq", "fun": lambda z: z[d:] + (SCALE * c @ z[:d] - v)},
         {"type": "ineq", "fun": lambda z: sign * (SCALE * c[[0, 2]] @ z[:d])},
     ]
-    z0 = np.concatenate([np.zeros(d), np.abs(v) + 1.0])
-    res = minimize(
-        cost, z0, jac=jac, constraints=cons, method="SLSQP", options={"ftol": 1e-12, "maxiter": 1000}
-    )
-    assert res.success or res.status == 8, res.message  # 8: stopped at SLSQP's precision limit
-    assert min(np.min(con["fun"](res.x)) for con in cons) > -1e-7
-    return -100.0 * res.fun
+    z, best = np.concatenate([np.zeros(d), np.abs(v) + 1.0]), np.inf
+    # SLSQP can stop short of the optimum at its precision limit, where it stops depending on the BLAS's
+    # rounding (with one BLAS thread on one machine 0.03 short); restarted from where it stopped (a fresh
+    # quasi-Newton model) until a restart gains nothing, it converges whatever the thread count.
+    for _ in range(10):
+        res = minimize(
+            cost, z, jac=jac, constraints=cons, method="SLSQP", options={"ftol": 1e-12, "maxiter": 1000}
+        )
+        assert res.success or res.status == 8, res.message  # 8: stopped at SLSQP's precision limit
+        assert min(np.min(con["fun"](res.x)) for con in cons) > -1e-7
+        if res.fun > best - 1e-9:
+            break
+        z, best = res.x, min(best, res.fun)
+    return -100.0 * min(best, res.fun)
 
 
 @pytest.mark.parametrize("s", [-0.9, -0.3, -0.02, 0.02, 0.5, 1.0])
@@ -135,13 +142,14 @@ def test_reproduce_contextual_writes_its_files(tmp_path, capsys):
         )
         == 0
     )
-    for name in ("summary.json", "config.json", "contexts.csv", "curves.csv", "contextual.png"):
+    for name in ("summary.json", "config.json", "trials.npz", "records.csv", "contextual.png"):
         assert (out / name).stat().st_size > 0
     summary = json.loads((out / "summary.json").read_text())
     assert set(summary["methods"]) == {"versatile", "hireps", "reps"}
     grid = ContextualViaPoint().context_grid(21)
     assert summary["exact_optimum"]["all"] == pytest.approx(ContextualViaPoint().optimum(grid)[0].mean())
-    assert len((out / "contexts.csv").read_text().splitlines()) == 1 + 3 * 2 * 21
+    with np.load(out / "trials.npz") as data:
+        assert data["versatile/1/final_reward"].shape == (21,) and data["reps/0/final_mode"].dtype.kind == "U"
     assert "greedy E[R]" in capsys.readouterr().out
 
 
@@ -185,7 +193,7 @@ def test_an_interrupted_contextual_run_resumes_to_the_uninterrupted_files(tmp_pa
     ref, out = tmp_path / "ref", tmp_path / "out"
     assert _ctx("--out", ref, *CTX_FLAGS, "--methods", "hireps,reps") == 0
     assert _ctx("--out", out, *CTX_FLAGS, "--methods", "hireps,reps") == 0
-    assert sorted(p.name for p in (out / "trials").glob("*.npz")) == [
+    assert sorted(p.name for p in (out / "trials").glob("*.ckpt.npz")) == [
         "hireps-0.ckpt.npz",
         "hireps-1.ckpt.npz",
         "reps-0.ckpt.npz",
@@ -196,25 +204,26 @@ def test_an_interrupted_contextual_run_resumes_to_the_uninterrupted_files(tmp_pa
         "trials/hireps-1.ckpt.npz",
         "trials/reps-0.ckpt.npz",
         "summary.json",
-        "contexts.csv",
-        "curves.csv",
+        "trials.npz",
+        "records.csv",
     ):
         (out / name).unlink()
-    real, calls = ctx._ContextualTrial.step, []
+    real, calls = ctx.ContextualTrial.step, []
 
     def step(self, i):
         if i == 0:
-            calls.append((self.method.name, self.trial))
+            calls.append(self.opt)
         return real(self, i)
 
-    monkeypatch.setattr(ctx._ContextualTrial, "step", step)
+    monkeypatch.setattr(ctx.ContextualTrial, "step", step)
     assert _ctx("--resume", out, "--workers", "1", "--quiet") == 0
-    assert calls == [("hireps", 1), ("reps", 0)]  # the stored trials did not run again
-    for name in ("contexts.csv", "curves.csv", "config.json"):
+    assert len(calls) == 2  # hireps-1 and reps-0; the stored trials did not run again
+    for name in ("trials.npz", "records.csv", "config.json"):
         assert (out / name).read_bytes() == (ref / name).read_bytes(), name
-    lines = [(d / "summary.json").read_text().splitlines(keepends=True) for d in (ref, out)]
-    kept = [[line for line in t if not line.startswith('  "wall_seconds": ')] for t in lines]
-    assert kept[0] == kept[1] and len(kept[0]) == len(lines[0]) - 1
+    summaries = [json.loads((d / "summary.json").read_text()) for d in (ref, out)]
+    for summary in summaries:
+        del summary["trial_seconds"]
+    assert summaries[0] == summaries[1]
 
 
 def test_contextual_refuses_a_stored_result_of_another_job(tmp_path, capsys):
@@ -237,10 +246,12 @@ def test_contextual_refuses_a_stored_result_of_another_job(tmp_path, capsys):
 def test_contextual_resume_refuses_conflicting_flags_and_changes_nothing(tmp_path, capsys):
     out = tmp_path / "out"
     assert _ctx("--out", out, *CTX_FLAGS, "--methods", "hireps,reps") == 0
-    assert json.loads((out / "config.json").read_text())["args"]["methods"] == ["hireps", "reps"]
+    assert json.loads((out / "config.json").read_text())["settings"]["methods"] == ["hireps", "reps"]
     before = _snapshot(out)
     assert _ctx("--resume", out, "--methods", "reps,hireps") == 2
-    assert "--methods ['reps', 'hireps'] conflicts" in capsys.readouterr().err
+    assert (
+        "--methods ['reps', 'hireps'] conflicts with the run's ['hireps', 'reps']" in capsys.readouterr().err
+    )
     assert _ctx("--resume", out, "--grid", "11") == 2
     assert main(["reproduce", "degeneration", "--resume", str(out)]) == 2
     assert "'reproduce contextual', not 'reproduce degeneration'" in capsys.readouterr().err
@@ -251,10 +262,10 @@ def test_contextual_resume_refuses_conflicting_flags_and_changes_nothing(tmp_pat
 @pytest.mark.parametrize(
     ("methods", "message"),
     [
-        ("nope", "unknown method 'nope'"),
-        ("hireps,reps,hireps", "method 'hireps' given twice"),
-        ("", "no method given"),
-        ("hireps,,reps", "empty method name"),
+        ("nope", "--methods names an unknown method 'nope'"),
+        ("hireps,reps,hireps", "--methods gives method 'hireps' twice"),
+        ("", "--methods gives no method"),
+        ("hireps,,reps", "--methods holds an empty method name"),
     ],
 )
 def test_contextual_methods_are_checked_before_anything_is_written(tmp_path, capsys, methods, message):
@@ -270,7 +281,10 @@ def test_contextual_runs_the_methods_asked_for_in_their_order(tmp_path):
     assert _ctx("--out", out, *CTX_FLAGS, "--methods", "reps,hireps") == 0
     summary = json.loads((out / "summary.json").read_text())
     assert list(summary["methods"]) == ["reps", "hireps"]
-    assert list(summary["config"]["methods"]) == ["reps", "hireps"]
+    assert [m["name"] for m in json.loads((out / "config.json").read_text())["methods"]] == ["reps", "hireps"]
     assert _ctx("--out", out, *CTX_FLAGS, "--methods", "reps", "--overwrite") == 0  # the old trials go
-    assert sorted(p.name for p in (out / "trials").glob("*.npz")) == ["reps-0.ckpt.npz", "reps-1.ckpt.npz"]
+    assert sorted(p.name for p in (out / "trials").glob("*.ckpt.npz")) == [
+        "reps-0.ckpt.npz",
+        "reps-1.ckpt.npz",
+    ]
     assert list(json.loads((out / "summary.json").read_text())["methods"]) == ["reps"]

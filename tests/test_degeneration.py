@@ -7,8 +7,9 @@ import pytest
 from scipy.optimize import minimize
 
 from hireps.cli import main
-from hireps.experiments import RunSettings, TrialJob, get_config, run_trial, run_trials
-from hireps.experiments.degeneration import DegenerationSettings, blocked_via_points, select_option
+from hireps.experiments import Job, get_config, run_trial, run_trials
+from hireps.experiments.degeneration import Degeneration, blocked_via_points, select_option
+from hireps.experiments.viapoint import ViaPointRun
 from hireps.tasks import MODES, ViaPoint
 
 SCALE = 1e3  # weights are ~1e3–1e4: SLSQP works on w / SCALE
@@ -133,38 +134,33 @@ def test_option_selection_picks_a_feasible_option_on_a_degenerate_case():
     assert select_option(changed, means[:1]) == (0, pytest.approx(changed.evaluate(means[0])[0]), 0)
 
 
-TINY = DegenerationSettings(samples_per_iteration=20, learn_samples=100, recover_samples=60, keep_samples=40)
+TINY = Degeneration(samples_per_iteration=20, total_samples=100, recover_samples=60, keep_samples=40)
 
 
 @pytest.mark.parametrize("method", ["hireps", "cmaes"])
 def test_learning_phase_is_that_of_hireps_viapoint(method):
-    seed = np.random.SeedSequence(3).spawn(2)[1]
-    config = get_config(method)
-    ours = run_trial(TrialJob(config, TINY, 1, seed))
-    theirs = run_trial(TrialJob(config, RunSettings(20, 100, 40), 1, seed))
-    np.testing.assert_array_equal(ours.learn_mean, theirs.mean_reward)
-    assert ours.before == np.nanmax(theirs.best_mode_reward[-1])
-    assert len(ours.recover_greedy) == 3
-    if ours.samples_to_recover is not None:  # counted in whole iterations of 20, or 0 right after the change
-        assert ours.samples_to_recover % 20 == 0
+    seed, config = np.random.SeedSequence(3).spawn(2)[1], get_config(method)
+    ours = run_trial(Job(TINY, config, 1, seed))
+    theirs = run_trial(
+        Job(ViaPointRun(samples_per_iteration=20, total_samples=100, keep_samples=40), config, 1, seed)
+    )
+    np.testing.assert_array_equal(ours.records["mean_reward"][:5], theirs.records["mean_reward"])
+    assert ours.result["before"] == np.nanmax([theirs.records[f"best_{m}"][-1] for m in MODES])
+    assert len(ours.records["selected_reward"]) == 5 + 3
+    recover = ours.result["samples_to_recover"]
+    assert recover is None or recover % 20 == 0  # whole iterations of 20, or 0 right after the change
 
 
 def test_degeneration_results_do_not_depend_on_the_workers():
-    methods = [get_config("hireps"), get_config("reps")]
-    one = run_trials(methods, TINY, 2, seed=5, workers=1, progress=False)
-    two = run_trials(methods, TINY, 2, seed=5, workers=2, progress=False)
-    assert [(r.method, r.trial) for r in one] == [("hireps", 0), ("hireps", 1), ("reps", 0), ("reps", 1)]
+    spec = Degeneration(**{**TINY.__dict__, "trials": 2, "seed": 5, "methods": ("hireps", "reps")})
+    one, two = run_trials(spec, workers=1, progress=False), run_trials(spec, workers=2, progress=False)
+    assert [(o.method, o.trial) for o in one] == [("hireps", 0), ("hireps", 1), ("reps", 0), ("reps", 1)]
     for a, b in zip(one, two, strict=True):
-        np.testing.assert_array_equal(a.recover_greedy, b.recover_greedy)
-        assert (a.before, a.after, a.blocked, a.selection_episodes) == (
-            b.before,
-            b.after,
-            b.blocked,
-            b.selection_episodes,
-        )
-    for r in one:  # the blocked side is the one the selected solution used before the change
-        assert r.blocked == r.before_mode[0]
-        assert (r.selection_episodes == 0) == (r.method == "reps")
+        np.testing.assert_array_equal(a.records["selected_reward"], b.records["selected_reward"])
+        assert a.result == b.result
+    for o in one:  # the blocked side is the one the selected solution used before the change
+        assert o.result["blocked"] == o.result["before_mode"][0]
+        assert (o.result["selection_episodes"] == 0) == (o.method == "reps")
 
 
 def test_reproduce_degeneration_writes_its_files(tmp_path, capsys):
@@ -187,14 +183,15 @@ def test_reproduce_degeneration_writes_its_files(tmp_path, capsys):
         )
         == 0
     )
-    for name in ("summary.json", "config.json", "trials.csv", "curves.csv", "degeneration.png"):
+    for name in ("summary.json", "config.json", "trials.csv", "records.csv", "degeneration.png"):
         assert (out / name).stat().st_size > 0
     summary = json.loads((out / "summary.json").read_text())
     assert set(summary["methods"]) == {"versatile", "hireps", "reps", "cmaes"}
     assert summary["methods"]["reps"]["selection_episodes"]["mean"] == 0
     assert summary["methods"]["hireps"]["selection_episodes"]["mean"] >= 4  # one episode per option
     assert len((out / "trials.csv").read_text().splitlines()) == 1 + 8
-    assert "samples to recover" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "samples to" in printed and "recovered: within 2.0 of the changed task's exact optimum" in printed
 
 
 # ------------------------------------------------------------------------------------------------------
@@ -232,10 +229,11 @@ def _snapshot(directory):
 def _same_files(a, b, names):
     for name in names:
         assert (a / name).read_bytes() == (b / name).read_bytes(), name
-    # summary.json byte for byte, but for its wall-clock line
-    lines = [(d / "summary.json").read_text().splitlines(keepends=True) for d in (a, b)]
-    kept = [[line for line in t if not line.startswith('  "wall_seconds": ')] for t in lines]
-    assert kept[0] == kept[1] and len(kept[0]) == len(lines[0]) - 1
+    # summary.json but for the trials' wall seconds
+    summaries = [json.loads((d / "summary.json").read_text()) for d in (a, b)]
+    assert [{k: v for k, v in s.items() if k != "trial_seconds"} for s in summaries[:1]] == [
+        {k: v for k, v in summaries[1].items() if k != "trial_seconds"}
+    ]
 
 
 def test_an_interrupted_degeneration_run_resumes_to_the_uninterrupted_files(tmp_path, monkeypatch):
@@ -245,26 +243,33 @@ def test_an_interrupted_degeneration_run_resumes_to_the_uninterrupted_files(tmp_
     methods = ["--methods", "versatile,hireps,cmaes"]
     assert _deg("--out", ref, *DEG_FLAGS, *methods) == 0
 
-    real, calls, stop_at = deg._DegenerationTrial.step, [], [3]
+    real, calls, stop_at = deg.Degeneration.trial, [], [3]
 
-    def step(self, i):
-        if i == 0:
-            if len(calls) == stop_at[0]:
-                raise KeyboardInterrupt  # the run is stopped in its 4th trial
-            calls.append((self.method.name, self.trial))
-        return real(self, i)
+    def trial(self, method, k, seed, threads):
+        built, name = real(self, method, k, seed, threads), (method.name, k)
+        step = built.step
 
-    monkeypatch.setattr(deg._DegenerationTrial, "step", step)
+        def first_step(i):
+            if i == 0:
+                if len(calls) == stop_at[0]:
+                    raise KeyboardInterrupt  # the run is stopped in its 4th trial
+                calls.append(name)
+            return step(i)
+
+        built.step = first_step
+        return built
+
+    monkeypatch.setattr(deg.Degeneration, "trial", trial)
     assert _deg("--out", out, *DEG_FLAGS, *methods) == 130  # interrupted: exit status 130
     assert not (out / "summary.json").exists()
-    stored = sorted(p.name for p in (out / "trials").glob("*.npz"))
+    stored = sorted(p.name for p in (out / "trials").glob("*.ckpt.npz"))
     assert stored == ["hireps-0.ckpt.npz", "versatile-0.ckpt.npz", "versatile-1.ckpt.npz"]
 
     calls.clear()
     stop_at[0] = -1
     assert _deg("--resume", out, "--workers", "1", "--quiet") == 0
     assert calls == [("hireps", 1), ("cmaes", 0), ("cmaes", 1)]  # the stored trials did not run again
-    _same_files(ref, out, ["trials.csv", "curves.csv", "config.json"])
+    _same_files(ref, out, ["records.csv", "trials.npz", "config.json"])
     summary = json.loads((out / "summary.json").read_text())
     assert list(summary["methods"]) == ["versatile", "hireps", "cmaes"]
 
@@ -304,61 +309,38 @@ def test_degeneration_resume_refuses_conflicting_flags_and_changes_nothing(tmp_p
     assert _deg("--resume", out, "--trials", "2", "--workers", "1", "--quiet") == 0  # an agreeing flag: fine
 
 
-def test_a_stored_trial_result_round_trips_and_refuses_other_fields(tmp_path):
-    from dataclasses import dataclass
+def test_a_stored_trial_result_round_trips_exactly(tmp_path):
+    """A finished trial's checkpoint holds its result: JSON scalars of every type and arrays of any dtype,
+    read back as they were (a resumed run takes finished trials from there)."""
+    from hireps.experiments import engine
 
-    from hireps.experiments.engine import result_from_arrays, result_to_arrays
+    class Trial(engine.Trial):
+        iterations, opt = (
+            1,
+            get_config("reps").build(2, np.zeros(2), np.eye(2), 4, 0, np.random.default_rng(0)),
+        )
 
-    @dataclass(frozen=True)
-    class Result:
-        name: str
-        count: int
-        value: float
-        missing: int | None
-        items: list
-        table: dict
-        curve: np.ndarray
-        modes: np.ndarray
-        scalar: np.float64
+        def step(self, i):
+            return {"selected_reward": 0.1, "mean_reward": 0.2, "n_options": 1}
 
-    result = Result(
-        "a", 3, 0.1 + 0.2, None, [1, 2.5, "x"], {"k": [True]}, np.array([np.nan, 1 / 3]),
-        np.array(["+-", "-+"]), np.float64(2 / 3),
-    )  # fmt: skip
-    plain, arrays = result_to_arrays(result)
-    plain = json.loads(json.dumps(plain))  # as the checkpoint stores it
-    where = tmp_path / "a-1.ckpt.npz"
-    back = result_from_arrays(Result, plain, arrays, where)
-    for name in ("name", "count", "value", "missing", "items", "table", "scalar"):
-        assert type(getattr(back, name)) is type(getattr(result, name)), name
-        assert getattr(back, name) == getattr(result, name), name
-    for name in ("curve", "modes"):
-        assert getattr(back, name).dtype == getattr(result, name).dtype
-        np.testing.assert_array_equal(getattr(back, name), getattr(result, name))
+        def finish(self):
+            return {"name": "a", "count": 3, "value": 0.1 + 0.2, "missing": None, "flag": True,
+                    "scalar": np.float64(2 / 3), "curve": np.array([np.nan, 1 / 3]), "modes": np.array(["+-", "-+"])}  # fmt: skip
 
-    @dataclass(frozen=True)
-    class Result:  # the same name, a field added
-        name: str
-        count: int
-        value: float
-        missing: int | None
-        items: list
-        table: dict
-        curve: np.ndarray
-        modes: np.ndarray
-        scalar: np.float64
-        added: int = 0
+    class Spec(Degeneration):
+        def trial(self, method, k, seed, threads):
+            return Trial()
 
-    with pytest.raises(
-        ValueError, match=r"a-1\.ckpt\.npz: its fields do not match Result \(missing: \['added'\]"
-    ):
-        result_from_arrays(Result, plain, arrays, where)
-
-    @dataclass(frozen=True)
-    class Other:
-        pair: tuple
-
-    with pytest.raises(TypeError, match=r"Other\.pair"):
-        result_to_arrays(Other((1, 2)))
-    with pytest.raises(ValueError, match="holds a 'Result', not a Other"):
-        result_from_arrays(Other, plain, arrays, where)
+    job = Job(Spec(), get_config("reps"), 0, np.random.SeedSequence(0))
+    first, again = run_trial(job, tmp_path), run_trial(job, tmp_path)  # the second from the checkpoint
+    for name, value in first.result.items():
+        back = again.result[name]
+        if isinstance(value, np.ndarray):
+            assert back.dtype == value.dtype and np.array_equal(
+                back, value, equal_nan=value.dtype.kind == "f"
+            )
+        else:
+            assert (
+                type(back) is type(value if not isinstance(value, np.generic) else value.item())
+                and back == value
+            )

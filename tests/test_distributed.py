@@ -4,17 +4,23 @@ import os
 import socket
 import threading
 import time
-from dataclasses import fields
 
 import numpy as np
 import pytest
 
 from hireps.cli import main
-from hireps.experiments import RunSettings, get_config, run_trials
+from hireps.experiments import run_trials
 from hireps.experiments.executors import THREAD_ENV, dask_executor, local_cluster, worker_threads
+from hireps.experiments.viapoint import ViaPointRun
 
-SETTINGS = RunSettings(samples_per_iteration=20, total_samples=40, keep_samples=20)
-METHODS = [get_config(name) for name in ("hireps", "reps", "cmaes")]
+SPEC = ViaPointRun(
+    trials=2,
+    seed=3,
+    samples_per_iteration=20,
+    total_samples=40,
+    keep_samples=20,
+    methods=("hireps", "reps", "cmaes"),
+)
 FIG3 = ["reproduce", "fig3", "--trials", "2", "--iterations", "3", "--samples-per-iteration", "30"]
 FIG3 += ["--kappas", "none", "1.0", "--quiet"]
 
@@ -31,24 +37,21 @@ def address():
 
 
 def _assert_same_results(a, b):
-    assert [(r.method, r.trial) for r in a] == [(r.method, r.trial) for r in b]
+    assert [(r.method, r.trial, r.warnings) for r in a] == [(r.method, r.trial, r.warnings) for r in b]
     for x, y in zip(a, b, strict=True):
-        for f in fields(x):
-            u, v = getattr(x, f.name), getattr(y, f.name)
-            if isinstance(u, np.ndarray):
-                assert u.dtype == v.dtype and np.array_equal(u, v, equal_nan=u.dtype.kind == "f"), f.name
-            elif f.name != "seconds":
-                assert u == v, f.name
+        for u, v in [
+            *zip(x.records.values(), y.records.values(), strict=True),
+            *zip(x.result.values(), y.result.values(), strict=True),
+        ]:
+            assert u.dtype == v.dtype and np.array_equal(u, v, equal_nan=u.dtype.kind == "f")
 
 
 def test_dask_trials_equal_the_serial_trials(address, tmp_path):
-    serial = run_trials(METHODS, SETTINGS, 2, seed=3, workers=1, progress=False)
+    serial = run_trials(SPEC, workers=1, progress=False)
     with dask_executor(address) as executor:
-        distributed = run_trials(
-            METHODS, SETTINGS, 2, seed=3, executor=executor, progress=False, checkpoint_dir=tmp_path
-        )
+        distributed = run_trials(SPEC, executor=executor, progress=False, directory=tmp_path)
     _assert_same_results(serial, distributed)
-    assert len(list(tmp_path.glob("*.npz"))) == 6  # the workers checkpointed every trial
+    assert len(list(tmp_path.glob("*.ckpt.npz"))) == 6  # the workers checkpointed every trial
 
 
 def test_workers_run_blas_on_one_thread(address):
@@ -63,7 +66,7 @@ def test_workers_run_blas_on_one_thread(address):
 def test_cli_on_a_cluster_writes_the_serial_files_byte_for_byte(address, tmp_path):
     assert main([*FIG3, "--out", str(tmp_path / "serial"), "--workers", "1"]) == 0
     assert main([*FIG3, "--out", str(tmp_path / "dask"), "--executor", "dask", "--address", address]) == 0
-    for name in ("curves.csv", "summary.json", "config.json"):
+    for name in ("records.csv", "trials.npz", "config.json"):
         assert (tmp_path / "dask" / name).read_bytes() == (tmp_path / "serial" / name).read_bytes(), name
 
 
@@ -71,17 +74,17 @@ OTHER_EXPERIMENTS = {
     "degeneration": (
         "reproduce degeneration --trials 2 --samples-per-iteration 20 --total-samples 60 "
         "--recover-samples 40 --keep-samples 20",
-        ["curves.csv", "trials.csv"],
+        ["records.csv", "trials.npz"],
     ),
     "contextual": (
         "reproduce contextual --trials 2 --samples-per-iteration 30 --total-samples 90 --keep-samples 30 "
         "--grid 11",
-        ["curves.csv", "contexts.csv"],
+        ["records.csv", "trials.npz"],
     ),
     "tetherball": (
-        "tetherball --trials 2 --iterations 2 --samples-per-iteration 6 --keep-samples 12 --options 3 "
-        "--min-options 2",
-        ["curves.csv"],
+        "tetherball --trials 2 --iterations 2 --samples-per-iteration 6 --methods hireps --keep-samples 12 "
+        "--options 3 --min-options 2",
+        ["records.csv", "trials.npz"],
     ),
 }
 
@@ -102,7 +105,7 @@ def test_cli_without_address_starts_its_own_cluster(tmp_path):
     vp += ["--total-samples", "40", "--keep-samples", "20", "--quiet"]
     assert main([*vp, "--out", str(tmp_path / "serial"), "--workers", "1"]) == 0
     assert main([*vp, "--out", str(tmp_path / "dask"), "--executor", "dask", "--workers", "2"]) == 0
-    for name in ("curves.csv", "summary.json"):
+    for name in ("records.csv", "trials.npz"):
         assert (tmp_path / "dask" / name).read_bytes() == (tmp_path / "serial" / name).read_bytes(), name
     assert {name: os.environ.get(name) for name in THREAD_ENV} == before
 

@@ -18,11 +18,11 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
 from hireps.cli import main
-from hireps.experiments.contextual import contextual_figure, read_contextual
-from hireps.experiments.degeneration import degeneration_figure, read_degeneration_curves
+from hireps.experiments.contextual import Contextual
+from hireps.experiments.degeneration import Degeneration
 from hireps.experiments.plotting import curves_figure
-from hireps.experiments.results import read_curves
-from hireps.experiments.tetherball_plots import read_tetherball_curves, tetherball_curves_figure
+from hireps.experiments.results import read_data
+from hireps.experiments.tetherball import TetherballRun
 from hireps.tasks import MODES
 from hireps.tasks.viapoint import ViaPoint
 
@@ -126,7 +126,7 @@ def test_viapoint_bands_never_rise_above_the_optimum() -> None:
     curves = _viapoint_curves()
     rewards = curves["versatile"]["mean_reward"]
     assert (rewards.mean(0) + rewards.std(0)).max() > BEST  # what a mean ± std band would have drawn
-    axes = _axes(curves_figure(curves, OPTIMA))
+    axes = _axes(curves_figure(curves, OPTIMA, ""))
     for gid in ("reward-final", "reward-all"):
         band = _band_y(axes[gid])
         assert band.max() <= BEST + 1e-9
@@ -149,8 +149,8 @@ def _tetherball_curves() -> dict[str, dict[str, np.ndarray]]:
             "left": w,
             "right": np.zeros_like(w),
             "n_options": np.full_like(w, 3.0 if name == "hireps" else 1.0),
-            "options_left": np.where(evaluated > 0, 1.0, -1.0),
-            "options_right": np.where(evaluated > 0, float(right), -1.0),
+            "options_left": np.where(evaluated > 0, 1.0, np.nan),
+            "options_right": np.where(evaluated > 0, float(right), np.nan),
         }
     return curves
 
@@ -159,7 +159,7 @@ def test_tetherball_figure_is_honest() -> None:
     curves = _tetherball_curves()
     wound = curves["hireps"]["wound"] / 10
     assert (wound.mean(0) + wound.std(0)).max() > 1  # what a mean ± std band would have drawn
-    fig = tetherball_curves_figure(curves, "hireps reproduce fig8 — test")
+    fig = _tetherball_figure(curves)
     axes = _axes(fig)
     assert _legend_methods(fig) == ["hireps", "reps"]
     for name in curves:
@@ -172,9 +172,19 @@ def test_tetherball_figure_is_honest() -> None:
     assert band.min() >= 0 and band.max() <= 1
     np.testing.assert_array_equal(_finite(_line(axes["options"], "reps both")), 0.0)
     _assert_legends_outside(fig)
-    assert fig.get_suptitle().startswith("hireps reproduce fig8")
+    assert fig.get_suptitle().startswith("hireps tetherball")
     for ax in fig.axes:
         assert "[" in ax.get_xlabel() and "[" in ax.get_ylabel(), ax.get_gid()
+
+
+def _tetherball_figure(records):
+    """The curves figure of a tetherball run of these records (their final options: none winds)."""
+    spec = TetherballRun(iterations=20, samples_per_iteration=10, methods=("hireps", "reps"), trials=5)
+    empty = {k: np.zeros(0, dtype=int) for k in ("option_direction", "reference_direction")}
+    trials = [{"method": m, "trial": k, **empty} for m in records for k in range(5)]
+    for t in trials:
+        t.update(option_speed=np.zeros(0), option_means=np.zeros((0, 29)))
+    return spec.figure(records, trials)["curves"]
 
 
 # ------------------------------------------------------------------------------------------------------
@@ -184,7 +194,7 @@ def test_tetherball_figure_is_honest() -> None:
 
 def _replot(out: Path, figure: str, capsys: pytest.CaptureFixture[str]) -> None:
     """``hireps plot out`` rewrites ``figure`` byte for byte (the same figure from the files) and a PDF;
-    nothing else in ``out`` changes."""
+    nothing else in ``out`` changes but the PDFs of the other figures."""
     before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
     capsys.readouterr()
     assert main(["plot", str(out)]) == 0
@@ -192,8 +202,8 @@ def _replot(out: Path, figure: str, capsys: pytest.CaptureFixture[str]) -> None:
     assert f"wrote {out / figure}" in printed
     pdf = (out / figure).with_suffix(".pdf")
     assert pdf.read_bytes().startswith(b"%PDF") and f"wrote {pdf}" in printed
-    after = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
-    assert after.pop(pdf.name) and after == before
+    after = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file() and p.suffix != ".pdf"}
+    assert after == before
 
 
 VIAPOINT_TINY = ["--trials", "2", "--samples-per-iteration", "20", "--total-samples", "200"]
@@ -207,8 +217,12 @@ def test_plot_redraws_a_viapoint_run_and_its_table_fits(tmp_path: Path, capsys) 
     summary = json.loads((out / "summary.json").read_text())
     lines = table.splitlines()
     assert max(len(line) for line in lines) <= 100
-    assert "mean ± std over trials" in table and "trial time [s]" in table and "CPU" not in table
+    assert (
+        "mean ± std over trials" in table and "trial time [s]" in table and "95% bootstrap interval" in table
+    )
     for method, s in summary.items():  # the summary's numbers, as printed before
+        if method == "trial_seconds":
+            continue
         (row,) = [line for line in lines if line.startswith(f"{method} ")]
         assert f"{s['mean_reward']:.1f} ± " in row
         for m in MODES:
@@ -217,9 +231,9 @@ def test_plot_redraws_a_viapoint_run_and_its_table_fits(tmp_path: Path, capsys) 
             assert any(
                 method in line and found in line and (best is None or f"{best:.2f}" in line) for line in lines
             )
-    curves = read_curves(out / "curves.csv")
+    curves = read_data(out)[0]
     fig = curves_figure(curves, OPTIMA, "x")
-    assert _legend_methods(fig) == list(summary)
+    assert _legend_methods(fig) == [m for m in summary if m != "trial_seconds"]
     _replot(out, "curves.png", capsys)
     assert main(["plot", str(out), "--formats", "svg"]) == 0
     assert (out / "curves.svg").read_text().lstrip().startswith("<?xml")
@@ -229,11 +243,15 @@ def test_plot_redraws_a_viapoint_run_and_its_table_fits(tmp_path: Path, capsys) 
 
 def test_plot_redraws_a_tetherball_run(tmp_path: Path, capsys) -> None:
     out = tmp_path / "tb"
-    tiny = ["--iterations", "2", "--samples-per-iteration", "6", "--keep-samples", "12", "--options", "3"]
-    assert main(["tetherball", "--out", str(out), *tiny, "--min-options", "2", "--quiet"]) == 0
+    assert (
+        main(
+            ["tetherball", "--out", str(out), "--iterations", "2", "--samples-per-iteration", "6", "--quiet"]
+        )
+        == 0
+    )
     _replot(out, "curves.png", capsys)
-    fig = tetherball_curves_figure(read_tetherball_curves(out / "curves.csv"), "t")
-    assert _legend_methods(fig) == ["versatile"]
+    for name in ("topview.png", "swings.png", "filmstrip.png"):  # redrawn from the files too
+        assert (out / name).with_suffix(".pdf").read_bytes().startswith(b"%PDF")
 
 
 def test_plot_redraws_degeneration_and_contextual_runs(tmp_path: Path, capsys) -> None:
@@ -248,36 +266,44 @@ def test_plot_redraws_degeneration_and_contextual_runs(tmp_path: Path, capsys) -
     )
     _replot(deg, "degeneration.png", capsys)
     _replot(ctx, "contextual.png", capsys)
-    curves = read_degeneration_curves(deg)
-    fig = degeneration_figure(curves, "hireps reproduce degeneration — t")
-    assert _legend_methods(fig) == list(curves)
-    for method, c in curves.items():
-        assert len(_finite(_line(_axes(fig)["gap"], method))) == len(c.samples)
-        assert np.all(c.gap >= -1e-9)  # the optimum bounds every reward
+    spec = Degeneration(trials=2, samples_per_iteration=20, total_samples=60, recover_samples=40)
+    records, trials = read_data(deg)
+    fig = spec.figure(records, trials)["degeneration"]
+    assert _legend_methods(fig) == list(records)
+    for method in records:
+        gap = _finite(_line(_axes(fig)["gap"], method))
+        assert len(gap) == 3 + 1 + 2 and np.all(gap >= 1e-3 - 1e-12)  # learn, the change, recover; floored
     _assert_legends_outside(fig)
-    x, rewards, modes, optimum, optimal_mode = read_contextual(ctx)
-    fig = contextual_figure(x, rewards, modes, optimum, optimal_mode, 0.0, "hireps reproduce contextual — t")
-    for method in rewards:
-        assert len(_finite(_line(_axes(fig)["rewards"], f"{method} (median of 2 trials)"))) == len(x)
+    spec = Contextual(trials=2, samples_per_iteration=50, total_samples=150, grid=21, keep_samples=100)
+    records, trials = read_data(ctx)
+    fig = spec.figure(records, trials)["contextual"]
+    optimum = spec._exact()[2]
+    for method in records:
+        assert len(_finite(_line(_axes(fig)["rewards"], f"{method} (median of 2 trials)"))) == 21
     band = _band_y(_axes(fig)["rewards"])
     assert band.min() >= -optimum.max() - 1e-9  # no band below the best possible −reward
     _assert_legends_outside(fig)
 
 
 def test_plot_says_clearly_what_it_cannot_draw(tmp_path: Path, capsys) -> None:
-    tdeg = tmp_path / "tdeg"  # reproduce tetherball-degeneration: a table, no curves, no config.json
-    tdeg.mkdir()
-    (tdeg / "degeneration.csv").write_text("method,trial\n")
-    assert main(["plot", str(tdeg)]) == 2
-    err = capsys.readouterr().err
-    assert "tetherball-degeneration" in err and "no curves" in err and "Traceback" not in err
     empty = tmp_path / "empty"
     empty.mkdir()
     assert main(["plot", str(empty)]) == 2
-    assert "no hireps results" in capsys.readouterr().err
+    assert "not a hireps results directory" in capsys.readouterr().err
+    old = tmp_path / "old"  # written by an earlier hireps
+    old.mkdir()
+    (old / "config.json").write_text(json.dumps({"command": "reproduce fig8"}))
+    assert main(["plot", str(old)]) == 2
+    assert "written by an earlier hireps" in capsys.readouterr().err
     unfinished = tmp_path / "unfinished"
     unfinished.mkdir()
-    (unfinished / "config.json").write_text(json.dumps({"command": "reproduce fig8"}))
+    config = {"format": "hireps-run", "version": 2, "command": "viapoint", "settings": {}}
+    from dataclasses import asdict
+
+    from hireps.experiments.viapoint import ViaPointRun
+
+    config["settings"] = json.loads(json.dumps(asdict(ViaPointRun())))
+    (unfinished / "config.json").write_text(json.dumps(config))
     assert main(["plot", str(unfinished)]) == 2
     assert "--resume" in capsys.readouterr().err
     assert main(["plot", str(unfinished), "--formats", "png,jpg"]) == 2

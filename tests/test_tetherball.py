@@ -234,7 +234,8 @@ def test_blocking_a_side_removes_that_winding_direction() -> None:
 
 def test_option_selection_switches_to_the_other_direction(tmp_path) -> None:
     from hireps import HiREPS
-    from hireps.experiments.tetherball_degeneration import run_tetherball_degeneration
+    from hireps.experiments import run_trials
+    from hireps.experiments.tetherball_degeneration import TetherballDegeneration
     from hireps.io import save
 
     task = Tetherball(threads=2)
@@ -243,7 +244,10 @@ def test_option_selection_switches_to_the_other_direction(tmp_path) -> None:
     opt.policy_ = dataclasses.replace(opt.policy_, options=options)
     (tmp_path / "learned" / "trials").mkdir(parents=True)
     save(opt, tmp_path / "learned" / "trials" / "hireps-0.npz")
-    (row,) = run_tetherball_degeneration(tmp_path / "learned", tmp_path / "out", 1, 4, 1, quiet=True)
+    spec = TetherballDegeneration(
+        learned=tmp_path / "learned", iterations=1, samples_per_iteration=4, eval_every=1
+    )
+    ((_, row),) = [(o.method, o.result) for o in run_trials(spec, workers=1, progress=False)]
     faster = 1 if FIXTURES["left"]["speed"] > FIXTURES["right"]["speed"] else -1
     assert row["blocked"] == faster  # the best option's side is blocked ...
     assert row["wound_after"] and row["direction_after"] == -faster  # ... and the other option is chosen

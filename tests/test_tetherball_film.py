@@ -19,8 +19,9 @@ import json, sys
 from pathlib import Path
 import numpy as np
 from hireps.tasks.tetherball import Tetherball
-from hireps.experiments.tetherball_film import write_animation, write_filmstrip
+from hireps.tasks.tetherball.drawings import filmstrip, write_animation
 from hireps.tasks.tetherball.render import renderer_or_reason
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 
 out = Path(sys.argv[1])
 task = Tetherball(threads=1)
@@ -31,7 +32,9 @@ if renderer is None:
 renderer.close()
 fixtures = json.loads(Path(sys.argv[2]).read_text())
 chosen = {f"best {k}": np.array(fixtures[k]["action"]) for k in ("left", "right")}
-assert write_filmstrip(task, chosen, out / "filmstrip.png", frames=4) == ""
+fig = filmstrip(task, chosen, frames=4)
+FigureCanvasAgg(fig)
+fig.savefig(out / "filmstrip.png", dpi="figure")
 assert write_animation(task, chosen["best right"], out / "right.gif", fps=4) == ""
 print("OK")
 """

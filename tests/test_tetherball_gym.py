@@ -56,7 +56,14 @@ renderer, why = renderer_or_reason(Tetherball(threads=1), 24, 32)
 if renderer is None:
     print("NO-GL " + why); raise SystemExit(0)
 env = gymnasium.make("hireps/Tetherball-v0", render_mode="rgb_array")
-assert env.unwrapped.render() is None
+first = env.unwrapped.render()  # before the first step: the scene at rest (before issue 27: None)
+assert first.shape == (240, 320, 3) and first.dtype == np.uint8 and first.std() > 5
+import warnings
+from gymnasium.utils.env_checker import check_env
+with warnings.catch_warnings(record=True) as caught:
+    warnings.simplefilter("always")
+    check_env(gymnasium.make("hireps/Tetherball-v0", render_mode="rgb_array").unwrapped)
+assert not [w for w in caught if "render" in str(w.message).lower()], [str(w.message) for w in caught]
 env.reset(seed=0)
 env.step(np.asarray(json.load(open(sys.argv[1]))["right"]["action"]))
 frame = env.render()

@@ -66,12 +66,13 @@ def optimisers() -> dict[str, HiREPS]:
 
 def checkpoint_job():  # type: ignore[no-untyped-def]
     """The via-point trial of the checkpoint fixture: HiREPS, 3 iterations of 10 samples."""
+    from hireps.experiments import Job
     from hireps.experiments.methods import MethodConfig
-    from hireps.experiments.runner import RunSettings, TrialJob
+    from hireps.experiments.viapoint import ViaPointRun
 
     method = MethodConfig("hireps", "hireps", (("n_options", 3),))
-    settings = RunSettings(samples_per_iteration=10, total_samples=30, keep_samples=15)
-    return TrialJob(method, settings, 0, np.random.SeedSequence(0).spawn(1)[0])
+    spec = ViaPointRun(samples_per_iteration=10, total_samples=30, keep_samples=15)
+    return Job(spec, method, 0, np.random.SeedSequence(0).spawn(1)[0])
 
 
 class _Interrupted(Exception):

@@ -189,8 +189,9 @@ class EpisodicTaskEnv(gymnasium.Env[Array, Array]):
         return float(np.argmax(np.abs(theta - theta[0]) >= np.pi) * task.dt)
 
     def render(self) -> Any:
-        """The last episode at the moment the ball wound (``render_mode="rgb_array"``); None before one."""
-        if self.render_mode is None or self._last_action is None:
+        """The last episode at the moment the ball wound (``render_mode="rgb_array"``); before the first
+        step, the scene at rest (every action starts from that state)."""
+        if self.render_mode is None:
             return None
         from .tetherball.render import episode_frames, renderer_or_reason
 
@@ -199,6 +200,8 @@ class EpisodicTaskEnv(gymnasium.Env[Array, Array]):
             if self._renderer is None:
                 raise RuntimeError(why)
         task: Any = self.task
+        if self._last_action is None:
+            return episode_frames(task, task.init_mean, [0.0], self._renderer)[0]
         return episode_frames(task, self._last_action, [self._last_time], self._renderer)[0]
 
     def close(self) -> None:

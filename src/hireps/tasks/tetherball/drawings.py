@@ -31,10 +31,10 @@ NAMES = {1: "left", -1: "right"}
 NOTHING = "no option mean winds: no path to draw"
 
 
-def _figure(size: tuple[float, float], title: str) -> Figure:
+def _figure(size: tuple[float, float], title: str, dpi: int = 100) -> Figure:
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=size, layout="constrained", dpi=100)
+    fig = Figure(figsize=size, layout="constrained", dpi=dpi)
     fig.suptitle(title, fontsize=9)
     return fig
 
@@ -137,10 +137,8 @@ def filmstrip(task: Tetherball, actions: Mapping[str, Array], frames: int = 8) -
     renderer, reason = renderer_or_reason(task, 240, 320)
     if renderer is None:
         return reason
-    fig = _figure(
-        (2.2 * frames, 1.9 * len(actions) + 0.4),
-        "tetherball: swing-in hit, wait, hit, winding (camera in front of the robot)",
-    )
+    title = "tetherball: swing-in hit, wait, hit, winding (camera in front of the robot)"
+    fig = _figure((2.2 * frames, 1.9 * len(actions) + 0.4), title, dpi=90)
     axes = np.atleast_2d(fig.subplots(len(actions), frames))
     for r, (label, action) in enumerate(actions.items()):
         times = _moments(task, action, frames)
@@ -154,7 +152,6 @@ def filmstrip(task: Tetherball, actions: Mapping[str, Array], frames: int = 8) -
             if c == 0:
                 ax.set_ylabel(label, fontsize="small")
     renderer.close()  # type: ignore[attr-defined]
-    fig.set_dpi(90)
     return fig
 
 
