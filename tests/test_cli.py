@@ -138,7 +138,10 @@ def test_version_and_python_m_hireps():
     assert failed.returncode == 2 and "invalid choice" in failed.stderr
 
 
-def test_every_table_fits_in_100_columns(tmp_path, capsys):
+@pytest.mark.parametrize(
+    "slow", [False, pytest.param(True, marks=pytest.mark.slow)], ids=["via point", "tetherball"]
+)
+def test_every_table_fits_in_100_columns(tmp_path, capsys, slow):
     """Before, tetherball's table was up to 238 columns wide."""
     runs = {
         "viapoint": ["viapoint", *TINY, "--faithful"],
@@ -167,6 +170,8 @@ def test_every_table_fits_in_100_columns(tmp_path, capsys):
         ],
     }
     for name, argv in runs.items():
+        if (name == "tetherball") != slow:
+            continue
         assert main([*argv, "--out", str(tmp_path / name), "--workers", "1", "--quiet"]) == 0
         lines = capsys.readouterr().out.splitlines()[:-1]  # the last: the time and the (long) --out path
         assert max(len(line) for line in lines) <= 100, (name, max(lines, key=len))

@@ -288,3 +288,18 @@ def test_contextual_runs_the_methods_asked_for_in_their_order(tmp_path):
         "reps-1.ckpt.npz",
     ]
     assert list(json.loads((out / "summary.json").read_text())["methods"]) == ["reps"]
+
+
+def test_the_contexts_come_from_the_trials_own_task_generator():
+    """One seeding rule: the optimiser, the task and the noise each draw from their own child of the trial's
+    seed (before, the contexts came from the optimiser's generator)."""
+    from hireps.experiments import streams
+    from hireps.experiments.contextual import Contextual
+
+    spec = Contextual(samples_per_iteration=10, total_samples=20, grid=5, methods=("reps",))
+    seed = np.random.SeedSequence(4).spawn(1)[0]
+    trial = spec.trial(spec.catalogue["reps"], 0, seed, None)
+    drawn, sample = [], trial.task.sample_contexts
+    trial.task.sample_contexts = lambda n, rng: drawn.append(sample(n, rng)) or drawn[-1]
+    trial.step(0)
+    np.testing.assert_array_equal(drawn[0], ContextualViaPoint().sample_contexts(10, streams(seed).task))

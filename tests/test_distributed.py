@@ -63,6 +63,7 @@ def test_workers_run_blas_on_one_thread(address):
     assert {r["blas_threads"] for r in reports} <= {1, None}
 
 
+@pytest.mark.slow
 def test_cli_on_a_cluster_writes_the_serial_files_byte_for_byte(address, tmp_path):
     assert main([*FIG3, "--out", str(tmp_path / "serial"), "--workers", "1"]) == 0
     assert main([*FIG3, "--out", str(tmp_path / "dask"), "--executor", "dask", "--address", address]) == 0
@@ -89,6 +90,7 @@ OTHER_EXPERIMENTS = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", list(OTHER_EXPERIMENTS))
 def test_the_other_experiments_run_on_a_cluster_too(address, tmp_path, name):
     command, files = OTHER_EXPERIMENTS[name]
@@ -99,6 +101,7 @@ def test_the_other_experiments_run_on_a_cluster_too(address, tmp_path, name):
         assert (tmp_path / "dask" / file).read_bytes() == (tmp_path / "serial" / file).read_bytes(), file
 
 
+@pytest.mark.slow
 def test_cli_without_address_starts_its_own_cluster(tmp_path):
     before = {name: os.environ.get(name) for name in THREAD_ENV}
     vp = ["viapoint", "--methods", "reps", "--trials", "2", "--samples-per-iteration", "20"]
@@ -148,6 +151,7 @@ def test_a_silent_endpoint_times_out_with_an_error():
             conn.close()
 
 
+@pytest.mark.slow
 def test_a_relative_out_is_where_the_command_runs_not_in_the_workers_folder(address, tmp_path, monkeypatch):
     """The workers' working directory is their own: a relative --out reaches them absolute, so their
     checkpoints land in the run's directory and --resume (relative too) finds them."""

@@ -74,6 +74,7 @@ def _cli(*args):
     return [sys.executable, "-m", "hireps.cli", "viapoint", *args]
 
 
+@pytest.mark.slow
 def test_kill_9_and_resume_gives_the_uninterrupted_files(tmp_path):
     flags = ["--trials", "2", "--workers", "1", "--total-samples", "4500", "--quiet"]
     ref, out = tmp_path / "ref", tmp_path / "out"
@@ -232,6 +233,7 @@ def test_a_worker_asked_to_stop_checkpoints_and_starts_nothing_new(tmp_path, mon
     _same(plain, run_trial(job, tmp_path))
 
 
+@pytest.mark.slow
 def test_a_tetherball_checkpoint_older_than_the_last_iteration_resumes_exactly(tmp_path, monkeypatch):
     from hireps.experiments.tetherball import CONFIGS, TetherballRun
 

@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from .. import HiREPS, VersatileHiREPS
 from ..tasks.contextual_viapoint import ContextualViaPoint
-from .engine import Trial
+from .engine import Trial, streams
 from .methods import REUSE, MethodConfig
 from .plotting import BAND, MODE_COLOURS, band, figure
 from .results import Table, stat
@@ -75,11 +75,32 @@ def greedy_actions(opt: HiREPS | VersatileHiREPS, contexts: Array) -> tuple[Arra
 
 
 class ContextualTrial(Trial):
-    def __init__(self, task: ContextualViaPoint, opt: Any, n: int, iterations: int, grid: Array):
-        self.task, self.opt, self.n, self.iterations, self.grid = task, opt, n, iterations, grid
+    def __init__(
+        self,
+        task: ContextualViaPoint,
+        opt: Any,
+        rng: np.random.Generator,
+        n: int,
+        iterations: int,
+        grid: Array,
+    ):
+        self.task, self.opt, self.rng, self.n, self.iterations, self.grid = (
+            task,
+            opt,
+            rng,
+            n,
+            iterations,
+            grid,
+        )
+
+    def state(self) -> dict[str, Any]:
+        return {"contexts": self.rng.bit_generator.state}
+
+    def restore(self, state: dict[str, Any]) -> None:
+        self.rng.bit_generator.state = state["contexts"]
 
     def step(self, i: int) -> dict[str, float]:
-        contexts = self.task.sample_contexts(self.n, self.opt.rng_)
+        contexts = self.task.sample_contexts(self.n, self.rng)  # the task's own generator
         actions = self.opt.ask(contexts=contexts)
         rewards = self.task.evaluate(actions, contexts)
         self.opt.tell(actions, rewards, contexts=contexts)
@@ -128,11 +149,11 @@ class Contextual(Trials):
         ContextualViaPoint(shift=self.shift)  # its own checks, as a ValueError
 
     def trial(self, method: MethodConfig, k: int, seed: np.random.SeedSequence, threads: int | None) -> Trial:
-        task, n = ContextualViaPoint(shift=self.shift), self.samples_per_iteration
+        task, n, rng = ContextualViaPoint(shift=self.shift), self.samples_per_iteration, streams(seed)
         opt = method.build(
-            task.action_dim, task.init_mean, task.init_cov, n, self.keep(method), np.random.default_rng(seed)
+            task.action_dim, task.init_mean, task.init_cov, n, self.keep(method), rng.optimiser
         )
-        return ContextualTrial(task, opt, n, self.total_samples // n, task.context_grid(self.grid))
+        return ContextualTrial(task, opt, rng.task, n, self.total_samples // n, task.context_grid(self.grid))
 
     def _exact(self) -> tuple[ContextualViaPoint, Array, Array, NDArray[np.str_], dict[str, Array]]:
         task = ContextualViaPoint(shift=self.shift)

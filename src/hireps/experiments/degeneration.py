@@ -28,7 +28,7 @@ import numpy as np
 from .. import HiREPS
 from ..sampling import SampleBuffer
 from ..tasks.viapoint import PAPER_VIA_POINTS, ViaPoint
-from .engine import Trial
+from .engine import Trial, streams
 from .methods import CONFIGS, REUSE, MethodConfig
 from .plotting import BAND, GAP_FLOOR, band, figure, legend, median_band
 from .results import Table, stat
@@ -156,7 +156,7 @@ class Degeneration(Trials):
     def trial(self, method: MethodConfig, k: int, seed: np.random.SeedSequence, threads: int | None) -> Trial:
         task, n = ViaPoint(init_std=self.init_std), self.samples_per_iteration
         opt = method.build(
-            task.action_dim, task.init_mean, task.init_cov, n, self.keep(method), np.random.default_rng(seed)
+            task.action_dim, task.init_mean, task.init_cov, n, self.keep(method), streams(seed).optimiser
         )
         return DegenerationTrial(self, opt, n, self.total_samples // n, self.recover_samples // n)
 

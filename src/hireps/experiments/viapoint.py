@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from .. import HiREPS, VersatileHiREPS
 from ..tasks.viapoint import MODES, ViaPoint
-from .engine import Trial
+from .engine import Trial, streams
 from .methods import CONFIGS, REUSE, MethodConfig
 from .plotting import curves_figure
 from .results import Table, stat
@@ -91,7 +91,7 @@ class _ViaPoint(Trials):
         self, method: MethodConfig, k: int, seed: np.random.SeedSequence, threads: int | None
     ) -> ViaPointTrial:
         task, n = ViaPoint(init_std=self.init_std), self.batch(method)
-        rng = np.random.default_rng(seed)
+        rng = streams(seed).optimiser  # the task is deterministic
         opt = method.build(task.action_dim, task.init_mean, task.init_cov, n, self.keep(method), rng)
         return ViaPointTrial(task, opt, n, self.n_iterations(method))
 
