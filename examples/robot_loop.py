@@ -3,7 +3,8 @@
 Run ``python examples/robot_loop.py`` (~3 s, 300 episodes). On a robot, each episode takes seconds to
 minutes and the session may end at any time (battery, a human, a crash). So the loop
 
-1. asks HiREPS for a batch of N actions (one iteration of Table I) and hands the robot one at a time,
+1. asks the versatile optimiser for a batch of N actions and hands the robot one at a time (``ask(1)``
+   per episode works too: every evaluation it needs is a row of an ask),
 2. waits for the episode's reward (here a simulated robot: the via-point task plus Gaussian noise),
 3. after *every* episode writes one file — the optimiser (with its pending ask and random generator) plus
    the rewards of the current batch so far — atomically (temp file, fsync, rename; ``hireps.io``, no
@@ -24,7 +25,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from hireps import HiREPS
+from hireps import VersatileHiREPS
 from hireps.io import from_arrays, read_npz, to_arrays, write_npz_atomic
 from hireps.tasks import ViaPoint
 
@@ -42,38 +43,26 @@ class SimulatedRobot:
         return float(self.task.evaluate(action[None])[0] + self.noise_std * noise)
 
 
-def new_optimiser(task: ViaPoint, seed: int) -> HiREPS:
-    # the paper's real-robot setting: few options, 15 samples per iteration; reuse of the last 45
-    return HiREPS(
-        task.action_dim,
-        n_options=5,
-        epsilon=0.5,
-        kappa=1.0,
-        init_mean=task.init_mean,
-        init_cov=task.init_cov,
-        keep_samples=45,
-        min_options=1,
-        cov_shrinkage=11.0,
-        rng=seed,
-    )
+def new_optimiser(task: ViaPoint, seed: int) -> VersatileHiREPS:
+    return VersatileHiREPS(task.action_dim, init_mean=task.init_mean, init_cov=task.init_cov, rng=seed)
 
 
-def save(path: Path, opt: HiREPS, batch: Array, rewards: list[float], episode: int) -> None:
+def save(path: Path, opt: VersatileHiREPS, batch: Array, rewards: list[float], episode: int) -> None:
     arrays = {f"opt/{k}": v for k, v in to_arrays(opt).items()}
     arrays["loop/batch"], arrays["loop/rewards"] = batch, np.array(rewards, dtype=np.float64)
     arrays["loop/episode"] = np.array(episode, dtype=np.int64)
     write_npz_atomic(path, arrays)
 
 
-def load(path: Path) -> tuple[HiREPS, Array, list[float], int]:
+def load(path: Path) -> tuple[VersatileHiREPS, Array, list[float], int]:
     arrays = read_npz(path)
     opt = from_arrays({k[4:]: v for k, v in arrays.items() if k.startswith("opt/")})
-    if not isinstance(opt, HiREPS):
+    if not isinstance(opt, VersatileHiREPS):
         raise ValueError(f"{path} holds no optimiser")
     return opt, arrays["loop/batch"], arrays["loop/rewards"].tolist(), int(arrays["loop/episode"])
 
 
-def main(argv: list[str] | None = None) -> HiREPS:
+def main(argv: list[str] | None = None) -> VersatileHiREPS:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--state", type=Path, default=Path("robot_state.npz"), help="the file to resume from")
     parser.add_argument("--episodes", type=int, default=300, help="episodes in all, over every session")
@@ -101,9 +90,9 @@ def main(argv: list[str] | None = None) -> HiREPS:
     if episode < args.episodes:
         print(f"stopped after episode {episode}; run again to continue")
         return opt
-    task, means = robot.task, opt.policy_.means_
-    for mode, r, p in zip(task.mode_of(means), task.evaluate(means), opt.policy_.priors_, strict=True):
-        print(f"option in mode {mode}: noise-free reward {r:.1f}, prior {p:.2f}")
+    task, solutions = robot.task, opt.solutions_
+    for mode, r in zip(task.mode_of(solutions), task.evaluate(solutions), strict=True):
+        print(f"solution in mode {mode}: noise-free reward {r:.1f}")
     return opt
 
 

@@ -36,6 +36,13 @@ def test_robot_loop_stopped_and_resumed_equals_an_uninterrupted_run(tmp_path, ca
     assert a.keys() == b.keys()
     for key in a:
         assert a[key].dtype == b[key].dtype and np.array_equal(a[key], b[key]), key
-    assert np.array_equal(resumed.policy_.means_, uninterrupted.policy_.means_)
+    assert np.array_equal(resumed.solutions_, uninterrupted.solutions_)
     # and the run learned something from the noisy rewards
     assert uninterrupted.history_[-1].mean_reward > uninterrupted.history_[0].mean_reward
+
+
+def test_ask_tell_finds_the_four_optima_with_the_versatile_optimiser(capsys):
+    import runpy
+
+    runpy.run_path(str(EXAMPLES / "ask_tell.py"), run_name="__main__")
+    assert capsys.readouterr().out.splitlines()[0] == "VersatileHiREPS: 4 of the 4 optima within 0.05 of a solution; 4 solutions"
