@@ -19,10 +19,10 @@ from numpy.typing import NDArray
 from .. import HiREPS, VersatileHiREPS
 from ..tasks.contextual_viapoint import ContextualViaPoint
 from .engine import Trial, streams
-from .methods import REUSE, MethodConfig
+from .methods import MethodConfig
 from .plotting import BAND, MODE_COLOURS, band, figure
 from .results import Table, stat
-from .spec import Trials, at_least, by_method, methods_among, names, non_negative, option, positive
+from .spec import Trials, at_least, by_method, keep_option, methods_option, option, positive
 
 __all__ = ["CONFIGS", "Contextual", "greedy_actions"]
 
@@ -127,21 +127,15 @@ class Contextual(Trials):
 
     command: ClassVar = "reproduce contextual"
     runtime: ClassVar = "about 9 min"
-    out: ClassVar = "results/contextual"
     columns: ClassVar = {"samples": "int", "mean_reward": "float", "greedy_reward": "float"}
     catalogue: ClassVar = CONFIGS
-    KEEP: ClassVar = 400
 
     samples_per_iteration: int = option(200, "episodes per iteration", at_least(2))
     total_samples: int = option(20000, "budget of episodes", at_least(1))
-    keep_samples: int | None = option(
-        None, "samples reused with importance sampling (default: 400)", non_negative, used_by=REUSE
-    )
+    keep_samples: int | None = keep_option(400)
     shift: float = option(0.3, "via-point shift per unit of context", positive)
     grid: int = option(401, "evaluation contexts", at_least(2))
-    methods: tuple[str, ...] = option(
-        tuple(CONFIGS), "comma-separated, among " + ", ".join(CONFIGS), methods_among(CONFIGS), parse=names
-    )
+    methods: tuple[str, ...] = methods_option(tuple(CONFIGS), CONFIGS)
 
     def check(self) -> None:
         if self.total_samples < self.samples_per_iteration:

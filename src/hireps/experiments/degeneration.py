@@ -29,10 +29,10 @@ from .. import HiREPS
 from ..sampling import SampleBuffer
 from ..tasks.viapoint import PAPER_VIA_POINTS, ViaPoint
 from .engine import Trial, streams
-from .methods import CONFIGS, REUSE, MethodConfig
+from .methods import CONFIGS, MethodConfig
 from .plotting import BAND, GAP_FLOOR, band, figure, legend, median_band
 from .results import Table, stat
-from .spec import Trials, at_least, by_method, methods_among, names, non_negative, option, positive
+from .spec import Trials, at_least, by_method, keep_option, methods_option, option, positive
 from .viapoint import FOUND_WITHIN, means_and_priors
 
 __all__ = ["Degeneration", "blocked_via_points", "select_option"]
@@ -123,30 +123,21 @@ class Degeneration(Trials):
 
     command: ClassVar = "reproduce degeneration"
     runtime: ClassVar = "about 90 s"
-    out: ClassVar = "results/degeneration"
     columns: ClassVar = {"selected_reward": "float", "mean_reward": "float", "n_options": "int"}
     catalogue: ClassVar = CONFIGS
-    KEEP: ClassVar = 200
 
     init_std: float = option(500.0, "initial std of every DMP weight", positive)
     samples_per_iteration: int = option(30, "new samples per iteration", at_least(2))
     total_samples: int = option(6200, "learning budget", at_least(1))
     recover_samples: int = option(6200, "budget on the changed task", at_least(1))
-    keep_samples: int | None = option(
-        None, "samples reused with importance sampling (default: 200)", non_negative, used_by=REUSE
-    )
+    keep_samples: int | None = keep_option(200)
     blocked: str = option(
         "used",
         "side whose via point at 0.25 s is removed: the side of each method's "
         "selected solution ('used') or a fixed side",
         choices=("used", "+", "-"),
     )
-    methods: tuple[str, ...] = option(
-        ("versatile", "hireps", "reps", "cmaes"),
-        "comma-separated method configurations",
-        methods_among(CONFIGS),
-        parse=names,
-    )
+    methods: tuple[str, ...] = methods_option(("versatile", "hireps", "reps", "cmaes"), CONFIGS)
 
     def check(self) -> None:
         for name in ("total", "recover"):

@@ -10,9 +10,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..tasks.viapoint import ViaPoint
-from .methods import CONFIGS, REUSE, MethodConfig, get_config
+from .methods import CONFIGS, MethodConfig, get_config
 from .plotting import MODE_COLOURS, figure
-from .spec import at_least, methods_among, names, non_negative, one_of, option
+from .spec import at_least, keep_option, methods_among, methods_option, names, non_negative, one_of, option
 from .tetherball import CONFIGS as TETHERBALL
 from .tetherball import HIREPS_ONLY, TetherballRun
 from .viapoint import _reuse, _ViaPoint
@@ -32,7 +32,6 @@ class Fig2(_ViaPoint):
 
     command: ClassVar = "reproduce fig2"
     runtime: ClassVar = "about 30 s"
-    out: ClassVar = "results/fig2"
 
     sizes: tuple[int, ...] = option(
         (30, 50, 100, 200), "values of N", lambda v: _distinct(v, 2), parse=int, nargs="+"
@@ -81,7 +80,6 @@ class Fig3(_ViaPoint):
 
     command: ClassVar = "reproduce fig3"
     runtime: ClassVar = "about 70 s"
-    out: ClassVar = "results/fig3"
 
     trials: int = option(20, "independent trials per method", at_least(1))
     samples_per_iteration: int = option(200, "new samples per iteration", at_least(2))
@@ -126,14 +124,11 @@ class Fig5(_ViaPoint):
 
     command: ClassVar = "reproduce fig5"
     runtime: ClassVar = "about 5 s"
-    out: ClassVar = "results/fig5"
 
     trials: int = option(1, "independent trials", at_least(1))
     samples_per_iteration: int = option(200, "new samples per iteration", at_least(2))
     total_samples: int = option(20000, "budget of new samples", at_least(1))
-    keep_samples: int | None = option(
-        None, "samples reused with importance sampling (default: 0)", non_negative, used_by=REUSE
-    )
+    keep_samples: int | None = keep_option(0)
     method: str = option("versatile", "configuration (the paper's: hireps-faithful)", one_of(CONFIGS))
 
     def configs(self) -> list[MethodConfig]:
@@ -234,16 +229,10 @@ class Fig8(TetherballRun):
 
     command: ClassVar = "reproduce fig8"
     runtime: ClassVar = "about 90 min"
-    out: ClassVar = "results/fig8"
 
     trials: int = option(5, "trials per method", at_least(1))
     iterations: int = option(200, "updates per trial", at_least(1))
-    methods: tuple[str, ...] = option(
-        ("versatile", "reps"),
-        "comma-separated, among hireps, reps, versatile",
-        methods_among(TETHERBALL),
-        parse=names,
-    )
+    methods: tuple[str, ...] = methods_option(("versatile", "reps"), TETHERBALL)
 
 
 @dataclass(frozen=True)
@@ -256,14 +245,12 @@ class Fig9(TetherballRun):
 
     command: ClassVar = "reproduce fig9"
     runtime: ClassVar = "about 12 min"
-    out: ClassVar = "results/fig9"
     catalogue: ClassVar = {**TETHERBALL, "hireps": TETHERBALL["hireps"].with_params(n_options=15)}
-    KEEP: ClassVar = 120
 
     trials: int = option(5, "trials per method", at_least(1))
     iterations: int = option(100, "updates per trial", at_least(1))
     samples_per_iteration: int = option(15, "new episodes per update", at_least(2))
-    keep_samples: int | None = option(None, "episodes reused (default: 120)", non_negative, used_by=REUSE)
+    keep_samples: int | None = keep_option(120, "episodes")
     options: int | None = option(
         None, "initial HiREPS options (default: 15)", at_least(1), used_by=HIREPS_ONLY, param="n_options"
     )

@@ -92,11 +92,8 @@ def _cell(cell: Any) -> tuple[str, str]:
         s, fmt = cell
         if s.get("mean") is None:
             return "-", ""
-        ci = s.get("ci95")
-        return (
-            f"{s['mean']:{fmt}} ± {s['std']:{fmt}}",
-            "" if ci is None else f"[{ci[0]:{fmt}}, {ci[1]:{fmt}}]",
-        )
+        ci = "" if s["ci95"] is None else f"[{s['ci95'][0]:{fmt}}, {s['ci95'][1]:{fmt}}]"
+        return f"{s['mean']:{fmt}} ± {s['std']:{fmt}}", ci
     return ("-" if cell is None else str(cell)), ""
 
 
@@ -106,18 +103,12 @@ def format_table(table: Table) -> str:
     depth = max(len(h) for h in heads)
     heads = [[""] * (depth - len(h)) + h for h in heads]
     cells = [[_cell(c) for c in row] for row in table.rows]
-    widths = [
-        max([len(x) for x in heads[j]] + [len(a) for r in cells for a in r[j]]) for j in range(len(heads))
-    ]
-
+    widths = [max([*map(len, heads[j]), *(len(a) for r in cells for a in r[j])]) for j in range(len(heads))]
     gap = "  " if sum(widths) + 2 * len(widths) <= WIDTH else " "  # fits in 100 columns where it can
 
     def line(texts: Sequence[str]) -> str:
-        cells = (
-            t.ljust(w) if j < table.left else t.rjust(w)
-            for j, (t, w) in enumerate(zip(texts, widths, strict=True))
-        )
-        return gap.join(cells).rstrip()
+        pairs = enumerate(zip(texts, widths, strict=True))
+        return gap.join(t.ljust(w) if j < table.left else t.rjust(w) for j, (t, w) in pairs).rstrip()
 
     lines = [line([h[i] for h in heads]) for i in range(depth)]
     for row in cells:
@@ -161,10 +152,8 @@ def read_config(directory: Path, use: str) -> dict[str, Any]:
     except (OSError, ValueError) as exc:
         raise ValueError(f"{use} {directory}: cannot read {path} ({exc})") from exc
     if not isinstance(config, dict) or (config.get("format"), config.get("version")) != (FORMAT, VERSION):
-        raise ValueError(
-            f"{use} {directory}: written by an earlier hireps (its files are not those of a {FORMAT} version "
-            f"{VERSION} directory); run it again with --overwrite"
-        )
+        old = f"{use} {directory}: written by an earlier hireps (not a {FORMAT} version {VERSION} directory)"
+        raise ValueError(f"{old}; run it again with --overwrite")
     return config
 
 
@@ -178,23 +167,21 @@ def check_provenance(directory: Path, use: str, provenance: dict[str, Any], reme
     """ValueError unless ``directory``'s config.json records ``provenance`` (e.g. this hireps's physics);
     the message names every field that differs."""
     config = read_config(directory, use)
-    changed = [d for key, value in provenance.items() for d in _diff(config.get(key), value, key)]
+    changed = "; ".join(d for key, value in provenance.items() for d in _diff(config.get(key), value, key))
     if changed:
         raise ValueError(
-            f"{use} {directory}: its trials ran with another model than this hireps's ({'; '.join(changed)}); {remedy}"
+            f"{use} {directory}: its trials ran with another model than this hireps's ({changed}); {remedy}"
         )
 
 
 def run_files(out: Path) -> tuple[list[Path], list[Path]]:
-    """(data, all): the files that make ``out`` hold a run, and every file of it (--overwrite removes them)."""
+    """(data, all): the files that make ``out`` hold a run, and all its files (--overwrite removes those)."""
     if not out.is_dir():
         return [], []
     data = [out / n for n in (*DATA, *LEGACY) if (out / n).is_file()]
     if (out / "trials").is_dir():
         data += sorted(p for p in (out / "trials").iterdir() if p.suffix in (".npz", ".csv", ".tmp", ".lock"))
-    other = [
-        p for p in out.iterdir() if p.suffix[1:] in (*FORMATS, "gif", "tmp") and p.stem.startswith(PICTURES)
-    ]
+    other = [p for p in out.iterdir() if p.suffix[1:] in (*FORMATS, "gif") and p.stem.startswith(PICTURES)]
     return data, data + other + list(out.glob("*.json.tmp"))
 
 
@@ -207,11 +194,8 @@ def claim(out: Path, command: str, overwrite: bool) -> Callable[[], None]:
             previous = json.loads((out / "config.json").read_text()).get("command")
         except (OSError, ValueError, AttributeError):
             previous = None
-        advice = (
-            f"continue it with --resume {out}, or pass --overwrite"
-            if previous == command
-            else "choose another --out, or pass --overwrite to replace it"
-        )
+        advice = "choose another --out, or pass --overwrite to replace it"
+        advice = f"continue it with --resume {out}, or pass --overwrite" if previous == command else advice
         what = f"a {previous} run" if isinstance(previous, str) else "the results of an earlier run"
         raise ValueError(f"{out} holds {what}: {advice}")
 
@@ -228,33 +212,29 @@ def write_data(out: Path, columns: dict[str, str], outcomes: Sequence[Outcome]) 
     for o in outcomes:
         lines += [
             csv_line(o.method, o.trial, i, o.records, columns)
-            for i in range(len(next(iter(o.records.values()))))
+            for i in range(len(o.records[next(iter(columns))]))
         ]
     (out / "records.csv").write_text("".join(lines))
-    rows = [
-        {
-            "method": o.method,
-            "trial": o.trial,
-            **{k: v for k, v in o.result.items() if not isinstance(v, np.ndarray)},
-            "constraint_warnings": o.warnings,
-            "seconds": o.seconds,
-        }
-        for o in outcomes
-    ]
+    rows, arrays = [], {}
+    for o in outcomes:
+        rows.append(
+            {"method": o.method, "trial": o.trial, "constraint_warnings": o.warnings, "seconds": o.seconds}
+        )
+        for k, v in o.result.items():
+            if isinstance(v, np.ndarray):
+                arrays[f"{o.method}/{o.trial}/{k}"] = v
+            else:
+                rows[-1][k] = v
     names = list(dict.fromkeys(k for r in rows for k in r))
     with open(out / "trials.csv", "w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(names)
-        for r in rows:
-            writer.writerow(
+        writer.writerows(
+            [
                 ["" if r.get(k) is None else repr(r[k]) if isinstance(r[k], float) else r[k] for k in names]
-            )
-    arrays = {
-        f"{o.method}/{o.trial}/{k}": v
-        for o in outcomes
-        for k, v in o.result.items()
-        if isinstance(v, np.ndarray)
-    }
+                for r in rows
+            ]
+        )
     np.savez(out / "trials.npz", allow_pickle=False, **arrays)
 
 
@@ -274,11 +254,7 @@ def _typed(text: str) -> Any:
 def read_data(out: Path) -> tuple[Records, list[dict[str, Any]]]:
     """(records, trials) as `write_data` wrote them: trials in file order, each a dict of its scalars and
     arrays; ValueError naming what is missing."""
-    missing = [n for n in ("records.csv", "trials.csv", "trials.npz") if not (out / n).is_file()]
-    if missing:
-        raise ValueError(
-            f"{out} holds a run without {', '.join(missing)} (unfinished? continue it with --resume {out})"
-        )
+    _need(out, "records.csv", "trials.csv", "trials.npz")
     rows: dict[str, dict[int, list[list[float]]]] = {}
     with open(out / "records.csv", newline="") as f:
         reader = csv.reader(f)
@@ -298,6 +274,14 @@ def read_data(out: Path) -> tuple[Records, list[dict[str, Any]]]:
     return records, trials
 
 
+def _need(out: Path, *names: str) -> None:
+    missing = [n for n in names if not (out / n).is_file()]
+    if missing:
+        raise ValueError(
+            f"{out} holds a run without {', '.join(missing)} (unfinished? continue it with --resume {out})"
+        )
+
+
 def summarise(out: Path, spec: Any) -> dict[str, Any]:
     """The experiment's summary of the files in ``out``, with each method's ``trial_seconds``."""
     records, trials = read_data(out)
@@ -310,10 +294,7 @@ def summarise(out: Path, spec: Any) -> dict[str, Any]:
 
 def show(out: Path, spec: Any) -> str:
     """The report of a finished run, from its ``summary.json``."""
-    if not (out / "summary.json").is_file():
-        raise ValueError(
-            f"{out} holds a run without summary.json (unfinished? continue it with --resume {out})"
-        )
+    _need(out, "summary.json")
     return report_text(spec.report(json.loads((out / "summary.json").read_text())))
 
 
@@ -345,23 +326,15 @@ def run(spec: Any, methods: Sequence[Any], flags: Any) -> None:
         "command": spec.command,
         "settings": dataclasses.asdict(spec),
     }
-    config["methods"] = [
-        {
-            "name": m.name,
-            "kind": m.kind,
-            "params": dict(m.params),
-            "keep_samples": spec.keep(m),
-            "samples_per_iteration": spec.batch(m),
-        }
-        for m in methods
-    ]
+    config["methods"] = [{"name": m.name, "kind": m.kind, "params": dict(m.params)} for m in methods]
+    for m, entry in zip(methods, config["methods"], strict=True):
+        entry.update(samples_per_iteration=spec.batch(m), keep_samples=spec.keep(m))
     workers = flags.workers or spec.workers
     lines = None if flags.quiet or workers != 1 else (lambda text: print(text, file=sys.stderr, flush=True))
     with open_executor(flags.executor, flags.address, flags.workers) as executor:
         write_json(out / "config.json", {**config, **spec.provenance()})
-        outcomes = run_trials(
-            spec, methods, workers, executor, not flags.quiet and lines is None, out / "trials", lines
-        )
+        bar = not flags.quiet and lines is None
+        outcomes = run_trials(spec, methods, workers, executor, bar, out / "trials", lines)
     write_data(out, dict(spec.columns), outcomes)
     write_json(out / "summary.json", summarise(out, spec))
     print(show(out, spec))

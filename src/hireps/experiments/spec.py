@@ -22,7 +22,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from .methods import MethodConfig
+from .methods import REUSE, MethodConfig
 
 __all__ = ["Experiment", "Trials", "at_least", "flag", "methods_among", "one_of", "option", "positive"]
 
@@ -36,7 +36,7 @@ def option(
     ``used_by`` the method kinds that use it (a value None means: each method's own default); ``param`` the
     constructor keyword it sets on them; ``parse`` its argparse type and other keywords ``add_argument``'s."""
     meta = {"help": help, "check": check, "used_by": tuple(used_by), "param": kw.pop("param", None)}
-    meta["parse"] = kw.pop("parse", None)
+    meta.update(parse=kw.pop("parse", None), method_default=kw.pop("method_default", None))
     return field(default=default, metadata={**meta, "kw": kw})
 
 
@@ -86,13 +86,25 @@ def names(text: str) -> tuple[str, ...]:
     return tuple(n.strip() for n in text.split(",")) if text.strip() else ()
 
 
+def methods_option(default: tuple[str, ...], catalogue: Mapping[str, MethodConfig]) -> Any:
+    """The ``--methods`` field: a comma-separated list of names of ``catalogue``."""
+    return option(
+        default, f"comma-separated, among {', '.join(catalogue)}", methods_among(catalogue), parse=names
+    )
+
+
+def keep_option(default: int, what: str = "samples") -> Any:
+    """The ``--keep-samples`` field of HiREPS and REPS (None: ``default``)."""
+    text = f"latest {what} reused with importance weights by hireps and reps (default: {default}; 0: none)"
+    return option(None, text, non_negative, used_by=REUSE, method_default=default)
+
+
 @dataclass(frozen=True)
 class Experiment:
     """Base of every experiment (see the module docstring); its subclasses are frozen dataclasses."""
 
     command: ClassVar[str]  # "viapoint", "reproduce fig2", ...
     runtime: ClassVar[str]  # measured on the project's 2-core machine, shown in --help and the README
-    out: ClassVar[str]  # the default --out
     columns: ClassVar[Mapping[str, str]]  # per-iteration records: name → "int" or "float"
     catalogue: ClassVar[Mapping[str, MethodConfig]] = {}  # the methods --methods names
     action_dim: ClassVar[int] = 10  # of the task: every method is built once on it, as a check
@@ -107,6 +119,11 @@ class Experiment:
 
     def check(self) -> None:
         """Checks between fields (ValueError naming the flags)."""
+
+    @classmethod
+    def default_out(cls) -> str:
+        """The default ``--out``: ``results/viapoint``, ``results/fig2``, ..."""
+        return "results/" + cls.command.split()[-1]
 
     @property
     def n_trials(self) -> int:
@@ -147,10 +164,9 @@ class Experiment:
 
     def keep(self, method: MethodConfig) -> int:
         """Samples ``method`` reuses with importance weights: ``--keep-samples`` or the command's default."""
-        keep = getattr(self, "keep_samples", None)
-        return (self.KEEP if keep is None else keep) if method.reuse else 0
-
-    KEEP: ClassVar[int] = 0
+        f = next((f for f in dataclasses.fields(self) if f.name == "keep_samples"), None)
+        keep = None if f is None else getattr(self, f.name)
+        return 0 if not method.reuse or f is None else f.metadata["method_default"] if keep is None else keep
 
     def inputs(self) -> dict[str, Path]:
         """Directories the run reads (flag → path): refused as its --out, and checked for provenance."""

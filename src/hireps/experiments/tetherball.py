@@ -25,7 +25,16 @@ from .engine import Trial, streams
 from .methods import REUSE, MethodConfig
 from .plotting import band, figure, legend, nothing
 from .results import Table, stat
-from .spec import Trials, at_least, by_method, methods_among, names, non_negative, option, positive
+from .spec import (
+    Trials,
+    at_least,
+    by_method,
+    keep_option,
+    methods_option,
+    non_negative,
+    option,
+    positive,
+)
 from .viapoint import means_and_priors
 
 __all__ = ["CONFIGS", "TetherballRun", "reference_check"]
@@ -152,18 +161,16 @@ class TetherballRun(Trials):
 
     command: ClassVar = "tetherball"
     runtime: ClassVar = "about 6 min"
-    out: ClassVar = "results/tetherball"
     columns: ClassVar = {"samples": "int", "mean_reward": "float", **dict.fromkeys(COUNTS, "int")}
     catalogue: ClassVar = CONFIGS
     action_dim: ClassVar = 29
     workers: ClassVar = 1  # one trial at a time, each simulation batch on every core
-    KEEP: ClassVar = 400
     episode_duration: ClassVar = 4.5
 
     trials: int = option(1, "trials per method", at_least(1))
     iterations: int = option(60, "updates per trial", at_least(1))
     samples_per_iteration: int = option(50, "new episodes per update", at_least(2))
-    keep_samples: int | None = option(None, "episodes reused (default: 400)", non_negative, used_by=REUSE)
+    keep_samples: int | None = keep_option(400, "episodes")
     options: int | None = option(
         None, "initial HiREPS options (default: 30)", at_least(1), used_by=HIREPS_ONLY, param="n_options"
     )
@@ -183,9 +190,7 @@ class TetherballRun(Trials):
         0.0, "std of the noise on the rewards the optimiser is told [m/s]", non_negative
     )
     eval_every: int = option(10, "iterations between simulations of every option mean", at_least(1))
-    methods: tuple[str, ...] = option(
-        ("versatile",), "comma-separated, among hireps, reps, versatile", methods_among(CONFIGS), parse=names
-    )
+    methods: tuple[str, ...] = methods_option(("versatile",), CONFIGS)
 
     def trial(self, method: MethodConfig, k: int, seed: np.random.SeedSequence, threads: int | None) -> Trial:
         return TetherballTrial(self, method, k, seed, threads)

@@ -102,7 +102,6 @@ class TetherballDegeneration(Experiment):
 
     command: ClassVar = "reproduce tetherball-degeneration"
     runtime: ClassVar = "about 20 min after fig8"
-    out: ClassVar = "results/tetherball-degeneration"
     columns: ClassVar = {"samples": "int", "winding_options": "int"}
     action_dim: ClassVar = 29
     workers: ClassVar = 1

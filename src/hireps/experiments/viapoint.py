@@ -17,10 +17,10 @@ from numpy.typing import NDArray
 from .. import HiREPS, VersatileHiREPS
 from ..tasks.viapoint import MODES, ViaPoint
 from .engine import Trial, streams
-from .methods import CONFIGS, REUSE, MethodConfig
+from .methods import CONFIGS, MethodConfig
 from .plotting import curves_figure
 from .results import Table, stat
-from .spec import Trials, at_least, methods_among, names, non_negative, option, positive
+from .spec import Trials, at_least, keep_option, methods_option, option, positive
 
 __all__ = ["FOUND_WITHIN", "ViaPointRun", "best_mode_rewards"]
 
@@ -171,25 +171,13 @@ class ViaPointRun(_ViaPoint):
 
     command: ClassVar = "viapoint"
     runtime: ClassVar = "about 40 s"
-    out: ClassVar = "results/viapoint"
-    KEEP: ClassVar = 200
 
     samples_per_iteration: int = option(
         30, "new samples N per iteration (CMA-ES: its population)", at_least(2)
     )
     total_samples: int = option(6200, "budget of new samples: ⌊total / N⌋ iterations", at_least(1))
-    keep_samples: int | None = option(
-        None,
-        "latest samples reused with importance weights (default: 200; 0: none)",
-        non_negative,
-        used_by=REUSE,
-    )
-    methods: tuple[str, ...] = option(
-        ("versatile", "reps", "cmaes"),
-        f"comma-separated, among {', '.join(CONFIGS)}",
-        methods_among(CONFIGS),
-        parse=names,
-    )
+    keep_samples: int | None = keep_option(200)
+    methods: tuple[str, ...] = methods_option(("versatile", "reps", "cmaes"), CONFIGS)
     faithful: bool = option(False, "also run hireps (improved), hireps-faithful and reps-faithful")
 
     def check(self) -> None:
