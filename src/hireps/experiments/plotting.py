@@ -26,7 +26,17 @@ if TYPE_CHECKING:  # matplotlib is imported where a figure is drawn, not by ever
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-__all__ = ["BAND", "GAP_FLOOR", "MODE_COLOURS", "band", "curves_figure", "figure", "median_band", "nothing"]
+__all__ = [
+    "BAND",
+    "GAP_FLOOR",
+    "MODE_COLOURS",
+    "band",
+    "curves_figure",
+    "figure",
+    "median_band",
+    "nothing",
+    "tetherball_curves",
+]
 
 Array = NDArray[np.float64]
 MODE_COLOURS = {"+-": "tab:purple", "-+": "tab:blue", "++": "tab:orange", "--": "tab:green"}
@@ -207,4 +217,39 @@ def curves_figure(
             Line2D([], [], color="grey", ls=":", lw=0.8, label="gap 2.0 ('found') / half"),
         ],
     )
+    return fig
+
+
+def tetherball_curves(records: Mapping[str, Mapping[str, Array]], n: int, title: str) -> Figure:
+    """Tetherball's learning curves against the iteration (``n`` episodes each): the mean reward of its
+    episodes and the fraction of them that wind (median, band), and the fraction of trials whose option means
+    wind both ways / at least one way where they were simulated. Axes gids ``reward``, ``wound``, ``options``."""
+    from matplotlib.lines import Line2D
+
+    fig = figure(title, (14, 5.2))
+    ax_r, ax_w, ax_o = fig.subplots(1, 3)
+    for i, (name, cols) in enumerate(records.items()):
+        colour, it = f"C{i % 10}", np.arange(1, cols["samples"].shape[1] + 1)
+        band(ax_r, it, cols["mean_reward"], colour, name, linewidth=1.6)
+        band(ax_w, it, cols["wound"] / n, colour, name, linewidth=1.6)
+        done = np.flatnonzero(np.isfinite(cols["options_left"]).all(axis=0))
+        left, right = cols["options_left"][:, done] > 0, cols["options_right"][:, done] > 0
+        # "at least one way" wide and pale under "both ways": equal fractions stay visible
+        ax_o.plot(it[done], (left | right).mean(0), color=colour, lw=5, alpha=0.3, label=f"{name} any")
+        ax_o.plot(it[done], (left & right).mean(0), color=colour, marker="o", ms=3, label=f"{name} both")
+    ax_r.axhline(0.0, color="grey", linewidth=0.8, linestyle=":")
+    ax_r.set(
+        title="mean reward of the iteration's episodes",
+        ylabel="reward [m/s if it winds, else rad short of π]",
+    )
+    ax_w.set(
+        title="episodes that wind", ylabel="fraction of the iteration's episodes [0–1]", ylim=(-0.03, 1.03)
+    )
+    ax_o.set(title="trials whose option means wind", ylabel="fraction of trials [0–1]", ylim=(-0.03, 1.03))
+    for gid, ax in (("reward", ax_r), ("wound", ax_w), ("options", ax_o)):
+        ax.set(xlabel="iteration [updates]", gid=gid)
+        ax.title.set_fontsize("medium")
+    keys = [Line2D([], [], color="black", marker="o", ms=3, label="both directions (right)")]
+    keys.append(Line2D([], [], color="black", lw=5, alpha=0.3, label="at least one direction (right)"))
+    legend(fig, {m: f"{len(c['samples'])} trials" for m, c in records.items()}, keys)
     return fig

@@ -23,7 +23,7 @@ from ..tasks.tetherball import Tetherball, physics_record
 from ..tasks.tetherball import drawings as draw
 from .engine import Trial, streams
 from .methods import REUSE, MethodConfig
-from .plotting import band, figure, legend, nothing
+from .plotting import figure, nothing, tetherball_curves
 from .results import Table, stat
 from .spec import (
     Trials,
@@ -78,12 +78,10 @@ class TetherballTrial(Trial):
         return {**row, **dict(zip(COUNTS, counts, strict=True))}
 
     def describe(self, i: int, row: Any) -> str:
-        lr = f" (winding L/R {row['options_left']:.0f}/{row['options_right']:.0f})" * bool(
-            np.isfinite(row["options_left"])
-        )
-        wound = f"wound {row['wound']:.0f}/{self.spec.samples_per_iteration} (left {row['left']:.0f}, right {row['right']:.0f})"
+        r, n = {k: f"{v:.0f}" for k, v in row.items()}, self.spec.samples_per_iteration
+        lr = f" (winding L/R {r['options_left']}/{r['options_right']})" if r["options_left"] != "nan" else ""
         head = f"{self.name} trial {self.k}: iteration {i + 1}/{self.iterations}, reward {row['mean_reward']:.2f}"
-        return f"{head}, {wound}, options {row['n_options']:.0f}{lr}"
+        return f"{head}, wound {r['wound']}/{n} (left {r['left']}, right {r['right']}), options {r['n_options']}{lr}"
 
     def state(self) -> dict[str, Any]:
         return {"diverged": self.diverged, "noise": self.noise.bit_generator.state}
@@ -94,15 +92,12 @@ class TetherballTrial(Trial):
     def finish(self) -> dict[str, Any]:
         means, priors = means_and_priors(self.opt)
         final, ref = self.task.simulate(means), self.task.reference().simulate(means)
-        out = {
-            "option_direction": final.direction.astype(np.intp),
-            "option_speed": final.speed,
-            "option_prior": priors,
-        }
+        out = {"option_direction": final.direction.astype(np.intp), "option_speed": final.speed}
+        out.update(option_prior=priors, option_means=means, reference_direction=ref.direction.astype(np.intp))
         out.update(
-            option_means=means, reference_direction=ref.direction.astype(np.intp), reference_speed=ref.speed
+            reference_speed=ref.speed, speed_bound=self.task.speed_bound(means), diverged=self.diverged
         )
-        return {**out, "speed_bound": self.task.speed_bound(means), "diverged": self.diverged}
+        return out
 
 
 def reference_check(trials: list[dict[str, Any]]) -> dict[str, Any]:
@@ -130,19 +125,13 @@ def reference_check(trials: list[dict[str, Any]]) -> dict[str, Any]:
 
 def best_options(trials: list[dict[str, Any]]) -> dict[int, Any]:
     """The fastest final option mean per direction, of those that wind that way at the reference too."""
-    out = {}
-    for sign in (1, -1):
-        found = [
-            (t["option_speed"][j], j, t)
-            for t in trials
-            for j in np.flatnonzero(t["option_direction"] == sign)
-        ]
-        found = [
-            (speed, t["option_means"][j]) for speed, j, t in found if t["reference_direction"][j] == sign
-        ]
-        if found:
-            out[sign] = max(found, key=lambda c: c[0])[1]
-    return out
+    out: dict[int, Any] = {}
+    for t in trials:
+        for j, sign in enumerate(t["option_direction"]):
+            fast = sign and t["reference_direction"][j] == sign
+            if fast and (sign not in out or t["option_speed"][j] > out[sign][0]):
+                out[sign] = (t["option_speed"][j], t["option_means"][j])
+    return {sign: out[sign][1] for sign in (1, -1) if sign in out}
 
 
 HIREPS_ONLY = ("hireps",)
@@ -238,8 +227,7 @@ class TetherballRun(Trials):
                 continue
             best = [[t[f"best_speed_{side}"] for t in s["per_trial"]] for side in ("left", "right")]
             best = [
-                f"{max(v for v in b if v is not None):.2f} m/s" if any(v is not None for v in b) else "-"
-                for b in best
+                f"{max(v):.2f} m/s" if v else "-" for v in ([x for x in b if x is not None] for b in best)
             ]
             counts = [s["trials"], s["trials_winding"], s["trials_both_directions"]]
             rows.append([name, *counts, (s["final_reward"], ".2f"), (s["final_wound"], ".2f"), *best])
@@ -279,38 +267,7 @@ class TetherballRun(Trials):
     def figure(self, records: Any, trials: list[dict[str, Any]]) -> dict[str, Any]:
         """The learning curves (gids ``reward``, ``wound``, ``options``); the top view, the swings, the
         filmstrip and a GIF per direction of the fastest option means of the first mixture method."""
-        from matplotlib.lines import Line2D
-
-        fig = figure(self.title(), (14, 5.2))
-        ax_r, ax_w, ax_o = fig.subplots(1, 3)
-        for i, (name, cols) in enumerate(records.items()):
-            colour, it = f"C{i % 10}", np.arange(1, cols["samples"].shape[1] + 1)
-            band(ax_r, it, cols["mean_reward"], colour, name, linewidth=1.6)
-            band(ax_w, it, cols["wound"] / self.samples_per_iteration, colour, name, linewidth=1.6)
-            done = np.flatnonzero(np.isfinite(cols["options_left"]).all(axis=0))
-            left, right = cols["options_left"][:, done] > 0, cols["options_right"][:, done] > 0
-            # "at least one way" wide and pale under "both ways": equal fractions stay visible
-            ax_o.plot(it[done], (left | right).mean(0), color=colour, lw=5, alpha=0.3, label=f"{name} any")
-            ax_o.plot(it[done], (left & right).mean(0), color=colour, marker="o", ms=3, label=f"{name} both")
-        ax_r.axhline(0.0, color="grey", linewidth=0.8, linestyle=":")
-        ax_r.set(
-            title="mean reward of the iteration's episodes",
-            ylabel="reward [m/s if it winds, else rad short of π]",
-        )
-        ax_w.set(
-            title="episodes that wind",
-            ylabel="fraction of the iteration's episodes [0–1]",
-            ylim=(-0.03, 1.03),
-        )
-        ax_o.set(
-            title="trials whose option means wind", ylabel="fraction of trials [0–1]", ylim=(-0.03, 1.03)
-        )
-        for gid, ax in (("reward", ax_r), ("wound", ax_w), ("options", ax_o)):
-            ax.set(xlabel="iteration [updates]", gid=gid)
-            ax.title.set_fontsize("medium")
-        keys = [Line2D([], [], color="black", marker="o", ms=3, label="both directions (right)")]
-        keys.append(Line2D([], [], color="black", lw=5, alpha=0.3, label="at least one direction (right)"))
-        legend(fig, {m: f"{len(c['samples'])} trials" for m, c in records.items()}, keys)
+        fig = tetherball_curves(records, self.samples_per_iteration, self.title())
         groups, kinds = by_method(trials), {m.name: m.kind for m in self.plan()}
         mixtures = [m for m in groups if kinds.get(m) in ("hireps", "versatile")] + [list(groups)[-1]]
         chosen = best_options(groups[mixtures[0]]) or best_options(groups[mixtures[-1]])
