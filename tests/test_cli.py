@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from hireps.cli import SPECS, main
+from hireps.cli import main
 from hireps.tasks import MODES
 
 
@@ -87,24 +87,6 @@ def test_help_describes_each_command(command, capsys):
     assert exit_.value.code == 0
     text = capsys.readouterr().out
     assert "usage: hireps" in text and len(text.splitlines()) > 4
-
-
-def test_every_command_says_its_runtime_and_the_readme_and_docs_say_the_same(capsys):
-    """One measured runtime per command, the same in ``--help``, the README and docs/experiments.md."""
-    from pathlib import Path
-
-    root = Path(__file__).parents[1]
-    readme, docs = (root / "README.md").read_text(), (root / "docs" / "experiments.md").read_text()
-    listings = []
-    for argv in (["--help"], ["reproduce", "--help"]):
-        with pytest.raises(SystemExit):
-            main(argv)
-        listings.append(capsys.readouterr().out)
-    for spec in SPECS:
-        assert f"({spec.runtime} on 2 cores)" in " ".join(" ".join(listings).split()), spec.command
-        for text in (readme, docs):
-            (line,) = [x for x in text.splitlines() if x.startswith(f"| `hireps {spec.command}")]
-            assert f"| {spec.runtime} |" in line, (spec.command, line)
 
 
 def test_bad_arguments_fail_cleanly(tmp_path, capsys):

@@ -126,7 +126,7 @@ class Contextual(Trials):
     """
 
     command: ClassVar = "reproduce contextual"
-    runtime: ClassVar = "about 9 min"
+    runtime: ClassVar = "about 40 s"
     columns: ClassVar = {"samples": "int", "mean_reward": "float", "greedy_reward": "float"}
     catalogue: ClassVar = CONFIGS
 

@@ -122,7 +122,7 @@ class Degeneration(Trials):
     """
 
     command: ClassVar = "reproduce degeneration"
-    runtime: ClassVar = "about 90 s"
+    runtime: ClassVar = "about 1 min"
     columns: ClassVar = {"selected_reward": "float", "mean_reward": "float", "n_options": "int"}
     catalogue: ClassVar = CONFIGS
 

@@ -31,7 +31,7 @@ class Fig2(_ViaPoint):
     """
 
     command: ClassVar = "reproduce fig2"
-    runtime: ClassVar = "about 30 s"
+    runtime: ClassVar = "about 20 s"
 
     sizes: tuple[int, ...] = option(
         (30, 50, 100, 200), "values of N", lambda v: _distinct(v, 2), parse=int, nargs="+"
@@ -79,7 +79,7 @@ class Fig3(_ViaPoint):
     """
 
     command: ClassVar = "reproduce fig3"
-    runtime: ClassVar = "about 70 s"
+    runtime: ClassVar = "about 40 s"
 
     trials: int = option(20, "independent trials per method", at_least(1))
     samples_per_iteration: int = option(200, "new samples per iteration", at_least(2))
@@ -123,7 +123,7 @@ class Fig5(_ViaPoint):
     """
 
     command: ClassVar = "reproduce fig5"
-    runtime: ClassVar = "about 5 s"
+    runtime: ClassVar = "about 3 s"
 
     trials: int = option(1, "independent trials", at_least(1))
     samples_per_iteration: int = option(200, "new samples per iteration", at_least(2))

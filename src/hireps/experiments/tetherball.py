@@ -149,7 +149,7 @@ class TetherballRun(Trials):
     """
 
     command: ClassVar = "tetherball"
-    runtime: ClassVar = "about 6 min"
+    runtime: ClassVar = "about 5 min"
     columns: ClassVar = {"samples": "int", "mean_reward": "float", **dict.fromkeys(COUNTS, "int")}
     catalogue: ClassVar = CONFIGS
     action_dim: ClassVar = 29

@@ -170,7 +170,7 @@ class ViaPointRun(_ViaPoint):
     """
 
     command: ClassVar = "viapoint"
-    runtime: ClassVar = "about 40 s"
+    runtime: ClassVar = "about 10 s"
 
     samples_per_iteration: int = option(
         30, "new samples N per iteration (CMA-ES: its population)", at_least(2)
