@@ -29,7 +29,7 @@ for _ in range(60):
     opt.tell(actions, reward(actions))
 report("VersatileHiREPS", opt.solutions_)  # one mean per basin found, best first (values: solution_values_)
 
-paper = HiREPS(action_dim=2, n_options=20, epsilon=0.5, kappa=1.0, init_cov=9.0, min_samples_per_option=5, rng=1)
+paper = HiREPS(2, n_options=20, epsilon=0.5, kappa=1.0, init_cov=9.0, min_samples_per_option=5, rng=1)
 for _ in range(60):
     actions = paper.ask(200)  # (200, 2); paper.last_options_ says which option drew each row
     paper.tell(actions, reward(actions))  # one iteration of the paper's Table I

@@ -127,8 +127,18 @@ def test_every_table_fits_in_100_columns(tmp_path, capsys, slow):
     """Before, tetherball's table was up to 238 columns wide."""
     runs = {
         "viapoint": ["viapoint", *TINY, "--faithful"],
-        "degeneration": ["reproduce", "degeneration", "--trials", "2", "--samples-per-iteration", "20"]
-        + ["--total-samples", "60", "--recover-samples", "40"],
+        "degeneration": [
+            "reproduce",
+            "degeneration",
+            "--trials",
+            "2",
+            "--samples-per-iteration",
+            "20",
+            "--total-samples",
+            "60",
+            "--recover-samples",
+            "40",
+        ],
         "tetherball": [
             "tetherball",
             "--iterations",
@@ -137,8 +147,6 @@ def test_every_table_fits_in_100_columns(tmp_path, capsys, slow):
             "6",
             "--methods",
             "hireps,reps",
-        ]
-        + [
             "--options",
             "3",
             "--min-options",

@@ -324,8 +324,9 @@ def test_a_stored_trial_result_round_trips_exactly(tmp_path):
             return {"selected_reward": 0.1, "mean_reward": 0.2, "n_options": 1}
 
         def finish(self):
-            return {"name": "a", "count": 3, "value": 0.1 + 0.2, "missing": None, "flag": True,
-                    "scalar": np.float64(2 / 3), "curve": np.array([np.nan, 1 / 3]), "modes": np.array(["+-", "-+"])}  # fmt: skip
+            plain = {"name": "a", "count": 3, "value": 0.1 + 0.2, "missing": None, "flag": True}
+            arrays = {"curve": np.array([np.nan, 1 / 3]), "modes": np.array(["+-", "-+"])}
+            return {**plain, **arrays, "scalar": np.float64(2 / 3)}
 
     class Spec(Degeneration):
         def trial(self, method, k, seed, threads):

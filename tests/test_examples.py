@@ -45,4 +45,5 @@ def test_ask_tell_finds_the_four_optima_with_the_versatile_optimiser(capsys):
     import runpy
 
     runpy.run_path(str(EXAMPLES / "ask_tell.py"), run_name="__main__")
-    assert capsys.readouterr().out.splitlines()[0] == "VersatileHiREPS: 4 of the 4 optima within 0.05 of a solution; 4 solutions"
+    first = capsys.readouterr().out.splitlines()[0]
+    assert first == "VersatileHiREPS: 4 of the 4 optima within 0.05 of a solution; 4 solutions"

@@ -200,7 +200,8 @@ def test_a_relative_out_reaches_the_workers_as_an_absolute_path(name, tmp_path, 
 
 
 def test_a_flag_a_method_does_not_use_is_refused_with_its_name(tmp_path, capsys):
-    """Before, ``hireps tetherball --epsilon 0.5`` ran the versatile optimiser, ignored --epsilon and recorded it."""
+    """Before, ``hireps tetherball --epsilon 0.5`` ran the versatile optimiser, ignored --epsilon and
+    recorded it."""
     assert main(["tetherball", "--epsilon", "0.5", "--out", str(tmp_path / "tb")]) == 2
     assert capsys.readouterr().err == (
         "hireps: error: --epsilon is used by hireps and reps only; not by versatile\n"

@@ -35,14 +35,14 @@ from .experiments.contextual import Contextual
 from .experiments.degeneration import Degeneration
 from .experiments.executors import EXECUTORS, TrialStopped
 from .experiments.figures import Fig2, Fig3, Fig5, Fig8, Fig9
-from .experiments.spec import at_least, flag, option
+from .experiments.spec import Experiment, at_least, flag, option
 from .experiments.tetherball import TetherballRun
 from .experiments.tetherball_degeneration import TetherballDegeneration
 from .experiments.viapoint import ViaPointRun
 
 __all__ = ["SPECS", "main"]
 
-SPECS = [
+SPECS: list[type[Experiment]] = [
     ViaPointRun,
     TetherballRun,
     Fig3,
@@ -104,7 +104,7 @@ def _hint(hint: Any) -> type:
     return args[0] if args and typing.get_origin(hint) is not tuple else hint
 
 
-def _add(parser: argparse.ArgumentParser, cls: type) -> None:
+def _add(parser: argparse.ArgumentParser, cls: type[Any]) -> None:
     """A flag for every field of the dataclass ``cls``, its help from the field's ``option``."""
     hints = typing.get_type_hints(cls)
     for f in dataclasses.fields(cls):
@@ -123,7 +123,7 @@ def _add(parser: argparse.ArgumentParser, cls: type) -> None:
         parser.add_argument(flag(f.name), type=parse, default=default, help=text, **m["kw"])
 
 
-def from_values(cls: type, values: dict[str, Any]) -> Any:
+def from_values(cls: type[Any], values: dict[str, Any]) -> Any:
     """The dataclass ``cls`` of parsed flags or of a config.json's ``settings`` (lists as tuples)."""
     hints = typing.get_type_hints(cls)
     kw = {}
@@ -186,7 +186,7 @@ def _explicit(argv: Sequence[str]) -> dict[str, Any]:
     return vars(parser.parse_args(argv))
 
 
-def _resumed(cls: type, flags: RunFlags, argv: Sequence[str]) -> Any:
+def _resumed(cls: type[Experiment], flags: RunFlags, argv: Sequence[str]) -> Any:
     """The experiment of the run in ``--resume DIR``; ValueError if it is another command's, or a flag
     given contradicts it."""
     assert flags.resume is not None
@@ -204,7 +204,8 @@ def _resumed(cls: type, flags: RunFlags, argv: Sequence[str]) -> Any:
             )
             if given[key] != saved[key]:
                 raise ValueError(
-                    f"--resume {directory}: {flag(key)} {given[key]!r} conflicts with the run's {saved[key]!r}"
+                    f"--resume {directory}: {flag(key)} {given[key]!r} conflicts with the run's "
+                    f"{saved[key]!r}"
                 )
     return spec
 

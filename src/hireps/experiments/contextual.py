@@ -50,7 +50,8 @@ CONFIGS: dict[str, MethodConfig] = {
                 ("min_samples_per_option", 5),
                 ("n_options", 10),
             ),
-            description="contextual HiREPS: Gaussian gating over 10 linear-Gaussian options, ε = 0.3, quadratic "
+            description="contextual HiREPS: Gaussian gating over 10 linear-Gaussian options, ε = 0.3, "
+            "quadratic "
             "context features, ≥ 5 samples per option, covariances shrunk with 30 pseudo-samples",
         ),
         MethodConfig(
@@ -192,7 +193,7 @@ class Contextual(Trials):
 
     def report(self, summary: dict[str, Any]) -> list[Any]:
         regions = {"all": "all contexts", "near_switch": "near the switch", "away": "away from it"}
-        rows = [
+        rows: list[list[Any]] = [
             ["optimum", label, f"{summary['exact_optimum'][key]:.2f}", "", "", ""]
             for key, label in regions.items()
         ]
@@ -212,12 +213,14 @@ class Contextual(Trials):
         note = (
             f"greedy: the most likely option's mean per context; E[R] over {self.grid} grid contexts; gap = "
             "(optimum − E[R]) / |optimum|, mean ± std over trials and [95% bootstrap interval]; ≤ 5%: trials "
-            f"within 5%; near the switch: |s − s*| ≤ {NEAR}; optimal mode: the fraction of the contexts whose "
+            f"within 5%; near the switch: |s − s*| ≤ {NEAR}; optimal mode: the fraction of the contexts "
+            "whose "
             "chosen option is in the best mode (mean over trials)."
         )
         it = self.total_samples // self.samples_per_iteration
         head = (
-            f"contextual via-point task (shift {self.shift}, s ~ U(-1, 1)): {self.trials} trials, {it} iterations of "
+            f"contextual via-point task (shift {self.shift}, s ~ U(-1, 1)): {self.trials} trials, {it} "
+            "iterations of "
             f"N = {self.samples_per_iteration} ({it * self.samples_per_iteration} episodes)"
         )
         columns = ["method", "contexts", "greedy E[R]", "gap to optimum", "≤ 5%", "optimal mode\nof contexts"]
@@ -231,7 +234,8 @@ class Contextual(Trials):
         x, groups = grid[:, 0], by_method(trials)
         episodes = self.total_samples // self.samples_per_iteration * self.samples_per_iteration
         fig = figure(
-            f"hireps reproduce contextual — contextual via-point task (shift {self.shift:g}): the greedy policies "
+            f"hireps reproduce contextual — contextual via-point task (shift {self.shift:g}): the greedy "
+            "policies "
             f"after {episodes} episodes, {self.trials} trials per method",
             (10, 7.4),
         )

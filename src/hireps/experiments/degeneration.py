@@ -59,7 +59,8 @@ class DegenerationTrial(Trial):
     def __init__(self, spec: Degeneration, opt: Any, n: int, n_learn: int, n_recover: int):
         self.spec, self.opt, self.n, self.n_learn = spec, opt, n, n_learn
         self.iterations, self.original = n_learn + n_recover, ViaPoint(init_std=spec.init_std)
-        self.task, self.change = self.original, None  # what the change found, once it happened
+        self.task = self.original
+        self.change: dict[str, Any] | None = None  # what the change found, once it happened
 
     def _blocked(self, side: str) -> None:
         self.task = ViaPoint(init_std=self.spec.init_std, via_points=blocked_via_points(side))
@@ -211,7 +212,8 @@ class Degeneration(Trials):
             "samples to\nrecover",
         ]
         head = (
-            f"degeneration: {self.trials} trials; learn {self.total_samples // n * n} samples, then the via point at 0.25 s on "
+            f"degeneration: {self.trials} trials; learn {self.total_samples // n * n} samples, then the via "
+            "point at 0.25 s on "
             f"the {self.blocked} side is removed; recover up to {self.recover_samples // n * n} samples"
         )
         return [head, Table(columns, rows, note)]
@@ -226,8 +228,10 @@ class Degeneration(Trials):
         n, k = self.samples_per_iteration, self.total_samples // self.samples_per_iteration
         side = "the side each trial used" if self.blocked == "used" else f"the {self.blocked} side"
         fig = figure(
-            f"hireps reproduce degeneration — the via point at 0.25 s on {side} removed after {k * n} samples, "
-            f"then up to {self.recover_samples // n * n} samples of recovery; {self.trials} trials per method",
+            f"hireps reproduce degeneration — the via point at 0.25 s on {side} removed after {k * n} "
+            "samples, "
+            f"then up to {self.recover_samples // n * n} samples of recovery; {self.trials} trials per "
+            "method",
             (12, 5),
         )
         ax_gap, ax_pts = fig.subplots(1, 2, width_ratios=[2, 1])
@@ -277,7 +281,7 @@ class Degeneration(Trials):
                 Line2D([], [], color="grey", ls=":", lw=0.8, label=f"gap {FOUND_WITHIN:g}: recovered"),
                 Patch(
                     color="none",
-                    label=f"gaps below {GAP_FLOOR:g} drawn at {GAP_FLOOR:g}; whiskers: {BAND[0]:g}–{BAND[1]:g}%",
+                    label=f"gaps below {GAP_FLOOR:g} drawn at it; whiskers: {BAND[0]:g}–{BAND[1]:g}%",
                 ),
             ],
         )

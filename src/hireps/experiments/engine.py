@@ -32,7 +32,7 @@ from concurrent.futures import Executor, as_completed
 from contextlib import nullcontext
 from functools import partial
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any, TextIO, cast
 
 try:
     import fcntl
@@ -142,7 +142,7 @@ def csv_line(method: str, trial: int, i: int, records: Mapping[str, Any], column
     values = [records[c][i] for c in columns]
     cells = [
         str(int(v)) if k == "int" and np.isfinite(v) else repr(float(v))
-        for v, k in zip(values, columns.values())
+        for v, k in zip(values, columns.values(), strict=False)
     ]
     return ",".join([method, str(trial), str(i + 1), *cells]) + "\n"
 
@@ -172,7 +172,7 @@ class _Files:
         directory.mkdir(parents=True, exist_ok=True)
         self.job, self.columns, self.identity = job, columns, job.identity()
         self.stem = directory / f"{job.method.name}-{job.trial}"
-        self.npz, self.csv = Path(f"{self.stem}.ckpt.npz"), None
+        self.npz, self.csv = Path(f"{self.stem}.ckpt.npz"), cast("TextIO | None", None)
         self.lock = _lock(Path(f"{self.stem}.lock"))
 
     def load(self, iterations: int) -> tuple[dict[str, Any], dict[str, NDArray[Any]]] | None:
@@ -188,8 +188,10 @@ class _Files:
         if not isinstance(meta, dict) or (meta.get("format"), meta.get("version")) != (FORMAT, VERSION):
             raise ValueError(f"{self.npz}: not a {FORMAT} version {VERSION} file")
         if meta.get("job") != self.identity:
-            raise ValueError(f"{self.npz}: the checkpoint of a different job (method, settings, trial or seed "
-                             "differ); start a fresh run (without --resume) or remove the file")  # fmt: skip
+            other = (
+                "(method, settings, trial or seed differ); start a fresh run (without --resume) or remove it"
+            )
+            raise ValueError(f"{self.npz}: the checkpoint of a different job {other}")
         n = meta.get("iteration")
         if not isinstance(n, int) or not 0 <= n <= iterations:
             raise ValueError(f"{self.npz}: {n!r} iterations done, the trial has {iterations}")
@@ -314,7 +316,8 @@ class ProgressBar:
     def update(self) -> None:
         self.done += 1
         filled, elapsed = round(self.width * self.done / max(self.total, 1)), time.perf_counter() - self.start
-        line = f"[{'#' * filled}{'.' * (self.width - filled)}] {self.done}/{self.total} {self.label}, {elapsed:.1f} s"
+        bar = "#" * filled + "." * (self.width - filled)
+        line = f"[{bar}] {self.done}/{self.total} {self.label}, {elapsed:.1f} s"
         if self.done < self.total:
             line += f", about {elapsed / self.done * (self.total - self.done):.0f} s left"
         self.stream.write(f"\r{line}{chr(10) * (self.done >= self.total)}" if self.tty else f"{line}\n")
@@ -342,14 +345,16 @@ def run_trials(
     if local:
         for i, job in enumerate(jobs):
             results[i] = func(job)
-            bar and bar.update()
+            if bar:
+                bar.update()
         return list(results.values())
     with process_pool(workers) if executor is None else nullcontext(executor) as pool:  # stopped on a raise
         futures = {pool.submit(func, job): i for i, job in enumerate(jobs)}
         try:
             for future in as_completed(futures):
                 results[futures[future]] = future.result()
-                bar and bar.update()
+                if bar:
+                    bar.update()
         except BaseException:
             for f in futures if getattr(pool, "stop_trials", None) is None else ():
                 f.cancel()

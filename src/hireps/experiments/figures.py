@@ -57,7 +57,8 @@ class Fig2(_ViaPoint):
         return self._runs()[method.name][1]
 
     def describe(self) -> str:
-        return f"Fig 2, N new samples per iteration with (+IS: reuse of the last {self.keep_samples}) and without reuse: {self.trials} trials"
+        with_is = f"with (+IS: reuse of the last {self.keep_samples}) and without reuse"
+        return f"Fig 2, N new samples per iteration {with_is}: {self.trials} trials"
 
 
 def _distinct(values: tuple[Any, ...], least: float) -> str | None:
@@ -111,7 +112,8 @@ class Fig3(_ViaPoint):
         return self.iterations
 
     def describe(self) -> str:
-        return f"Fig 3, entropy bound κ against REPS: {self.trials} trials, N = {self.samples_per_iteration}, no reuse"
+        n = self.samples_per_iteration
+        return f"Fig 3, entropy bound κ against REPS: {self.trials} trials, N = {n}, no reuse"
 
 
 @dataclass(frozen=True)
@@ -192,9 +194,11 @@ def trajectories(means: Array, priors: Array, title: str) -> Any:
         )
     seen: set[str] = set()
     for x, mode, prior in zip(task.rollout(means)[0], task.mode_of(means), priors, strict=True):
-        label = None if mode in seen else f"options in mode {mode}"
+        legend_label = None if mode in seen else f"options in mode {mode}"
         seen.add(str(mode))
-        ax.plot(task.times, x, color=MODE_COLOURS[str(mode)], linewidth=1 + 3 * float(prior), label=label)
+        ax.plot(
+            task.times, x, color=MODE_COLOURS[str(mode)], linewidth=1 + 3 * float(prior), label=legend_label
+        )
     for k, (time, choices) in enumerate(zip(task.via_times, task.via_choices, strict=True)):
         values = sorted(set(choices))
         ax.plot(

@@ -99,7 +99,8 @@ CONFIGS: dict[str, MethodConfig] = {
             "hireps-faithful",
             "hireps",
             (("epsilon", 1.0), ("kappa", 1.0), ("n_options", 10)),
-            description="HiREPS as the paper describes it: plain weighted ML, ε = 1, κ = 1 × entropy, 10 options",
+            description="HiREPS as the paper describes it: plain weighted ML, ε = 1, κ = 1 × entropy, "
+            "10 options",
         ),
         MethodConfig(
             "reps-faithful", "reps", (("epsilon", 1.0),), description="REPS, plain weighted ML, ε = 1"

@@ -122,7 +122,8 @@ def curves_figure(
     ax_held = {
         mode: fig.add_subplot(grid[2 + k, 1], sharex=ax_final) for k, (mode, _) in enumerate(OPTIMAL_MODES)
     }
-    final_low, overall_low, not_drawn = [], [], {"everywhere": [], "at the end": []}
+    final_low, overall_low = [], []
+    not_drawn: dict[str, list[str]] = {"everywhere": [], "at the end": []}
     names = {}
     for i, (method, cols) in enumerate(records.items()):
         colour, x, n_trials = f"C{i % 10}", cols["samples"][0], len(cols["mean_reward"])
@@ -223,7 +224,8 @@ def curves_figure(
 def tetherball_curves(records: Mapping[str, Mapping[str, Array]], n: int, title: str) -> Figure:
     """Tetherball's learning curves against the iteration (``n`` episodes each): the mean reward of its
     episodes and the fraction of them that wind (median, band), and the fraction of trials whose option means
-    wind both ways / at least one way where they were simulated. Axes gids ``reward``, ``wound``, ``options``."""
+    wind both ways / at least one way where they were simulated. Axes gids ``reward``, ``wound``,
+    ``options``."""
     from matplotlib.lines import Line2D
 
     fig = figure(title, (14, 5.2))

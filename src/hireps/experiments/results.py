@@ -27,7 +27,7 @@ import re
 import sys
 import textwrap
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -59,7 +59,7 @@ Records = dict[str, dict[str, NDArray[np.float64]]]
 """Method → column → array of shape (n_trials, n_iterations), as read back from ``records.csv``."""
 
 
-def stat(values: Sequence[float | None]) -> dict[str, Any]:
+def stat(values: Iterable[Any]) -> dict[str, Any]:
     """Mean, std (ddof 0), median, n and a 95% interval of the mean (percentile bootstrap, 9,999 resamples,
     a fixed generator: the same numbers every time) of the finite ``values``; None where undefined."""
     x = np.array([v for v in values if v is not None and math.isfinite(v)], dtype=float)

@@ -80,8 +80,9 @@ class TetherballTrial(Trial):
     def describe(self, i: int, row: Any) -> str:
         r, n = {k: f"{v:.0f}" for k, v in row.items()}, self.spec.samples_per_iteration
         lr = f" (winding L/R {r['options_left']}/{r['options_right']})" if r["options_left"] != "nan" else ""
-        head = f"{self.name} trial {self.k}: iteration {i + 1}/{self.iterations}, reward {row['mean_reward']:.2f}"
-        return f"{head}, wound {r['wound']}/{n} (left {r['left']}, right {r['right']}), options {r['n_options']}{lr}"
+        head = f"{self.name} trial {self.k}: iteration {i + 1}/{self.iterations}"
+        wound = f"wound {r['wound']}/{n} (left {r['left']}, right {r['right']})"
+        return f"{head}, reward {row['mean_reward']:.2f}, {wound}, options {r['n_options']}{lr}"
 
     def state(self) -> dict[str, Any]:
         return {"diverged": self.diverged, "noise": self.noise.bit_generator.state}
@@ -92,7 +93,10 @@ class TetherballTrial(Trial):
     def finish(self) -> dict[str, Any]:
         means, priors = means_and_priors(self.opt)
         final, ref = self.task.simulate(means), self.task.reference().simulate(means)
-        out = {"option_direction": final.direction.astype(np.intp), "option_speed": final.speed}
+        out: dict[str, Any] = {
+            "option_direction": final.direction.astype(np.intp),
+            "option_speed": final.speed,
+        }
         out.update(option_prior=priors, option_means=means, reference_direction=ref.direction.astype(np.intp))
         out.update(
             reference_speed=ref.speed, speed_bound=self.task.speed_bound(means), diverged=self.diverged
@@ -105,8 +109,10 @@ def reference_check(trials: list[dict[str, Any]]) -> dict[str, Any]:
     at the reference step and no faster than the ball physically can (``still_wind_at_reference``; faster:
     ``implausible_speed``, an integration artefact), of those how many keep their speed within
     `SPEED_TOLERANCE` (``speed_agrees``), and the trials that still wind both ways with the survivors."""
-    c = dict.fromkeys(("winding_means", "still_wind_at_reference", "speed_agrees", "implausible_speed"), 0)
-    both, speeds, speeds_ref = 0, [], []
+    c: dict[str, Any] = dict.fromkeys(
+        ("winding_means", "still_wind_at_reference", "speed_agrees", "implausible_speed"), 0
+    )
+    both, speeds, speeds_ref = 0, list[float](), list[float]()
     for t in trials:
         direction, speed, ref_speed = t["option_direction"], t["option_speed"], t["reference_speed"]
         wind = direction != 0
@@ -172,7 +178,8 @@ class TetherballRun(Trials):
         non_negative, used_by=REUSE, param="cov_shrinkage",
     )  # fmt: skip
     max_entropy_loss: float | None = option(
-        None, "most entropy an option fit may lose, nats per dimension and update (not in the paper; default: "
+        None, "most entropy an option fit may lose, nats per dimension and update (not in the paper; "
+        "default: "
         "no bound)", positive, used_by=REUSE, param="max_entropy_loss",
     )  # fmt: skip
     reward_noise: float = option(
@@ -225,9 +232,9 @@ class TetherballRun(Trials):
         for name, s in summary.items():
             if name == "trial_seconds":
                 continue
-            best = [[t[f"best_speed_{side}"] for t in s["per_trial"]] for side in ("left", "right")]
+            speeds = [[t[f"best_speed_{side}"] for t in s["per_trial"]] for side in ("left", "right")]
             best = [
-                f"{max(v):.2f} m/s" if v else "-" for v in ([x for x in b if x is not None] for b in best)
+                f"{max(v):.2f} m/s" if v else "-" for v in ([x for x in b if x is not None] for b in speeds)
             ]
             counts = [s["trials"], s["trials_winding"], s["trials_both_directions"]]
             rows.append([name, *counts, (s["final_reward"], ".2f"), (s["final_wound"], ".2f"), *best])
@@ -237,10 +244,12 @@ class TetherballRun(Trials):
             if c["winding_means"]:
                 ref = "-" if c["mean_speed_at_reference"] is None else f"{c['mean_speed_at_reference']:.2f}"
                 lines.append(
-                    f"{name}: {c['still_wind_at_reference']} / {c['winding_means']} winding option means wind the "
-                    f"same way at the reference step ({c['fraction']:.0%}), {c['speed_agrees']} of them within "
+                    f"{name}: {c['still_wind_at_reference']} / {c['winding_means']} winding option means "
+                    f"wind the same way at the reference step ({c['fraction']:.0%}), {c['speed_agrees']} of them "
+                    "within "
                     f"{SPEED_TOLERANCE:.0%} of their speed; speed {c['mean_speed']:.2f} -> {ref} m/s; "
-                    f"{c['implausible_speed']} faster than physically possible; both directions at the reference "
+                    f"{c['implausible_speed']} faster than physically possible; both directions at the "
+                    "reference "
                     f"in {c['trials_both_directions_at_reference']}/{c['trials_checked']} trials"
                 )
         columns = [
@@ -262,7 +271,8 @@ class TetherballRun(Trials):
         noise = f", reward noise σ = {self.reward_noise:g} m/s" if self.reward_noise else ""
         of = {"reproduce fig8": "Fig 8, ", "reproduce fig9": "Fig 9, "}.get(self.command, "")
         budget = f"{self.iterations} iterations of {self.samples_per_iteration} episodes{noise}"
-        return f"hireps {self.command} — {of}tetherball (simulated WAM): {self.trials} trial(s) per method, {budget}"
+        what = f"{of}tetherball (simulated WAM): {self.trials} trial(s) per method"
+        return f"hireps {self.command} — {what}, {budget}"
 
     def figure(self, records: Any, trials: list[dict[str, Any]]) -> dict[str, Any]:
         """The learning curves (gids ``reward``, ``wound``, ``options``); the top view, the swings, the
@@ -278,10 +288,11 @@ class TetherballRun(Trials):
             "swings": draw.swings(task, chosen),
         }
         labelled = {f"best {draw.NAMES[s]}": chosen[s] for s in (1, -1) if s in chosen}
-        out["filmstrip"] = draw.filmstrip(task, labelled) if labelled else "no option mean winds: no film"
-        if isinstance(out["filmstrip"], str):  # no OpenGL, or nothing to film: the picture says so
-            out["filmstrip"], why = figure("tetherball filmstrip", (6, 2.5)), out["filmstrip"]
-            nothing(out["filmstrip"].subplots(), why)
+        strip = draw.filmstrip(task, labelled) if labelled else "no option mean winds: no film"
+        if isinstance(strip, str):  # no OpenGL, or nothing to film: the picture says so
+            why, strip = strip, figure("tetherball filmstrip", (6, 2.5))
+            nothing(strip.subplots(), why)
+        out["filmstrip"] = strip
         for sign, action in chosen.items():
             out[f"best_{draw.NAMES[sign]}.gif"] = lambda path, a=action: draw.write_animation(task, a, path)
         return out

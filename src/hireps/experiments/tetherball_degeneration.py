@@ -119,7 +119,8 @@ class TetherballDegeneration(Experiment):
         )  # for --resume from elsewhere
         if not self._saved():
             raise ValueError(
-                f"--learned {self.learned}: no saved optimisers in {self.learned}/trials (run hireps reproduce fig8 first)"
+                f"--learned {self.learned}: no saved optimisers in {self.learned}/trials (run hireps "
+                "reproduce fig8 first)"
             )
 
     def _saved(self) -> list[Path]:
@@ -197,7 +198,8 @@ class TetherballDegeneration(Experiment):
             if m != "trial_seconds"
         ]
         note = (
-            "rewards [m/s if it winds]: of the best option mean, mean ± std over trials and [95% bootstrap interval]; "
+            "rewards [m/s if it winds]: of the best option mean, mean ± std over trials and [95% bootstrap "
+            "interval]; "
             "winding after, kept 95% (the reward after, without learning, at least 95% of the one before), "
             "recovered: trials; samples to recover: over the recovered trials."
         )
