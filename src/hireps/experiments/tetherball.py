@@ -243,14 +243,14 @@ class TetherballRun(Trials):
             c = s["reference_check"]
             if c["winding_means"]:
                 ref = "-" if c["mean_speed_at_reference"] is None else f"{c['mean_speed_at_reference']:.2f}"
+                survive = f"{c['still_wind_at_reference']} / {c['winding_means']} winding option means"
+                same = f"the same way at the reference step ({c['fraction']:.0%})"
+                speed = f"{c['speed_agrees']} of them within {SPEED_TOLERANCE:.0%} of their speed"
+                both = f"{c['trials_both_directions_at_reference']}/{c['trials_checked']} trials"
                 lines.append(
-                    f"{name}: {c['still_wind_at_reference']} / {c['winding_means']} winding option means "
-                    f"wind the same way at the reference step ({c['fraction']:.0%}), {c['speed_agrees']} of them "
-                    "within "
-                    f"{SPEED_TOLERANCE:.0%} of their speed; speed {c['mean_speed']:.2f} -> {ref} m/s; "
+                    f"{name}: {survive} wind {same}, {speed}; speed {c['mean_speed']:.2f} -> {ref} m/s; "
                     f"{c['implausible_speed']} faster than physically possible; both directions at the "
-                    "reference "
-                    f"in {c['trials_both_directions_at_reference']}/{c['trials_checked']} trials"
+                    f"reference in {both}"
                 )
         columns = [
             "method",
