@@ -176,3 +176,38 @@ def test_a_relative_out_is_where_the_command_runs_not_in_the_workers_folder(addr
                 client.run(os.chdir, cwd, workers=[worker])
     assert (here / "rel" / "summary.json").read_bytes() == summary
     assert not (elsewhere / "rel").exists()
+
+
+@pytest.mark.slow
+def test_ctrl_c_of_a_run_on_a_cluster_loses_no_finished_iteration(address, tmp_path):
+    """The running trials on the cluster's workers end their iteration and checkpoint it before the run
+    stops (`stop_trials`), and the cluster runs the next job as usual (the stop is cleared)."""
+    import json
+    import signal
+    import subprocess
+    import sys
+
+    out = tmp_path / "out"
+    flags = ["--trials", "2", "--iterations", "500", "--samples-per-iteration", "24", "--keep-samples", "8"]
+    flags += ["--options", "2", "--min-options", "2", "--methods", "hireps", "--quiet"]
+    argv = [sys.executable, "-m", "hireps", "tetherball", "--out", str(out), *flags, "--executor", "dask"]
+    proc = subprocess.Popen(
+        [*argv, "--address", address], stderr=subprocess.PIPE, text=True, start_new_session=True
+    )
+
+    def rows() -> dict[str, int]:
+        return {p.stem: len(p.read_text().splitlines()) - 1 for p in out.glob("trials/*.csv")}
+
+    deadline = time.monotonic() + 120
+    while not (len(rows()) == 2 and min(rows().values()) >= 1) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 130, err
+    done = {}
+    for path in out.glob("trials/*.ckpt.npz"):
+        with np.load(path) as data:
+            done[path.name.removesuffix(".ckpt.npz")] = json.loads(str(data["meta"][()]))["iteration"]
+    assert done == rows() and len(done) == 2
+    vp = ["viapoint", "--trials", "2", "--total-samples", "120", "--methods", "reps", "--quiet"]
+    assert main([*vp, "--out", str(tmp_path / "next"), "--executor", "dask", "--address", address]) == 0

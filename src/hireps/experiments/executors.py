@@ -13,10 +13,12 @@ and `dask_executor` warns about a worker of your own cluster that runs BLAS on m
 Interrupts. Pool workers ignore SIGINT (a terminal's Ctrl-C reaches the whole process group; only the main
 process acts on it) and die with the main process (``PR_SET_PDEATHSIG`` on Linux, else a thread watching
 the parent), so ``kill -9`` of the main process leaves no orphans. A stopped pool (Ctrl-C, a failed trial)
-cancels the trials not started and asks the running ones to stop (SIGUSR1; on Dask, `_ask_stop` run on
-every worker): each finishes its iteration, writes its checkpoint and raises `TrialStopped`. The pool
-waits for them however long an iteration takes, so no finished iteration is lost; a second Ctrl-C kills
-them at once. A trial in the main process (``--workers 1``) stops the same way (`stopping`).
+cancels the trials not started and asks the running ones to stop (SIGUSR1; on a Dask cluster at
+``--address``, `_ask_stop` run on every worker): each finishes its iteration, writes its checkpoint and
+raises `TrialStopped`. The pool waits for them however long an iteration takes, so no finished iteration
+is lost; a second Ctrl-C kills them at once. A trial in the main process (``--workers 1``) stops the same
+way (`stopping`). The workers of a local Dask cluster are in the terminal's process group: a Ctrl-C
+reaches and closes them, and their trials keep only their last periodic checkpoint.
 """
 
 from __future__ import annotations
@@ -262,14 +264,15 @@ def dask_executor(
     address: str | None = None, n_workers: int | None = None, timeout: float = CONNECT_TIMEOUT
 ) -> Iterator[Executor]:
     """An Executor on a Dask cluster: the one at ``address`` (unreachable: ``ConnectionError``, never local
-    work), or a `local_cluster` of ``n_workers``. Its ``stop_trials(futures)`` asks the running trials to
-    checkpoint and stop, and waits for them. With a checkpoint directory the workers write there, so it
-    must be the same path on a shared file system."""
+    work), or a `local_cluster` of ``n_workers``. On a cluster at ``address`` its ``stop_trials(futures)``
+    asks the running trials to checkpoint and stop, and waits for them (a local cluster's workers are
+    reached by the terminal's Ctrl-C and closed: its trials keep their last periodic checkpoint). With a
+    checkpoint directory the workers write there, so it must be the same path on a shared file system."""
     from distributed import Client
 
-    if address is None:
+    if address is None:  # its workers are in the terminal's process group: a Ctrl-C reaches and closes them
         with local_cluster(n_workers) as cluster, Client(cluster, set_as_default=False) as client:
-            yield _stoppable(client)
+            yield client.get_executor()
         return
     if n_workers is not None:
         raise ValueError("the number of workers of an existing cluster (--address) is the cluster's own")
@@ -298,11 +301,12 @@ def _stoppable(client: Any) -> Executor:
     executor = client.get_executor()
 
     def stop_trials(futures: Iterable[Future[Any]]) -> None:
-        client.run(_ask_stop)  # every running trial ends its iteration, checkpoints and raises
         try:
+            client.run(_ask_stop)  # every running trial ends its iteration, checkpoints and raises
             wait_for(list(futures))
-        finally:
-            client.run(_clear_stop)
+            client.run(_clear_stop)  # the cluster runs the next job as usual
+        except Exception:  # a local cluster that the terminal's Ctrl-C reached is closing already
+            pass
 
     executor.stop_trials = stop_trials
     return executor
