@@ -248,7 +248,7 @@ class Fig9(TetherballRun):
     """
 
     command: ClassVar = "reproduce fig9"
-    runtime: ClassVar = "about 12 min"
+    runtime: ClassVar = "about 10 min"
     catalogue: ClassVar = {**TETHERBALL, "hireps": TETHERBALL["hireps"].with_params(n_options=15)}
 
     trials: int = option(5, "trials per method", at_least(1))
