@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import inspect
 import json
 import os
 import shlex
@@ -149,8 +150,9 @@ def _parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     reproduce = None
     for spec in SPECS:
-        doc = (spec.__doc__ or "").strip()
-        text = {"help": f"{doc.splitlines()[0]} ({spec.runtime} on 2 cores)", "description": doc}
+        first, _, rest = inspect.cleandoc(spec.__doc__ or "").partition("\n")
+        head = f"{first.rstrip('.')} ({spec.runtime} on 2 cores)"
+        text = {"help": head, "description": f"{head}.\n{rest}"}
         text["formatter_class"] = argparse.RawDescriptionHelpFormatter  # type: ignore[assignment]
         if spec.command.startswith("reproduce "):
             if reproduce is None:
@@ -161,7 +163,7 @@ def _parser() -> argparse.ArgumentParser:
             p = sub.add_parser(spec.command, **text)  # type: ignore[arg-type]
         _add(p, spec)
         _add(p, RunFlags)
-    for name, what in (("show", "print the table of a finished run again"), ("plot", "redraw its figures")):
+    for name, what in (("show", "print the table of a finished run again"), ("plot", "redraw a run's figures")):
         p = sub.add_parser(
             name, help=f"{what} from the files in DIR", description=f"{what} from the files in DIR."
         )

@@ -95,7 +95,7 @@ def methods_option(default: tuple[str, ...], catalogue: Mapping[str, MethodConfi
 
 def keep_option(default: int, what: str = "samples") -> Any:
     """The ``--keep-samples`` field of HiREPS and REPS (None: ``default``)."""
-    text = f"latest {what} reused with importance weights by hireps and reps (default: {default}; 0: none)"
+    text = f"latest {what} reused with importance weights (default: {default}; 0: none)"
     return option(None, text, non_negative, used_by=REUSE, method_default=default)
 
 
