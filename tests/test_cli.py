@@ -125,39 +125,12 @@ def test_version_and_python_m_hireps():
 )
 def test_every_table_fits_in_100_columns(tmp_path, capsys, slow):
     """Before, tetherball's table was up to 238 columns wide."""
+    degeneration = "reproduce degeneration --trials 2 --samples-per-iteration 20 --total-samples 60"
+    tetherball = "tetherball --iterations 2 --samples-per-iteration 6 --methods hireps,reps --options 3"
     runs = {
         "viapoint": ["viapoint", *TINY, "--faithful"],
-        "degeneration": [
-            "reproduce",
-            "degeneration",
-            "--trials",
-            "2",
-            "--samples-per-iteration",
-            "20",
-            "--total-samples",
-            "60",
-            "--recover-samples",
-            "40",
-        ],
-        "tetherball": [
-            "tetherball",
-            "--iterations",
-            "2",
-            "--samples-per-iteration",
-            "6",
-            "--methods",
-            "hireps,reps",
-            "--options",
-            "3",
-            "--min-options",
-            "2",
-            "--keep-samples",
-            "12",
-            "--trials",
-            "2",
-            "--eval-every",
-            "1",
-        ],
+        "degeneration": [*degeneration.split(), "--recover-samples", "40"],
+        "tetherball": [*tetherball.split(), "--min-options", "2", "--keep-samples", "12", "--trials", "2"],
     }
     for name, argv in runs.items():
         if (name == "tetherball") != slow:

@@ -13,14 +13,8 @@ from hireps.experiments import run_trials
 from hireps.experiments.executors import THREAD_ENV, dask_executor, local_cluster, worker_threads
 from hireps.experiments.viapoint import ViaPointRun
 
-SPEC = ViaPointRun(
-    trials=2,
-    seed=3,
-    samples_per_iteration=20,
-    total_samples=40,
-    keep_samples=20,
-    methods=("hireps", "reps", "cmaes"),
-)
+BUDGET = {"samples_per_iteration": 20, "total_samples": 40, "keep_samples": 20}
+SPEC = ViaPointRun(trials=2, seed=3, methods=("hireps", "reps", "cmaes"), **BUDGET)
 FIG3 = ["reproduce", "fig3", "--trials", "2", "--iterations", "3", "--samples-per-iteration", "30"]
 FIG3 += ["--kappas", "none", "1.0", "--quiet"]
 

@@ -13,14 +13,8 @@ from hireps.experiments.results import Table, format_table, read_data, stat, wri
 from hireps.experiments.viapoint import ViaPointRun, best_mode_rewards
 from hireps.tasks import MODES, ViaPoint
 
-TINY = ViaPointRun(
-    seed=5,
-    trials=3,
-    samples_per_iteration=20,
-    total_samples=200,
-    keep_samples=40,
-    methods=("hireps", "reps", "cmaes"),
-)
+BUDGET = {"samples_per_iteration": 20, "total_samples": 200, "keep_samples": 40}
+TINY = ViaPointRun(seed=5, trials=3, methods=("hireps", "reps", "cmaes"), **BUDGET)
 
 
 def _same(a, b):

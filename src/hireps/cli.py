@@ -163,7 +163,7 @@ def _parser() -> argparse.ArgumentParser:
             p = sub.add_parser(spec.command, **text)  # type: ignore[arg-type]
         _add(p, spec)
         _add(p, RunFlags)
-    for name, what in (("show", "print the table of a finished run again"), ("plot", "redraw a run's figures")):
+    for name, what in (("show", "print a finished run's table again"), ("plot", "redraw a run's figures")):
         p = sub.add_parser(
             name, help=f"{what} from the files in DIR", description=f"{what} from the files in DIR."
         )
@@ -212,7 +212,7 @@ def _resumed(cls: type[Experiment], flags: RunFlags, argv: Sequence[str]) -> Any
     return spec
 
 
-def _hint_line(args: argparse.Namespace | None, argv: Sequence[str], out: Path | None) -> str:
+def _hint_line(argv: Sequence[str], out: Path | None) -> str:
     """The one line printed when a run is interrupted."""
     if out is None or not (out / "config.json").is_file():
         return "interrupted before the run started (nothing to resume)"
@@ -249,17 +249,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``hireps`` console script; returns the exit status (2: a usage error, before
     anything is written; 130: interrupted, with one line saying how to continue)."""
     argv = sys.argv[1:] if argv is None else list(argv)
-    args, out = None, None
+    out = None
     try:
         args = _parser().parse_args(argv)
         if args.command in ("show", "plot"):
             _directory_command(args)
             return 0
-        cls = (
-            COMMANDS[args.command if args.figure is None else f"reproduce {args.figure}"]
-            if "figure" in args
-            else COMMANDS[args.command]
-        )
+        cls = COMMANDS[f"reproduce {args.figure}" if args.command == "reproduce" else args.command]
         flags = from_values(RunFlags, vars(args))
         if flags.resume is not None and flags.overwrite:
             raise ValueError("--resume continues the run in DIR, --overwrite replaces it: give one")
@@ -287,7 +283,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     except (KeyboardInterrupt, TrialStopped):
         newline = "\n" if sys.stderr.isatty() else ""  # after a progress bar's unfinished line
-        print(f"{newline}{_hint_line(args, argv, out)}", file=sys.stderr)
+        print(f"{newline}{_hint_line(argv, out)}", file=sys.stderr)
         return 130
     return 0
 

@@ -12,7 +12,15 @@ from numpy.typing import NDArray
 from ..tasks.viapoint import ViaPoint
 from .methods import CONFIGS, MethodConfig, get_config
 from .plotting import MODE_COLOURS, figure
-from .spec import at_least, keep_option, methods_among, methods_option, names, non_negative, one_of, option
+from .spec import (
+    at_least,
+    defaults,
+    keep_option,
+    methods_among,
+    names,
+    one_of,
+    option,
+)
 from .tetherball import CONFIGS as TETHERBALL
 from .tetherball import HIREPS_ONLY, TetherballRun
 from .viapoint import _reuse, _ViaPoint
@@ -72,6 +80,7 @@ def kappa(text: str) -> float | None:
 
 
 @dataclass(frozen=True)
+@defaults(trials=20)
 class Fig3(_ViaPoint):
     """Fig 3: HiREPS with several entropy bounds κ against REPS (and the versatile optimiser beside).
 
@@ -82,7 +91,6 @@ class Fig3(_ViaPoint):
     command: ClassVar = "reproduce fig3"
     runtime: ClassVar = "about 40 s"
 
-    trials: int = option(20, "independent trials per method", at_least(1))
     samples_per_iteration: int = option(200, "new samples per iteration", at_least(2))
     iterations: int = option(100, "updates per trial", at_least(1))
     kappas: tuple[float | None, ...] = option(
@@ -117,6 +125,7 @@ class Fig3(_ViaPoint):
 
 
 @dataclass(frozen=True)
+@defaults(trials=1)
 class Fig5(_ViaPoint):
     """Fig 5: the option means of one trial at the end, against the via points, coloured by mode.
 
@@ -127,7 +136,6 @@ class Fig5(_ViaPoint):
     command: ClassVar = "reproduce fig5"
     runtime: ClassVar = "about 3 s"
 
-    trials: int = option(1, "independent trials", at_least(1))
     samples_per_iteration: int = option(200, "new samples per iteration", at_least(2))
     total_samples: int = option(20000, "budget of new samples", at_least(1))
     keep_samples: int | None = keep_option(0)
@@ -223,6 +231,7 @@ def trajectories(means: Array, priors: Array, title: str) -> Any:
 
 
 @dataclass(frozen=True)
+@defaults(trials=5, iterations=200, methods=("versatile", "reps"))
 class Fig8(TetherballRun):
     """Fig 8: the versatile optimiser against REPS on tetherball (--methods hireps,reps: the paper's).
 
@@ -234,12 +243,9 @@ class Fig8(TetherballRun):
     command: ClassVar = "reproduce fig8"
     runtime: ClassVar = "about 90 min"
 
-    trials: int = option(5, "trials per method", at_least(1))
-    iterations: int = option(200, "updates per trial", at_least(1))
-    methods: tuple[str, ...] = methods_option(("versatile", "reps"), TETHERBALL)
-
 
 @dataclass(frozen=True)
+@defaults(trials=5, iterations=100, samples_per_iteration=15, reward_noise=0.2)
 class Fig9(TetherballRun):
     """Fig 9 in simulation, the real-robot protocol: 15 episodes per iteration, a noisy reward.
 
@@ -251,13 +257,7 @@ class Fig9(TetherballRun):
     runtime: ClassVar = "about 10 min"
     catalogue: ClassVar = {**TETHERBALL, "hireps": TETHERBALL["hireps"].with_params(n_options=15)}
 
-    trials: int = option(5, "trials per method", at_least(1))
-    iterations: int = option(100, "updates per trial", at_least(1))
-    samples_per_iteration: int = option(15, "new episodes per update", at_least(2))
     keep_samples: int | None = keep_option(120, "episodes")
     options: int | None = option(
         None, "initial HiREPS options (default: 15)", at_least(1), used_by=HIREPS_ONLY, param="n_options"
-    )
-    reward_noise: float = option(
-        0.2, "std of the noise on the rewards the optimiser is told [m/s]", non_negative
     )

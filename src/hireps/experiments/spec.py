@@ -14,6 +14,7 @@ An experiment then says what differs between experiments: ``trial`` (build one t
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import math
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
@@ -97,6 +98,27 @@ def keep_option(default: int, what: str = "samples") -> Any:
     """The ``--keep-samples`` field of HiREPS and REPS (None: ``default``)."""
     text = f"latest {what} reused with importance weights (default: {default}; 0: none)"
     return option(None, text, non_negative, used_by=REUSE, method_default=default)
+
+
+def defaults(**values: Any) -> Callable[[type], type]:
+    """A class decorator (under ``@dataclass``) giving inherited fields other defaults, their help and
+    checks kept: a command that is a variant of another (``reproduce fig8`` of ``tetherball``)."""
+
+    def apply(cls: type) -> type:
+        inherited = {
+            f.name: f
+            for base in cls.__mro__[1:]
+            if dataclasses.is_dataclass(base)
+            for f in dataclasses.fields(base)
+        }
+        annotations = dict(inspect.get_annotations(cls))
+        for name, value in values.items():
+            setattr(cls, name, field(default=value, metadata=inherited[name].metadata))
+            annotations[name] = inherited[name].type
+        cls.__annotations__ = annotations
+        return cls
+
+    return apply
 
 
 @dataclass(frozen=True)
