@@ -83,6 +83,7 @@ def test_an_executor_gives_the_serial_results() -> None:
     assert not np.array_equal(serial[0].records["mean_reward"], serial[1].records["mean_reward"])
 
 
+@pytest.mark.slow
 def test_reward_noise_changes_what_is_told_reproducibly() -> None:
     noisy, seed = TetherballRun(**{**TINY.__dict__, "reward_noise": 0.5}), np.random.SeedSequence(9)
     a, b, clean = (
@@ -215,8 +216,13 @@ def _stop_after(k: int):
 SMALL_VERSATILE = CONFIGS["versatile"].with_params(n_explore=8)  # reaches its hill-valley stages
 
 
+SLOW = pytest.mark.slow
+
+
 @pytest.mark.parametrize(
-    "method", [SMALL_HIREPS, CONFIGS["reps"], SMALL_VERSATILE], ids=["hireps", "reps", "versatile"]
+    "method",
+    [SMALL_HIREPS, pytest.param(CONFIGS["reps"], marks=SLOW), pytest.param(SMALL_VERSATILE, marks=SLOW)],
+    ids=["hireps", "reps", "versatile"],
 )
 def test_an_interrupted_trial_resumes_to_the_uninterrupted_result(method, tmp_path: Path) -> None:
     spec = TetherballRun(
