@@ -88,10 +88,9 @@ def names(text: str) -> tuple[str, ...]:
 
 
 def methods_option(default: tuple[str, ...], catalogue: Mapping[str, MethodConfig]) -> Any:
-    """The ``--methods`` field: a comma-separated list of names of ``catalogue``."""
-    return option(
-        default, f"comma-separated, among {', '.join(catalogue)}", methods_among(catalogue), parse=names
-    )
+    """The ``--methods`` field: a comma-separated list of names of ``catalogue`` (its help lists them)."""
+    among = "; ".join(m.name + f" ({m.description})" * bool(m.description) for m in catalogue.values())
+    return option(default, f"comma-separated, among: {among}.", methods_among(catalogue), parse=names)
 
 
 def keep_option(default: int, what: str = "samples") -> Any:

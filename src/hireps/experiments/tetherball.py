@@ -43,10 +43,14 @@ CONFIGS: dict[str, MethodConfig] = {
     c.name: c
     for c in [
         MethodConfig(
-            "hireps", "hireps", (("epsilon", 1.0), ("kappa", 1.0), ("min_options", 5), ("n_options", 30))
+            "hireps",
+            "hireps",
+            (("epsilon", 1.0), ("kappa", 1.0), ("min_options", 5), ("n_options", 30)),
+            description="the paper's HiREPS of Fig 8: 30 options, deleted down to >= 5, ε = 1, κ = 1",
         ),
-        MethodConfig("reps", "reps", (("epsilon", 1.0),)),
-        MethodConfig("versatile", "versatile"),  # the default (docs/tetherball.md: why these settings)
+        MethodConfig("reps", "reps", (("epsilon", 1.0),), description="REPS, ε = 1"),
+        # the default (docs/tetherball.md: why these settings)
+        MethodConfig("versatile", "versatile", description="VersatileHiREPS, its defaults"),
     ]
 }
 SPEED_TOLERANCE = 0.25
