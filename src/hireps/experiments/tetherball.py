@@ -8,9 +8,7 @@ the rewards the optimiser is told, never to the records; σ = 0.2 m/s stands in 
 30 Hz camera locating the ball to ~1 cm: ~√2 · 0.01 m · 30 Hz ≈ 0.4 m/s, smoothed over a few frames 0.2).
 
 The exploit guard (`reference_check`): the final option means simulated again at the converged reference
-step, and against the fastest the ball could physically wind (`Tetherball.speed_bound`). ``config.json``
-records the physics (`hireps.tasks.tetherball.physics_record`), which no flag sets.
-"""
+step and against the fastest the ball can physically wind. ``config.json`` records the physics."""
 
 from __future__ import annotations
 
@@ -49,7 +47,6 @@ CONFIGS: dict[str, MethodConfig] = {
             description="the paper's HiREPS of Fig 8: 30 options, deleted down to >= 5, ε = 1, κ = 1",
         ),
         MethodConfig("reps", "reps", (("epsilon", 1.0),), description="REPS, ε = 1"),
-        # the default (docs/tetherball.md: why these settings)
         MethodConfig("versatile", "versatile", description="VersatileHiREPS, its defaults"),
     ]
 }
