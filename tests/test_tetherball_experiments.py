@@ -121,7 +121,7 @@ def test_cli_smoke(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
         config["settings"]["epsilon"] is None
     )  # a setting the versatile optimiser does not use: not recorded
     saved = load(out / "trials" / "versatile-0.npz")
-    assert isinstance(saved, VersatileHiREPS) and saved.n_evaluations_ == 12
+    assert isinstance(saved, VersatileHiREPS) and len(saved.history_) == 2  # one tell per iteration
 
 
 @pytest.mark.slow
