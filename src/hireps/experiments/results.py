@@ -330,7 +330,8 @@ def run(spec: Any, methods: Sequence[Any], flags: Any) -> None:
     for m, entry in zip(methods, config["methods"], strict=True):
         entry.update(samples_per_iteration=spec.batch(m), keep_samples=spec.keep(m))
     workers = flags.workers or spec.workers
-    lines = None if flags.quiet or workers != 1 else (lambda text: print(text, file=sys.stderr, flush=True))
+    quiet = flags.quiet or workers != 1 or not spec.progress_lines
+    lines = None if quiet else (lambda text: print(text, file=sys.stderr, flush=True))
     with open_executor(flags.executor, flags.address, flags.workers) as executor:
         write_json(out / "config.json", {**config, **spec.provenance()})
         bar = not flags.quiet and lines is None

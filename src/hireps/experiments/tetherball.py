@@ -161,6 +161,7 @@ class TetherballRun(Trials):
     catalogue: ClassVar = CONFIGS
     action_dim: ClassVar = 29
     workers: ClassVar = 1  # one trial at a time, each simulation batch on every core
+    progress_lines: ClassVar = True
     episode_duration: ClassVar = 4.5
 
     trials: int = option(1, "trials per method", at_least(1))
