@@ -219,3 +219,21 @@ def test_a_negative_seed_is_refused_before_anything_is_written(tmp_path, capsys)
 def test_a_finished_run_leaves_no_lock_file(finished):
     out, _ = finished
     assert not list(out.rglob("*.lock"))
+
+
+def test_a_run_of_an_earlier_hireps_is_refused_not_resumed(tmp_path, capsys):
+    """Run directories written before issue 27 (config.json without the run format, curves.csv) cannot be
+    continued by this engine: --resume refuses them with a line saying so; --overwrite replaces them."""
+    old = tmp_path / "old"
+    (old / "trials").mkdir(parents=True)
+    (old / "config.json").write_text(json.dumps({"command": "viapoint", "seed": 0, "args": {"trials": 1}}))
+    (old / "curves.csv").write_text("method,trial,iteration\n")
+    (old / "trials" / "reps-0.ckpt.npz").write_bytes(b"an old checkpoint")
+    before = _snapshot(old)
+    assert main(["viapoint", "--resume", str(old)]) == 2
+    assert f"--resume {old}: written by an earlier hireps" in capsys.readouterr().err
+    assert main(["viapoint", "--out", str(old), *TINY]) == 2
+    assert "holds the results of an earlier run: choose another --out" in capsys.readouterr().err
+    assert _snapshot(old) == before
+    assert main(["viapoint", "--out", str(old), *TINY, "--overwrite"]) == 0
+    assert not (old / "curves.csv").exists() and (old / "records.csv").exists()

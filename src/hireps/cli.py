@@ -192,7 +192,10 @@ def _resumed(cls: type[Experiment], flags: RunFlags, argv: Sequence[str]) -> Any
     """The experiment of the run in ``--resume DIR``; ValueError if it is another command's, or a flag
     given contradicts it."""
     assert flags.resume is not None
-    directory, config = flags.resume, results.read_config(flags.resume, "--resume")
+    directory, config = (
+        flags.resume,
+        results.read_config(flags.resume, "--resume", "start it afresh with --overwrite"),
+    )
     if config.get("command") != cls.command:
         raise ValueError(f"--resume {directory}: that run was {config.get('command')!r}, not {cls.command!r}")
     spec = from_values(cls, config["settings"])
@@ -267,7 +270,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         for use, directory in spec.inputs().items():
             if directory == out:
                 raise ValueError(f"--out {out} is the {use} directory: give another --out")
-            results.check_provenance(directory, use, spec.provenance(), "learn them again with this hireps")
+            results.check_provenance(
+                directory, use, spec.provenance(), "learn them again with this hireps (fig8)"
+            )
         if flags.resume is not None:
             results.check_provenance(out, "--resume", spec.provenance(), "start it afresh with --overwrite")
         remove = (

@@ -141,9 +141,9 @@ def write_json(path: Path, content: Any) -> None:
     os.replace(tmp, path)
 
 
-def read_config(directory: Path, use: str) -> dict[str, Any]:
+def read_config(directory: Path, use: str, remedy: str = "run it again with this hireps") -> dict[str, Any]:
     """The ``config.json`` of a run of this version; ValueError starting with ``use`` (e.g. ``--resume``)
-    if there is none, it cannot be read, or an earlier hireps wrote it."""
+    if there is none, it cannot be read, or an earlier hireps wrote it (ending with ``remedy``)."""
     path = directory / "config.json"
     try:
         config = json.loads(path.read_text())
@@ -153,7 +153,7 @@ def read_config(directory: Path, use: str) -> dict[str, Any]:
         raise ValueError(f"{use} {directory}: cannot read {path} ({exc})") from exc
     if not isinstance(config, dict) or (config.get("format"), config.get("version")) != (FORMAT, VERSION):
         old = f"{use} {directory}: written by an earlier hireps (not a {FORMAT} version {VERSION} directory)"
-        raise ValueError(f"{old}; run it again with --overwrite")
+        raise ValueError(f"{old}; {remedy}")
     return config
 
 
@@ -166,7 +166,7 @@ def _diff(old: Any, new: Any, path: str) -> list[str]:
 def check_provenance(directory: Path, use: str, provenance: dict[str, Any], remedy: str) -> None:
     """ValueError unless ``directory``'s config.json records ``provenance`` (e.g. this hireps's physics);
     the message names every field that differs."""
-    config = read_config(directory, use)
+    config = read_config(directory, use, remedy)
     changed = "; ".join(d for key, value in provenance.items() for d in _diff(config.get(key), value, key))
     if changed:
         raise ValueError(
@@ -191,9 +191,9 @@ def claim(out: Path, command: str, overwrite: bool) -> Callable[[], None]:
     data, files = run_files(out)
     if data and not overwrite:
         try:
-            previous = json.loads((out / "config.json").read_text()).get("command")
-        except (OSError, ValueError, AttributeError):
-            previous = None
+            previous = read_config(out, "--out").get("command")
+        except ValueError:
+            previous = None  # no config.json, or one of an earlier hireps: --resume cannot continue it
         advice = "choose another --out, or pass --overwrite to replace it"
         advice = f"continue it with --resume {out}, or pass --overwrite" if previous == command else advice
         what = f"a {previous} run" if isinstance(previous, str) else "the results of an earlier run"
