@@ -134,7 +134,7 @@ def test_overwrite_removes_the_old_run_first_and_nothing_else(finished, capsys):
     assert json.loads((out / "config.json").read_text())["settings"]["seed"] == 3
     assert (out / "notes.txt").read_text() == "mine"
     left = sorted(p.name for p in (out / "trials").iterdir())
-    assert left == ["cmaes-0.ckpt.npz", "cmaes-0.csv", "cmaes-0.npz"]  # no stale .lock file
+    assert left == ["cmaes-0.ckpt.npz", "cmaes-0.csv"]  # no stale .lock file
     assert main(["viapoint", "--resume", str(out), "--overwrite"]) == 2  # one or the other
     assert "give one" in capsys.readouterr().err
 

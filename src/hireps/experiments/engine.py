@@ -9,9 +9,10 @@ engine owns the rest, the same for every experiment:
 * in a directory, the trial appends each row to ``{method}-{trial}.csv`` (flushed) and replaces its
   checkpoint ``{method}-{trial}.ckpt.npz`` (temp file, fsync, rename) at most every `CHECKPOINT_SECONDS`,
   after its last iteration and when asked to stop: the job's identity, the rows so far, the optimiser
-  (`hireps.io`), ``trial.state()`` and, once finished, the result; the final optimiser alone goes to
-  ``{method}-{trial}.npz`` (`hireps.load`). A trial that finds its own checkpoint continues from it to the
-  numbers of an uninterrupted run; another job's checkpoint is refused (ValueError naming the file);
+  (`hireps.io`), ``trial.state()`` and, once finished, the result (and, where the experiment keeps
+  them, the final optimiser alone in ``{method}-{trial}.npz``, `hireps.load`). A trial that finds its
+  own checkpoint continues from it to the numbers of an uninterrupted run; another job's checkpoint is
+  refused (ValueError naming the file);
 * **one seeding rule**: trial k of every method gets ``SeedSequence(seed).spawn(trials)[k]``, whose
   children 0, 1 and 2 seed its optimiser, its noise and its task (`streams`): results depend on the seed
   only, never on the workers, the executor or the order in which trials finish;
@@ -224,7 +225,7 @@ class _Files:
             arrays.update({f"result/{k}": v for k, v in result.items() if isinstance(v, np.ndarray)})
         arrays["meta"] = np.array(json.dumps({**meta, "state": trial.state()}))
         write_npz_atomic(self.npz, arrays)
-        if result is not None:
+        if result is not None and getattr(self.job.spec, "keep_optimisers", False):
             save(trial.opt, f"{self.stem}.npz")
 
     def close(self) -> None:

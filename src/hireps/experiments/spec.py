@@ -131,6 +131,7 @@ class Experiment:
     action_dim: ClassVar[int] = 10  # of the task: every method is built once on it, as a check
     workers: ClassVar[int | None] = None  # the default --workers (None: every core)
     progress_lines: ClassVar[bool] = False  # in this process, a line per iteration instead of a progress bar
+    keep_optimisers: ClassVar[bool] = False  # each trial's final optimiser in trials/{method}-{trial}.npz
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):

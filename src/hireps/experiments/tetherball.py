@@ -162,7 +162,7 @@ class TetherballRun(Trials):
     action_dim: ClassVar = 29
     workers: ClassVar = 1  # one trial at a time, each simulation batch on every core
     progress_lines: ClassVar = True
-    episode_duration: ClassVar = 4.5
+    keep_optimisers, episode_duration = True, 4.5  # for tetherball-degeneration; seconds
 
     trials: int = option(1, "trials per method", at_least(1))
     iterations: int = option(60, "updates per trial", at_least(1))
