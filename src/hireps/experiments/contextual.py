@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 from .. import HiREPS, VersatileHiREPS
 from ..tasks.contextual_viapoint import ContextualViaPoint
 from .engine import Trial, streams
-from .methods import MethodConfig
+from .methods import MethodConfig, catalogue
 from .plotting import BAND, MODE_COLOURS, band, figure
 from .results import Table, stat
 from .spec import Trials, at_least, by_method, keep_option, methods_option, option, positive
@@ -29,39 +29,36 @@ __all__ = ["CONFIGS", "Contextual", "greedy_actions"]
 Array = NDArray[np.float64]
 NEAR = 0.25
 """Half-width of the window of contexts around the switch that is reported apart."""
-CONFIGS: dict[str, MethodConfig] = {
-    c.name: c
-    for c in [
-        MethodConfig(
-            "versatile",
-            "versatile",
-            (("context_dim", 1),),
-            description="VersatileHiREPS with contexts: "
-            "one contextual CMA-ES per basin, greedy choice of the option with the best value V_o(s)",
+CONFIGS = catalogue(
+    MethodConfig(
+        "versatile",
+        "versatile",
+        (("context_dim", 1),),
+        description="VersatileHiREPS with contexts: "
+        "one contextual CMA-ES per basin, greedy choice of the option with the best value V_o(s)",
+    ),
+    MethodConfig(
+        "hireps",
+        "hireps",
+        (
+            ("context_dim", 1),
+            ("cov_shrinkage", 30.0),
+            ("epsilon", 0.3),
+            ("features", "quadratic"),
+            ("min_samples_per_option", 5),
+            ("n_options", 10),
         ),
-        MethodConfig(
-            "hireps",
-            "hireps",
-            (
-                ("context_dim", 1),
-                ("cov_shrinkage", 30.0),
-                ("epsilon", 0.3),
-                ("features", "quadratic"),
-                ("min_samples_per_option", 5),
-                ("n_options", 10),
-            ),
-            description="contextual HiREPS: Gaussian gating over 10 linear-Gaussian options, ε = 0.3, "
-            "quadratic "
-            "context features, ≥ 5 samples per option, covariances shrunk with 30 pseudo-samples",
-        ),
-        MethodConfig(
-            "reps",
-            "reps",
-            (("context_dim", 1), ("cov_shrinkage", 11.0), ("epsilon", 0.5)),
-            description="contextual REPS: one linear-Gaussian policy, ε = 0.5, linear features",
-        ),
-    ]
-}
+        description="contextual HiREPS: Gaussian gating over 10 linear-Gaussian options, ε = 0.3, "
+        "quadratic "
+        "context features, ≥ 5 samples per option, covariances shrunk with 30 pseudo-samples",
+    ),
+    MethodConfig(
+        "reps",
+        "reps",
+        (("context_dim", 1), ("cov_shrinkage", 11.0), ("epsilon", 0.5)),
+        description="contextual REPS: one linear-Gaussian policy, ε = 0.5, linear features",
+    ),
+)
 """The methods of ``hireps reproduce contextual``."""
 
 

@@ -76,37 +76,36 @@ class MethodConfig:
 # The improved configurations bound each fit's entropy loss (0.03 nats per dimension: the geometric-mean
 # standard deviation shrinks by at most 3% per update), which stops the premature collapse of weighted ML;
 # a tighter KL bound; 6 options (chosen on seeds 0–19 among 4, 6 and 10 options: docs/experiments.md).
-CONFIGS: dict[str, MethodConfig] = {
-    c.name: c
-    for c in [
-        MethodConfig(
-            "versatile", "versatile", description="VersatileHiREPS: hill-valley discovery, per-option CMA-ES"
-        ),
-        MethodConfig(
-            "hireps",
-            "hireps",
-            (("epsilon", 0.5), ("kappa", 1.0), ("max_entropy_loss", 0.03), ("n_options", 6)),
-            description="HiREPS, improved: ε = 0.5, entropy loss ≤ 0.03 nats/dim per update, 6 options",
-        ),
-        MethodConfig(
-            "reps",
-            "reps",
-            (("epsilon", 0.5), ("max_entropy_loss", 0.03)),
-            description="REPS, improved: ε = 0.5, entropy loss ≤ 0.03 nats/dim per update",
-        ),
-        MethodConfig("cmaes", "cmaes", description="CMA-ES (pycma), popsize = samples per iteration"),
-        MethodConfig(
-            "hireps-faithful",
-            "hireps",
-            (("epsilon", 1.0), ("kappa", 1.0), ("n_options", 10)),
-            description="HiREPS as the paper describes it: plain weighted ML, ε = 1, κ = 1 × entropy, "
-            "10 options",
-        ),
-        MethodConfig(
-            "reps-faithful", "reps", (("epsilon", 1.0),), description="REPS, plain weighted ML, ε = 1"
-        ),
-    ]
-}
+def catalogue(*configs: MethodConfig) -> dict[str, MethodConfig]:
+    """Configurations by name, in their order (what ``--methods`` chooses among)."""
+    return {c.name: c for c in configs}
+
+
+CONFIGS = catalogue(
+    MethodConfig(
+        "versatile", "versatile", description="VersatileHiREPS: hill-valley discovery, per-option CMA-ES"
+    ),
+    MethodConfig(
+        "hireps",
+        "hireps",
+        (("epsilon", 0.5), ("kappa", 1.0), ("max_entropy_loss", 0.03), ("n_options", 6)),
+        description="HiREPS, improved: ε = 0.5, entropy loss ≤ 0.03 nats/dim per update, 6 options",
+    ),
+    MethodConfig(
+        "reps",
+        "reps",
+        (("epsilon", 0.5), ("max_entropy_loss", 0.03)),
+        description="REPS, improved: ε = 0.5, entropy loss ≤ 0.03 nats/dim per update",
+    ),
+    MethodConfig("cmaes", "cmaes", description="CMA-ES (pycma), popsize = samples per iteration"),
+    MethodConfig(
+        "hireps-faithful",
+        "hireps",
+        (("epsilon", 1.0), ("kappa", 1.0), ("n_options", 10)),
+        description="HiREPS as the paper describes it: plain weighted ML, ε = 1, κ = 1 × entropy, 10 options",
+    ),
+    MethodConfig("reps-faithful", "reps", (("epsilon", 1.0),), description="REPS, plain weighted ML, ε = 1"),
+)
 """The via-point configurations; ``versatile``, ``reps`` and ``cmaes`` are those of ``hireps viapoint``."""
 
 

@@ -20,7 +20,7 @@ import numpy as np
 from ..tasks.tetherball import Tetherball, physics_record
 from ..tasks.tetherball import drawings as draw
 from .engine import Trial, streams
-from .methods import REUSE, MethodConfig
+from .methods import REUSE, MethodConfig, catalogue
 from .plotting import figure, nothing, tetherball_curves
 from .results import Table, stat
 from .spec import (
@@ -37,19 +37,16 @@ from .viapoint import means_and_priors
 
 __all__ = ["CONFIGS", "TetherballRun", "reference_check"]
 
-CONFIGS: dict[str, MethodConfig] = {
-    c.name: c
-    for c in [
-        MethodConfig(
-            "hireps",
-            "hireps",
-            (("epsilon", 1.0), ("kappa", 1.0), ("min_options", 5), ("n_options", 30)),
-            description="the paper's HiREPS of Fig 8: 30 options, deleted down to >= 5, ε = 1, κ = 1",
-        ),
-        MethodConfig("reps", "reps", (("epsilon", 1.0),), description="REPS, ε = 1"),
-        MethodConfig("versatile", "versatile", description="VersatileHiREPS, its defaults"),
-    ]
-}
+CONFIGS = catalogue(
+    MethodConfig(
+        "hireps",
+        "hireps",
+        (("epsilon", 1.0), ("kappa", 1.0), ("min_options", 5), ("n_options", 30)),
+        description="the paper's HiREPS of Fig 8: 30 options, deleted down to >= 5, ε = 1, κ = 1",
+    ),
+    MethodConfig("reps", "reps", (("epsilon", 1.0),), description="REPS, ε = 1"),
+    MethodConfig("versatile", "versatile", description="VersatileHiREPS, its defaults"),
+)
 SPEED_TOLERANCE = 0.25
 """Relative difference of a winding speed at the reference step within which it counts as the same."""
 COUNTS = ("wound", "left", "right", "n_options", "options_left", "options_right")
