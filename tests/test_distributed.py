@@ -4,17 +4,17 @@ import os
 import socket
 import threading
 import time
-from dataclasses import fields
 
 import numpy as np
 import pytest
 
 from hireps.cli import main
-from hireps.experiments import RunSettings, get_config, run_trials
+from hireps.experiments import run_trials
 from hireps.experiments.executors import THREAD_ENV, dask_executor, local_cluster, worker_threads
+from hireps.experiments.viapoint import ViaPointRun
 
-SETTINGS = RunSettings(samples_per_iteration=20, total_samples=40, keep_samples=20)
-METHODS = [get_config(name) for name in ("hireps", "reps", "cmaes")]
+BUDGET = {"samples_per_iteration": 20, "total_samples": 40, "keep_samples": 20}
+SPEC = ViaPointRun(trials=2, seed=3, methods=("hireps", "reps", "cmaes"), **BUDGET)
 FIG3 = ["reproduce", "fig3", "--trials", "2", "--iterations", "3", "--samples-per-iteration", "30"]
 FIG3 += ["--kappas", "none", "1.0", "--quiet"]
 
@@ -31,24 +31,21 @@ def address():
 
 
 def _assert_same_results(a, b):
-    assert [(r.method, r.trial) for r in a] == [(r.method, r.trial) for r in b]
+    assert [(r.method, r.trial, r.warnings) for r in a] == [(r.method, r.trial, r.warnings) for r in b]
     for x, y in zip(a, b, strict=True):
-        for f in fields(x):
-            u, v = getattr(x, f.name), getattr(y, f.name)
-            if isinstance(u, np.ndarray):
-                assert u.dtype == v.dtype and np.array_equal(u, v, equal_nan=u.dtype.kind == "f"), f.name
-            elif f.name != "seconds":
-                assert u == v, f.name
+        for u, v in [
+            *zip(x.records.values(), y.records.values(), strict=True),
+            *zip(x.result.values(), y.result.values(), strict=True),
+        ]:
+            assert u.dtype == v.dtype and np.array_equal(u, v, equal_nan=u.dtype.kind == "f")
 
 
 def test_dask_trials_equal_the_serial_trials(address, tmp_path):
-    serial = run_trials(METHODS, SETTINGS, 2, seed=3, workers=1, progress=False)
+    serial = run_trials(SPEC, workers=1, progress=False)
     with dask_executor(address) as executor:
-        distributed = run_trials(
-            METHODS, SETTINGS, 2, seed=3, executor=executor, progress=False, checkpoint_dir=tmp_path
-        )
+        distributed = run_trials(SPEC, executor=executor, progress=False, directory=tmp_path)
     _assert_same_results(serial, distributed)
-    assert len(list(tmp_path.glob("*.npz"))) == 6  # the workers checkpointed every trial
+    assert len(list(tmp_path.glob("*.ckpt.npz"))) == 6  # the workers checkpointed every trial
 
 
 def test_workers_run_blas_on_one_thread(address):
@@ -60,10 +57,11 @@ def test_workers_run_blas_on_one_thread(address):
     assert {r["blas_threads"] for r in reports} <= {1, None}
 
 
+@pytest.mark.slow
 def test_cli_on_a_cluster_writes_the_serial_files_byte_for_byte(address, tmp_path):
     assert main([*FIG3, "--out", str(tmp_path / "serial"), "--workers", "1"]) == 0
     assert main([*FIG3, "--out", str(tmp_path / "dask"), "--executor", "dask", "--address", address]) == 0
-    for name in ("curves.csv", "summary.json", "config.json"):
+    for name in ("records.csv", "trials.npz", "config.json"):
         assert (tmp_path / "dask" / name).read_bytes() == (tmp_path / "serial" / name).read_bytes(), name
 
 
@@ -71,21 +69,22 @@ OTHER_EXPERIMENTS = {
     "degeneration": (
         "reproduce degeneration --trials 2 --samples-per-iteration 20 --total-samples 60 "
         "--recover-samples 40 --keep-samples 20",
-        ["curves.csv", "trials.csv"],
+        ["records.csv", "trials.npz"],
     ),
     "contextual": (
         "reproduce contextual --trials 2 --samples-per-iteration 30 --total-samples 90 --keep-samples 30 "
         "--grid 11",
-        ["curves.csv", "contexts.csv"],
+        ["records.csv", "trials.npz"],
     ),
     "tetherball": (
-        "tetherball --trials 2 --iterations 2 --samples-per-iteration 6 --keep-samples 12 --options 3 "
-        "--min-options 2",
-        ["curves.csv"],
+        "tetherball --trials 2 --iterations 2 --samples-per-iteration 6 --methods hireps --keep-samples 12 "
+        "--options 3 --min-options 2",
+        ["records.csv", "trials.npz"],
     ),
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", list(OTHER_EXPERIMENTS))
 def test_the_other_experiments_run_on_a_cluster_too(address, tmp_path, name):
     command, files = OTHER_EXPERIMENTS[name]
@@ -96,13 +95,14 @@ def test_the_other_experiments_run_on_a_cluster_too(address, tmp_path, name):
         assert (tmp_path / "dask" / file).read_bytes() == (tmp_path / "serial" / file).read_bytes(), file
 
 
+@pytest.mark.slow
 def test_cli_without_address_starts_its_own_cluster(tmp_path):
     before = {name: os.environ.get(name) for name in THREAD_ENV}
     vp = ["viapoint", "--methods", "reps", "--trials", "2", "--samples-per-iteration", "20"]
     vp += ["--total-samples", "40", "--keep-samples", "20", "--quiet"]
     assert main([*vp, "--out", str(tmp_path / "serial"), "--workers", "1"]) == 0
     assert main([*vp, "--out", str(tmp_path / "dask"), "--executor", "dask", "--workers", "2"]) == 0
-    for name in ("curves.csv", "summary.json"):
+    for name in ("records.csv", "trials.npz"):
         assert (tmp_path / "dask" / name).read_bytes() == (tmp_path / "serial" / name).read_bytes(), name
     assert {name: os.environ.get(name) for name in THREAD_ENV} == before
 
@@ -145,6 +145,7 @@ def test_a_silent_endpoint_times_out_with_an_error():
             conn.close()
 
 
+@pytest.mark.slow
 def test_a_relative_out_is_where_the_command_runs_not_in_the_workers_folder(address, tmp_path, monkeypatch):
     """The workers' working directory is their own: a relative --out reaches them absolute, so their
     checkpoints land in the run's directory and --resume (relative too) finds them."""
@@ -169,3 +170,38 @@ def test_a_relative_out_is_where_the_command_runs_not_in_the_workers_folder(addr
                 client.run(os.chdir, cwd, workers=[worker])
     assert (here / "rel" / "summary.json").read_bytes() == summary
     assert not (elsewhere / "rel").exists()
+
+
+@pytest.mark.slow
+def test_ctrl_c_of_a_run_on_a_cluster_loses_no_finished_iteration(address, tmp_path):
+    """The running trials on the cluster's workers end their iteration and checkpoint it before the run
+    stops (`stop_trials`), and the cluster runs the next job as usual (the stop is cleared)."""
+    import json
+    import signal
+    import subprocess
+    import sys
+
+    out = tmp_path / "out"
+    flags = ["--trials", "2", "--iterations", "500", "--samples-per-iteration", "24", "--keep-samples", "8"]
+    flags += ["--options", "2", "--min-options", "2", "--methods", "hireps", "--quiet"]
+    argv = [sys.executable, "-m", "hireps", "tetherball", "--out", str(out), *flags, "--executor", "dask"]
+    proc = subprocess.Popen(
+        [*argv, "--address", address], stderr=subprocess.PIPE, text=True, start_new_session=True
+    )
+
+    def rows() -> dict[str, int]:
+        return {p.stem: len(p.read_text().splitlines()) - 1 for p in out.glob("trials/*.csv")}
+
+    deadline = time.monotonic() + 120
+    while not (len(rows()) == 2 and min(rows().values()) >= 1) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 130, err
+    done = {}
+    for path in out.glob("trials/*.ckpt.npz"):
+        with np.load(path) as data:
+            done[path.name.removesuffix(".ckpt.npz")] = json.loads(str(data["meta"][()]))["iteration"]
+    assert done == rows() and len(done) == 2
+    vp = ["viapoint", "--trials", "2", "--total-samples", "120", "--methods", "reps", "--quiet"]
+    assert main([*vp, "--out", str(tmp_path / "next"), "--executor", "dask", "--address", address]) == 0
