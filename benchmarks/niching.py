@@ -10,9 +10,9 @@ Every method gets the same one call on every function — the box and the compet
   restart's best point a solution, until the budget is spent.
 * ``nmmso``: `pynmmso` 1.0.1 (Fieldsend's NMMSO) with its defaults, every swarm's mode a solution. Its code
   draws from Python's and numpy's *global* generators; each run seeds them in its own worker process (the
-  only global seeding in hireps, confined to this third-party baseline). Its 1.0.1 calls ``random.sample`` on a
-  set, which Python >= 3.11 refuses: `_nmmso_sample` hands it a list, nothing else changes. It may overrun
-  the budget by the end of its last iteration; the table says by how much.
+  only global seeding in hireps, confined to this third-party baseline). Its 1.0.1 calls ``random.sample``
+  on a set, which Python >= 3.11 refuses: `_nmmso_sample` hands it a list, nothing else changes. It may
+  overrun the budget by the end of its last iteration; the table says by how much.
 
 Measures (the competition's, on ``ioh``'s implementation of the suite): for each accuracy 1e-1 … 1e-5, the
 **peak ratio** PR (global optima found over all runs / (runs × optima); "found" exactly as the competition's
@@ -117,7 +117,8 @@ def run_ipop(f: int, seed: np.random.SeedSequence, budget: int) -> tuple[np.ndar
 
 
 def _nmmso_sample(population: Any, k: int) -> list[Any]:
-    """``random.sample`` for pynmmso, which passes a set (refused by Python >= 3.11): a list in a fixed order."""
+    """``random.sample`` for pynmmso, which passes a set (refused by Python >= 3.11): a list, in a fixed
+    order."""
     items = population
     if isinstance(population, set | frozenset):
         items = sorted(population, key=lambda s: tuple(np.atleast_1d(s.mode_location)))
@@ -139,7 +140,7 @@ def run_nmmso(f: int, seed: np.random.SeedSequence, budget: int) -> tuple[np.nda
 
     state = seed.generate_state(2)
     random.seed(int(state[0]))
-    np.random.seed(int(state[1]) % 2**32)  # pynmmso draws from numpy's global generator
+    np.random.seed(int(state[1]) % 2**32)  # noqa: NPY002 (pynmmso draws from numpy's global generator)
     nmmso_module.random = _RandomShim()
     opt = nmmso_module.Nmmso(Problem())
     result = opt.run(budget)
@@ -223,7 +224,8 @@ def tables(runs: list[Run]) -> float:
         p = problem(f)
         scale = reward_scale(f)
         print(
-            f"\nF{f} ({p.meta_data.name}, d = {p.meta_data.n_variables}, {p.n_optima} optima, budget {BUDGETS[f]:,})"
+            f"\nF{f} ({p.meta_data.name}, d = {p.meta_data.n_variables}, {p.n_optima} optima, "
+            f"budget {BUDGETS[f]:,})"
         )
         print(f"{'method':<10} runs  {header}  SR 1e-4  F1     evals    CPU s")
         for m in methods:
@@ -249,7 +251,8 @@ def tables(runs: list[Run]) -> float:
             cpu = np.mean([r.seconds for r in rs])
             cells = "  ".join(f"{v:8.3f}" for v in prs)
             print(
-                f"{m:<10} {len(rs):>4}  {cells}  {srs:>3}/{len(rs):<3}  {np.mean(f1):.3f}  {evals:>8.0f} {cpu:>8.1f}"
+                f"{m:<10} {len(rs):>4}  {cells}  {srs:>3}/{len(rs):<3}  {np.mean(f1):.3f}  "
+                f"{evals:>8.0f} {cpu:>8.1f}"
             )
     print("\nMeans over the functions above and the accuracies 1e-1 … 1e-5")
     print(f"{'method':<10} {'mean PR':>8} {'mean F1':>8}  functions at least the better of ipop and nmmso")
@@ -262,7 +265,8 @@ def tables(runs: list[Run]) -> float:
                 if per_f.get((m, f), -1)
                 >= max(per_f.get((b, f), -1) for b in ("ipop", "nmmso") if b in methods) - 1e-12
             ]
-            level = f"{len(ok)} of {len(functions)} (behind on: {', '.join(f'F{f}' for f in functions if f not in ok) or 'none'})"
+            behind = ", ".join(f"F{f}" for f in functions if f not in ok) or "none"
+            level = f"{len(ok)} of {len(functions)} (behind on: {behind})"
         print(f"{m:<10} {np.mean(means[m]):8.3f} {np.mean(f1s[m]):8.3f}  {level}")
     return float(np.mean(means.get("versatile", [np.nan])))
 

@@ -31,7 +31,7 @@ EIGHT = np.array(
 
 
 def peaks(peaks, heights=None, widths=None):
-    """max_p h_p − 100 ‖a − p‖² / w_p²: basin p is the set of points whose nearest peak (in that metric) is p."""
+    """max_p h_p − 100 ‖a − p‖² / w_p²: basin p is where the term of peak p is the largest."""
     heights = np.zeros(len(peaks)) if heights is None else np.asarray(heights, dtype=float)
     widths = np.ones(len(peaks)) if widths is None else np.asarray(widths, dtype=float)
 

@@ -23,8 +23,10 @@ PEAKS = np.array([[1.0, 1.0], [1.0, -1.0], [-1.0, 1.0], [-1.0, -1.0]])
 
 def reward(a: np.ndarray, s: np.ndarray | None = None) -> np.ndarray:
     shift = 0.0 if s is None else 0.5 * s
-    d2 = np.sum((a[:, None, :] - PEAKS[None] - shift) ** 2, axis=2) if s is None else np.sum(
-        (a[:, None, :] - PEAKS[None] - shift[:, :, None].repeat(2, axis=2)) ** 2, axis=2
+    d2 = (
+        np.sum((a[:, None, :] - PEAKS[None] - shift) ** 2, axis=2)
+        if s is None
+        else np.sum((a[:, None, :] - PEAKS[None] - shift[:, :, None].repeat(2, axis=2)) ** 2, axis=2)
     )
     return -100 * d2.min(axis=1)
 

@@ -147,7 +147,9 @@ class Contextual(Trials):
         )
         return ContextualTrial(task, opt, rng.task, n, self.total_samples // n, task.context_grid(self.grid))
 
-    def _exact(self) -> tuple[ContextualViaPoint, Array, Array, NDArray[np.str_], dict[str, Array]]:
+    def _exact(
+        self,
+    ) -> tuple[ContextualViaPoint, Array, Array, NDArray[np.str_], dict[str, NDArray[np.bool_]]]:
         task = ContextualViaPoint(shift=self.shift)
         grid = task.context_grid(self.grid)
         optimum, _, optimal_mode = task.optimum(grid)

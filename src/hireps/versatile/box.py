@@ -31,7 +31,7 @@ class Box:
         if bounds is None:
             return None
         try:
-            lower, upper = bounds  # type: ignore[misc]
+            lower, upper = list(bounds)  # type: ignore[arg-type]
         except (TypeError, ValueError):
             raise ValueError(
                 "bounds must be a pair (lower, upper) of scalars or arrays of length d"

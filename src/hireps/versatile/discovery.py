@@ -53,8 +53,9 @@ class ClusterStage:
     option ids, whose means the probes follow); then the candidates, best first. A held point is a
     candidate's "better" neighbour only if its reward is at least the candidate's (with contexts, whose
     rewards are not comparable, always): a candidate better than the solution held in its basin starts that
-    basin again (a solution archived before it converged does not block a better point of its basin). ``z`` are all points in
-    whitened coordinates, ``edge`` the typical distance between neighbouring candidates there.
+    basin again (a solution archived before it converged does not block a better point of its basin).
+    ``z`` are all points in whitened coordinates, ``edge`` the typical distance between neighbouring
+    candidates there.
     """
 
     probes: Probes
@@ -223,9 +224,9 @@ class Discovery:
     """The restart schedule and the exploration in progress.
 
     ``size``: draws of the next (or current) exploration; ``target``: draws still wanted by the exploration
-    in progress (0: none running); ``x``, ``f``: its draws so far. ``seeds``: basins found and waiting for a free
-    option. ``found``: solutions as good as the best found by the current restart's options. ``spread``: the
-    reward standard deviation of the first exploration, the task's reward scale.
+    in progress (0: none running); ``x``, ``f``: its draws so far. ``seeds``: basins found and waiting for a
+    free option. ``found``: solutions as good as the best found by the current restart's options.
+    ``spread``: the reward standard deviation of the first exploration, the task's reward scale.
     """
 
     size: int

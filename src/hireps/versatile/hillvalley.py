@@ -1,14 +1,14 @@
 r"""Hill-valley tests: are two points in one basin of the reward?
 
 Points :math:`x_a, x_b` with rewards :math:`f_a, f_b` share a basin unless some interior point
-:math:`y_t = x_a + t (x_b - x_a)` falls below the *chord*: :math:`f(y_t) < (1-t) f_a + t f_b - \tau_t`. This is
-stricter than Ursem's test (HillVallEA's), which asks only that no interior point be worse than the worse
-end: a concave piece always passes it, and it sees the kink between two concave basins even when both ends lie
-far below the valley's floor — where Ursem's test joins them (16 equal peaks in 10-D: 14 of 16 found with it,
-16 of 16 with the chord; the CEC 2013 suite: the same peak ratio). The number of interior points grows with
-the distance (`interior_points`), so that a long segment is probed as densely as a short one. With noisy
-rewards the tolerance is :math:`\tau_t = z\hat\sigma\sqrt{1 + (1-t)^2 + t^2}`, with :math:`\hat\sigma` the
-estimated noise (zero on a deterministic task).
+:math:`y_t = x_a + t (x_b - x_a)` falls below the *chord*: :math:`f(y_t) < (1-t) f_a + t f_b - \tau_t`.
+A concave piece always passes. The test is stricter than Ursem's (HillVallEA's), which asks only that no
+interior point be worse than the worse end: the chord also sees the kink between two concave basins when
+both ends lie far below the valley's floor, where Ursem's test joins them (16 equal peaks in 10-D: 14 of 16
+held with Ursem's test, 16 of 16 with the chord; the CEC 2013 suite: the same peak ratio). The number of
+interior points grows with the distance (`interior_points`), so that a long segment is probed as densely as
+a short one. With noisy rewards the tolerance is :math:`\tau_t = z\hat\sigma\sqrt{1 + (1-t)^2 + t^2}`,
+with :math:`\hat\sigma` the estimated noise (zero on a deterministic task).
 
 Every evaluation a test needs is a *probe*: a row of a later ``ask``. `Probes` holds them; with contexts, the
 probes of one test are asked together on rows of neighbouring contexts (a *group*), and probes may be
@@ -48,8 +48,8 @@ class Probes:
 
     ``groups[i]`` >= 0 puts probe i in a group asked together on neighbouring contexts (-1: no group).
     ``recipes[i]`` = (a, b, t) makes probe i at ask time as x_a + t (x_b − x_a), where a reference >= 0 is an
-    option id (its mean at the row's context) and r < 0 the fixed point ``anchors[-r - 1]``; None: ``points[i]``
-    is fixed.
+    option id (its mean at the row's context) and r < 0 the fixed point ``anchors[-r - 1]``; None:
+    ``points[i]`` is fixed.
     """
 
     points: Array
@@ -100,7 +100,8 @@ class Probes:
         return bool(np.all(np.isfinite(self.values)))
 
     def take(self, n: int) -> list[list[int]]:
-        """Up to ``n`` queued probes, as groups (a group is taken whole, or alone in parts if larger than n)."""
+        """Up to ``n`` queued probes, as groups (a group is taken whole, or alone in parts if larger than
+        n)."""
         taken: list[list[int]] = []
         count = 0
         while self.queue and count < n:

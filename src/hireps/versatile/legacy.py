@@ -97,7 +97,7 @@ def upgrade(
     betas = arr("options/betas", (k, n_features), values.reshape(k, 1))
     ranges = arr("options/value_ranges", (k, 2), np.tile([-np.inf, np.inf], (k, 1)))
     traces = arr("options/traces", (k, TRACE + 1))
-    out: dict[str, Array] = {}
+    out: dict[str, NDArray[Any]] = {}
     option_meta = []
     for i in range(k):
         mine = owner == ids[i]

@@ -102,7 +102,7 @@ def _integer(least: int, optional: bool = False) -> Callable[[Any], bool]:
     def check(v: Any) -> bool:
         if v is None:
             return optional
-        return isinstance(v, int | np.integer) and not isinstance(v, bool) and v >= least
+        return bool(isinstance(v, int | np.integer) and not isinstance(v, bool) and v >= least)
 
     return check
 
@@ -408,15 +408,16 @@ class VersatileHiREPS:
 
     def shares_(self, contexts: ArrayLike | None = None) -> Array:
         """Each live option's share of the next batch (in `policy_` order among the live ones); with
-        contexts, per context (shape (n, k_live); averaged over the contexts seen when ``contexts`` is None)."""
+        contexts, per context (shape (n, k_live); averaged over the contexts seen when ``contexts`` is
+        None)."""
         live = [o for o in self._options if o.live]
+        if not self.context_dim:
+            return self._shares(live, np.zeros((1, 0)))[0] if live else np.ones(1)
+        s = self._contexts.sample if contexts is None else self._contexts.check(contexts)
         if not live:
-            return np.ones(1) if not self.context_dim or contexts is None else np.ones((len(contexts), 1))
-        if self.context_dim:
-            s = self._contexts.sample if contexts is None else self._contexts.check(contexts)
-            shares = self._shares(live, s)
-            return shares if contexts is not None else shares.mean(axis=0)
-        return self._shares(live, np.zeros((1, 0)))[0]
+            return np.ones(1) if contexts is None else np.ones((len(s), 1))
+        shares = self._shares(live, s)
+        return shares if contexts is not None else shares.mean(axis=0)
 
     def values(self, contexts: ArrayLike) -> Array:
         """Value of every option per context, shape (n, k) (`policy_` order): the mean reward its last
@@ -455,8 +456,8 @@ class VersatileHiREPS:
         return means[rows, order], values[rows, order], order
 
     def gating_probs(self, contexts: ArrayLike) -> Array:
-        """π(o|s), shape (n, k): without contexts the priors p(o); with contexts ∝ exp((V_o(s) − max V(s)) / η),
-        η the median reward spread of the options' last generations."""
+        """π(o|s), shape (n, k): without contexts the priors p(o); with contexts
+        ∝ exp((V_o(s) − max V(s)) / η), η the median reward spread of the options' last generations."""
         s = self._contexts.check(contexts)
         if not self._options:
             return np.ones((len(s), 1))
@@ -927,7 +928,7 @@ class VersatileHiREPS:
                 a, b = opts[i].id, opts[j].id
                 m = interior_points(float(np.linalg.norm(z[i] - z[j])), edge)
                 for _ in range(MERGE_CONTEXTS):
-                    ends = stage.probes.known(points[[i, j]], [0.0, 0.0])  # placeholders, never compared
+                    ends = stage.probes.known(points[[i, j]], np.zeros(2))  # placeholders, never compared
                     stage.edges.append(
                         Edge.between(stage.probes, ends[0], ends[1], m, fresh=True, refs=(a, b))
                     )
@@ -938,7 +939,7 @@ class VersatileHiREPS:
                 at = dict(
                     zip(
                         involved,
-                        stage.probes.known(points[involved], [opts[k].best_f for k in involved]),
+                        stage.probes.known(points[involved], np.array([opts[k].best_f for k in involved])),
                         strict=True,
                     )
                 )
@@ -969,11 +970,11 @@ class VersatileHiREPS:
         for (ia, ib), one in verdicts.items():
             if ia in gone or ib in gone or ia not in by_id or ib not in by_id:
                 continue
-            a, b = by_id[ia], by_id[ib]
+            first, second = by_id[ia], by_id[ib]
             key = Backoff.key(ia, ib)
-            loser, winner = (a, b) if self._score(a) < self._score(b) else (b, a)
+            loser, winner = (first, second) if self._score(first) < self._score(second) else (second, first)
             if one and values is not None:  # with contexts: never delete an option that is best somewhere
-                tol = 2 * (a.spread + b.spread) / np.sqrt(self._lam)
+                tol = 2 * (first.spread + second.spread) / np.sqrt(self._lam)
                 one = not bool(np.any(values[:, position[loser.id]] > values[:, position[winner.id]] + tol))
             if one:
                 gone.add(loser.id)
@@ -1097,7 +1098,8 @@ class VersatileHiREPS:
     @classmethod
     def from_state(cls, meta: dict[str, Any], arrays: dict[str, Array]) -> VersatileHiREPS:
         """Rebuild what `to_state` described (``ValueError`` / ``KeyError`` for anything inconsistent); the
-        state of the single-module optimiser (no ``state_version``) is upgraded first (`hireps.versatile.legacy`)."""
+        state of the single-module optimiser (no ``state_version``) is upgraded first
+        (`hireps.versatile.legacy`)."""
         if "state_version" not in meta:
             from .legacy import upgrade
 

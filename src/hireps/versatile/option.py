@@ -33,8 +33,8 @@ GAIN_RIDGE = 0.1
 class Option:
     """The state of one option (mutable; the optimiser owns the list of options).
 
-    ``status`` is ``"live"`` (it takes samples) or ``"archived"`` (it takes none: it converged, stalled, or was
-    stopped as a local optimum that cannot become the best; it stays a solution and selectable).
+    ``status`` is ``"live"`` (it takes samples) or ``"archived"`` (it takes none: it converged, stalled, or
+    was stopped as a local optimum that cannot become the best; it stays a solution and selectable).
     ``why`` says why it was archived.
     """
 
