@@ -142,10 +142,17 @@ class Contextual(Trials):
 
     def trial(self, method: MethodConfig, k: int, seed: np.random.SeedSequence, threads: int | None) -> Trial:
         task, n, rng = ContextualViaPoint(shift=self.shift), self.samples_per_iteration, streams(seed)
+        iterations = self.total_samples // n
         opt = method.build(
-            task.action_dim, task.init_mean, task.init_cov, n, self.keep(method), rng.optimiser
+            task.action_dim,
+            task.init_mean,
+            task.init_cov,
+            n,
+            self.keep(method),
+            rng.optimiser,
+            n * iterations,
         )
-        return ContextualTrial(task, opt, rng.task, n, self.total_samples // n, task.context_grid(self.grid))
+        return ContextualTrial(task, opt, rng.task, n, iterations, task.context_grid(self.grid))
 
     def _exact(
         self,

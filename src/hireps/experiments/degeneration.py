@@ -147,10 +147,12 @@ class Degeneration(Trials):
 
     def trial(self, method: MethodConfig, k: int, seed: np.random.SeedSequence, threads: int | None) -> Trial:
         task, n = ViaPoint(init_std=self.init_std), self.samples_per_iteration
+        learn = self.total_samples // n
+        rng = streams(seed).optimiser
         opt = method.build(
-            task.action_dim, task.init_mean, task.init_cov, n, self.keep(method), streams(seed).optimiser
+            task.action_dim, task.init_mean, task.init_cov, n, self.keep(method), rng, n * learn
         )
-        return DegenerationTrial(self, opt, n, self.total_samples // n, self.recover_samples // n)
+        return DegenerationTrial(self, opt, n, learn, self.recover_samples // n)
 
     def summarise(self, records: Any, trials: list[dict[str, Any]]) -> dict[str, Any]:
         """Per method: before / after / samples to recover over trials; ``retained`` = before / after, the

@@ -61,14 +61,17 @@ class MethodConfig:
         samples_per_iteration: int,
         keep_samples: int,
         rng: np.random.Generator,
+        budget: int | None = None,
     ) -> HiREPS | VersatileHiREPS | CMAES:
-        """The optimiser, starting from N(init_mean, init_cov) and drawing from ``rng``."""
+        """The optimiser, starting from N(init_mean, init_cov) and drawing from ``rng``; ``budget``: the
+        episodes the run will give it (the versatile optimiser plans its restarts with it)."""
         kw = dict(self.params)
         keep = keep_samples if (self.reuse and keep_samples > 0) else None
         if self.kind in REUSE:
             cls = HiREPS if self.kind == "hireps" else REPS
             return cls(action_dim, init_mean=init_mean, init_cov=init_cov, keep_samples=keep, rng=rng, **kw)
         if self.kind == "versatile":
+            kw.setdefault("budget", budget)
             return VersatileHiREPS(action_dim, init_mean=init_mean, init_cov=init_cov, rng=rng, **kw)
         return CMAES(action_dim, samples_per_iteration, init_mean, np.diag(init_cov), rng=rng)
 

@@ -56,7 +56,10 @@ class TetherballTrial(Trial):
     def __init__(self, spec: TetherballRun, method: MethodConfig, k: int, seed: Any, threads: int | None):
         rng, self.task = streams(seed), Tetherball(episode_duration=spec.episode_duration, threads=threads)
         t, n = self.task, spec.samples_per_iteration
-        self.opt = method.build(t.action_dim, t.init_mean, t.init_cov, n, spec.keep(method), rng.optimiser)
+        budget = n * spec.iterations
+        self.opt = method.build(
+            t.action_dim, t.init_mean, t.init_cov, n, spec.keep(method), rng.optimiser, budget
+        )
         self.spec, self.noise, self.name, self.k = spec, rng.noise, method.name, k
         self.iterations, self.diverged = spec.iterations, 0
 

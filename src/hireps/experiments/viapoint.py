@@ -92,8 +92,11 @@ class _ViaPoint(Trials):
     ) -> ViaPointTrial:
         task, n = ViaPoint(init_std=self.init_std), self.batch(method)
         rng = streams(seed).optimiser  # the task is deterministic
-        opt = method.build(task.action_dim, task.init_mean, task.init_cov, n, self.keep(method), rng)
-        return ViaPointTrial(task, opt, n, self.n_iterations(method))
+        iterations = self.n_iterations(method)
+        opt = method.build(
+            task.action_dim, task.init_mean, task.init_cov, n, self.keep(method), rng, n * iterations
+        )
+        return ViaPointTrial(task, opt, n, iterations)
 
     def summarise(self, records: Any, trials: list[dict[str, Any]]) -> dict[str, Any]:
         """Per method: the final sampling-average reward, and per mode its exact ``optimum``, the trials that
