@@ -147,7 +147,7 @@ def test_hill_valley_test_separates_basins_and_joins_one():
     assert all(_edge_test(noisy, [-1.1, 0.1], [-0.8, -0.2], noise=0.5) for _ in range(50))
     assert not any(_edge_test(noisy, [-1.1, 0.1], [0.9, -0.2], noise=0.5) for _ in range(50))
     # The number of interior points grows with the distance, one per typical neighbour distance.
-    assert [interior_points(d, 1.0) for d in (0.1, 1.5, 3.2, 100.0)] == [1, 2, 4, 5]
+    assert [interior_points(d, 1.0) for d in (0.1, 1.5, 3.2, 100.0)] == [3, 3, 4, 5]
 
 
 @pytest.mark.parametrize("n", [1, 7, 30])

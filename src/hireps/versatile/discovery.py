@@ -110,7 +110,7 @@ class ClusterStage:
                     stage.noise_pairs.append((first, second))
                 else:
                     stage.noise_pairs.append((h + i, probes.add(x)[0]))
-        stage._next_round(force=True)
+        stage._next_round()
         return stage
 
     @property
@@ -123,11 +123,13 @@ class ClusterStage:
             point = self.link[point - self.n_held]
         return point
 
-    def _next_round(self, force: bool = False) -> bool:
+    def _next_round(self) -> bool:
         """Queue the next test of every candidate that has not joined a basin; False when none is left.
 
-        ``force`` (the first round): a candidate in the worse half closer to its nearest better point than the
-        typical distance between candidates joins it without a test (HillVallEA's shortcut).
+        Every candidate is tested: HillVallEA's shortcut (a candidate of the worse half closer to its nearest
+        better point than the typical distance between candidates joins it untested) merged two modes of the
+        contextual via-point task in 10-D, where that distance is most distances (the seeding of a tuning
+        trial found 3 basins with it, 12 without).
         """
         h, n = self.n_held, self.n_candidates
         self.edges = []
@@ -143,9 +145,6 @@ class ClusterStage:
                 continue
             k = candidates[0]
             dist = float(np.linalg.norm(self.z[h + i] - self.z[k]))
-            if force and i >= n / 2 and dist < self.edge:
-                self.link[i] = k
-                continue
             refs = (None, self.held_refs[k] if (self.fresh and k < h) else None)
             edge = Edge.between(self.probes, h + i, k, interior_points(dist, self.edge), self.fresh, refs)
             self.edges.append((i, k, edge))

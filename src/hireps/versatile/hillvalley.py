@@ -30,16 +30,20 @@ __all__ = ["NOISE_Z", "Edge", "Probes", "interior_points", "one_basin"]
 NOISE_Z = 3.0
 """Standard errors of noise a probe may fall short by before it counts as a valley."""
 
+MIN_INTERIOR = 3
+"""Fewest interior points of one test (¼, ½, ¾: one or two missed the valleys between modes of the
+contextual via-point task in 10-D, where neighbouring samples are about as far apart as any two)."""
+
 MAX_INTERIOR = 5
 """Most interior points of one test."""
 
 
 def interior_points(distance: float, edge: float) -> int:
     """How many interior points test a segment of this length: one per ``edge`` (the typical distance between
-    neighbouring samples), at least one and at most `MAX_INTERIOR`."""
+    neighbouring samples), at least `MIN_INTERIOR` and at most `MAX_INTERIOR`."""
     if not np.isfinite(distance) or edge <= 0:
         return MAX_INTERIOR
-    return int(min(MAX_INTERIOR, 1 + np.floor(distance / edge)))
+    return int(np.clip(1 + np.floor(distance / edge), MIN_INTERIOR, MAX_INTERIOR))
 
 
 @dataclass

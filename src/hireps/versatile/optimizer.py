@@ -28,7 +28,7 @@ from .box import Box
 from .contexts import Contexts
 from .discovery import ClusterStage, Discovery, Seed
 from .hillvalley import Edge, Probes, interior_points, one_basin
-from .option import TRACE, Option
+from .option import Option
 
 __all__ = ["VersatileHiREPS", "VersatileInfo"]
 
@@ -891,14 +891,13 @@ class VersatileHiREPS:
         seen: set[tuple[int, int]] = set()
         for i in np.argsort([self._score(o) for o in opts], kind="stable"):  # worst first
             o = opts[i]
-            if not ((o.live and due) or o.id in unchecked) or not self._mature(o):
+            if not ((o.live and due) or o.id in unchecked):
                 continue
             if o.live:
                 dist = self._mahalanobis2(o, points)
             else:
                 dist = np.sum((z - z[i]) ** 2, axis=1)
             dist[i] = np.inf
-            dist[[not self._mature(x) for x in opts]] = np.inf
             j = int(np.argmin(dist))
             if not np.isfinite(dist[j]):
                 continue
@@ -997,12 +996,6 @@ class VersatileHiREPS:
             self._backoff.forget(gone)
             self._unchecked = [i for i in self._unchecked if i not in gone]
         return deleted
-
-    def _mature(self, o: Option) -> bool:
-        """Whether an option takes part in duplicate tests. With contexts: archived, or live for more than
-        `TRACE` generations (a young contextual option is broad and its mean does not follow its mode yet, so
-        a test in a few contexts means little; two modes were merged that way)."""
-        return not self.context_dim or not o.live or len(o.trace) > TRACE
 
     @staticmethod
     def _mahalanobis2(option: Option, x: Array) -> Array:
