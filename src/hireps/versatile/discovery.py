@@ -6,7 +6,7 @@ A *restart* draws ``size`` samples of the initial distribution (inside the box),
 (`ClusterStage`, after Maree et al.'s HillVallEA, GECCO 2018): every candidate is tested against its nearest
 *better* point — the held solutions (live options and the archive) count as better than every candidate — and
 joins its basin unless a valley lies between them; a candidate that is apart from its nearest better points
-(up to `MAX_NEIGHBOURS` of them, in rounds) starts a basin of its own. A basin with a held point is held
+(d + 1 of them, at most `MAX_NEIGHBOURS`, in rounds) starts a basin of its own. A basin with a held point is held
 already and is never explored again; every other basin's best candidate becomes a `Seed`.
 
 The next restart starts once every option of this one has finished; when a restart found no new solution as
@@ -28,8 +28,10 @@ Array = NDArray[np.float64]
 
 __all__ = ["MAX_NEIGHBOURS", "ClusterStage", "Discovery", "Seed"]
 
-MAX_NEIGHBOURS = 3
-"""Nearest better points a candidate is tested against, one per round, before it starts a basin."""
+MAX_NEIGHBOURS = 10
+"""Most nearest better points a candidate is tested against (d + 1 of them, HillVallEA's number, at most
+this many), one per round, before it starts a basin: with 3, candidates of a held via-point mode whose
+three nearest better points lay in other modes seeded duplicates of it."""
 
 NOISE_REPEATS = 5
 """Candidates evaluated twice in the first restart to estimate the reward noise."""
@@ -82,6 +84,7 @@ class ClusterStage:
         edge: float,
         fresh: bool,
         estimate_noise: bool,
+        neighbours: int = 3,
     ) -> ClusterStage:
         """The stage and its first round of tests; ``z``: whitened (held, candidates), in that order."""
         d = cand_x.shape[1]
@@ -96,7 +99,7 @@ class ClusterStage:
             dist = np.sum((z[:j] - z[j]) ** 2, axis=1)
             if not fresh:  # a held point is a better neighbour only if it is better (with contexts: always)
                 dist[:h][np.asarray(held_f) < cand_f[i]] = np.inf
-            near = [int(k) for k in np.argsort(dist, kind="stable")[:MAX_NEIGHBOURS] if np.isfinite(dist[k])]
+            near = [int(k) for k in np.argsort(dist, kind="stable")[:neighbours] if np.isfinite(dist[k])]
             stage.neighbours.append(near)
         stage.failed = [[] for _ in range(n)]
         stage.link = [-1] * n

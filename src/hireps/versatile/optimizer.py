@@ -26,7 +26,7 @@ from . import allocation
 from .archive import MERGE_CONTEXTS, Backoff, DuplicateStage
 from .box import Box
 from .contexts import Contexts
-from .discovery import ClusterStage, Discovery, Seed
+from .discovery import MAX_NEIGHBOURS, ClusterStage, Discovery, Seed
 from .hillvalley import Edge, Probes, interior_points, one_basin
 from .option import Option
 
@@ -799,13 +799,14 @@ class VersatileHiREPS:
         """A new exploration once every option of the last one has finished or settled (noise, or contexts
         whose value an option's model cannot fit, can keep a search live that no longer improves) — with a
         budget, only if what is left pays for its draws, as many evaluations again for clustering them and
-        starting options, and the samples an option has needed so far (the median) to finish."""
+        starting options, and three times the samples an option has needed so far (the median) to finish:
+        options of a late restart that cannot converge would draw the last batches."""
         if self._discovery.seeds or any(o.live and not o.settled() for o in self._options):
             return
         size = self._discovery.next_size()
         if self.budget is not None:
             finish = float(np.median([o.samples for o in self._options])) if self._options else 0.0
-            if 2 * size + finish > self.budget - self.n_evaluations_:
+            if 2 * size + 3 * finish > self.budget - self.n_evaluations_:
                 return
         self._discovery.start(size)
 
@@ -850,6 +851,7 @@ class VersatileHiREPS:
             self._edge,
             fresh=bool(self.context_dim),
             estimate_noise=bool(np.isnan(self.noise_)),
+            neighbours=min(self.action_dim + 1, MAX_NEIGHBOURS),
         )
         if self._stage.probes.done():  # nothing to test (e.g. every candidate joined without a test)
             self._advance_clustering()
