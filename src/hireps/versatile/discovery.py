@@ -4,10 +4,11 @@ by hill-valley tests; a basin that no option or archived solution holds yet gets
 A *restart* draws ``size`` samples of the initial distribution (inside the box), keeps the best
 ``seed_fraction`` of them as candidates and clusters them by nearest-better hill-valley tests
 (`ClusterStage`, after Maree et al.'s HillVallEA, GECCO 2018): every candidate is tested against its nearest
-*better* point — the held solutions (live options and the archive) count as better than every candidate — and
-joins its basin unless a valley lies between them; a candidate that is apart from its nearest better points
-(d + 1 of them, at most `MAX_NEIGHBOURS`, in rounds) starts a basin of its own. A basin with a held point is held
-already and is never explored again; every other basin's best candidate becomes a `Seed`.
+*better* point — a held solution (a live option or an archived one) counts as better than a candidate when
+its reward is at least the candidate's — and joins its basin unless a valley lies between them; a candidate
+that is apart from its nearest better points (d + 1 of them, at most `MAX_NEIGHBOURS`, in rounds) starts a
+basin of its own. A basin with a held point is held already and is not explored again; every other basin's
+best candidate becomes a `Seed`.
 
 The next restart starts once every option of this one has finished; when a restart found no new solution as
 good as the best, the next one is twice as large (HillVallEA's schedule), so the samples go to basins not yet
