@@ -22,13 +22,15 @@ a seed counted when within the accuracy of f*), the **success rate** SR (runs th
 run). Every method reports for the F1 score the solutions within 1e-7 × (the function's reward scale: the
 standard deviation of 1,000 uniform points, the same for all methods) of its best; PR counts every solution.
 
+    pip install '.[benchmarks]'                          # ioh and pynmmso
     python benchmarks/niching.py                         # F1–F20, 10 runs each, the competition's budgets
     python benchmarks/niching.py --functions 1-5 --runs 3 --budget-scale 0.25   # a quick look
     python benchmarks/niching.py --seed 100 ...          # the tuning seeds (evaluation seeds: root 0)
 
 Runs use ``SeedSequence(--seed).spawn(20 × runs)``: run r of function F draws from child (F − 1) × runs + r,
 the same child for every method. ``--out FILE.json`` keeps every run's solutions (and ``--tables FILE.json``
-prints the tables of such a file again).
+prints the tables of such a file again). ``--check`` compares ioh's F1–F7 and F10 with
+`hireps.tasks.multimodal` first (values on 2,000 random points of the common box, optima, radii, boxes).
 """
 
 from __future__ import annotations
@@ -271,6 +273,32 @@ def tables(runs: list[Run]) -> float:
     return float(np.mean(means.get("versatile", [np.nan])))
 
 
+def check_against_multimodal() -> None:
+    """Print how ioh's F1–F7 and F10 compare with `hireps.tasks.multimodal` (the suite's own definitions)."""
+    from hireps.tasks.multimodal import get_function
+
+    rng = np.random.default_rng(0)
+    print("ioh against hireps.tasks.multimodal (2,000 uniform points of the common box):")
+    for f in (1, 2, 3, 4, 5, 6, 7, 10):
+        fn, p = get_function(f"F{f}"), problem(f)
+        lo, hi = np.maximum(fn.lower, p.bounds.lb), np.minimum(fn.upper, p.bounds.ub)
+        x = rng.uniform(lo, hi, (2000, fn.dim))
+        diff = float(np.max(np.abs(fn.raw(x) - p(x))))
+        notes = []
+        if not (np.array_equal(fn.lower, p.bounds.lb) and np.array_equal(fn.upper, p.bounds.ub)):
+            notes.append(
+                f"box {fn.lower.tolist()}..{fn.upper.tolist()} vs ioh's {list(p.bounds.lb)}..{list(p.bounds.ub)}"
+            )
+        if fn.radius != p.rho:
+            notes.append(f"niche radius {fn.radius} vs ioh's {p.rho}")
+        if abs(fn.optimum_value - p.optimum.y) > 1e-12:
+            notes.append(f"f* {fn.optimum_value:.12g} vs ioh's {p.optimum.y:.12g}")
+        print(
+            f"  F{f}: max |difference| {diff:.1e}, optima {fn.n_optima} / {p.n_optima}; "
+            + ("; ".join(notes) or "same box, radius and f*")
+        )
+
+
 def _functions(text: str) -> list[int]:
     out: list[int] = []
     for part in text.split(","):
@@ -295,7 +323,10 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", help="write every run's solutions to this JSON file")
     parser.add_argument("--tables", help="print the tables of a JSON file written by --out, and stop")
+    parser.add_argument("--check", action="store_true", help="compare ioh with hireps.tasks.multimodal first")
     args = parser.parse_args()
+    if args.check:
+        check_against_multimodal()
     if args.tables:
         with open(args.tables) as fh:
             tables([Run(**r) for r in json.load(fh)["runs"]])
