@@ -285,10 +285,9 @@ def check_against_multimodal() -> None:
         x = rng.uniform(lo, hi, (2000, fn.dim))
         diff = float(np.max(np.abs(fn.raw(x) - p(x))))
         notes = []
-        if not (np.array_equal(fn.lower, p.bounds.lb) and np.array_equal(fn.upper, p.bounds.ub)):
-            notes.append(
-                f"box {fn.lower.tolist()}..{fn.upper.tolist()} vs ioh's {list(p.bounds.lb)}..{list(p.bounds.ub)}"
-            )
+        lb, ub = np.asarray(p.bounds.lb).tolist(), np.asarray(p.bounds.ub).tolist()
+        if not (np.array_equal(fn.lower, lb) and np.array_equal(fn.upper, ub)):
+            notes.append(f"box {fn.lower.tolist()}..{fn.upper.tolist()} vs ioh's {lb}..{ub}")
         if fn.radius != p.rho:
             notes.append(f"niche radius {fn.radius} vs ioh's {p.rho}")
         if abs(fn.optimum_value - p.optimum.y) > 1e-12:
