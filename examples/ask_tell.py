@@ -2,7 +2,7 @@
 
 Run ``python examples/ask_tell.py`` (well under a second). The optimisers maximise, so the reward is minus
 the function. `VersatileHiREPS` (the recommended optimiser) finds all four optima on every seed we tried
-(0–3); the paper's `HiREPS` below it keeps 3 or 4 of them, depending on the seed.
+(0–4); the paper's `HiREPS` below it keeps 3 or 4 of them, depending on the seed.
 """
 
 import numpy as np
@@ -23,7 +23,7 @@ def report(name: str, means: np.ndarray) -> None:
     print(f"{name}: {sum(found)} of the 4 optima within 0.05 of a solution; {len(means)} solutions")
 
 
-opt = VersatileHiREPS(action_dim=2, init_cov=9.0, rng=1)
+opt = VersatileHiREPS(action_dim=2, init_cov=9.0, budget=6000, rng=1)  # 60 asks of 100: the budget
 for _ in range(60):
     actions = opt.ask(100)  # exactly 100 rows (some may be hill-valley probes: opt.last_probes_)
     opt.tell(actions, reward(actions))
