@@ -29,7 +29,7 @@ standard deviation of 1,000 uniform points, the same for all methods) of its bes
 
 Runs use ``SeedSequence(--seed).spawn(20 × runs)``: run r of function F draws from child (F − 1) × runs + r,
 the same child for every method. ``--out FILE.json`` keeps every run's solutions (and ``--tables FILE.json``
-prints the tables of such a file again). ``--check`` compares ioh's F1–F7 and F10 with
+prints the tables of such files again, their runs pooled: e.g. the methods run one after the other). ``--check`` compares ioh's F1–F7 and F10 with
 `hireps.tasks.multimodal` first (values on 2,000 random points of the common box, optima, radii, boxes).
 """
 
@@ -321,14 +321,19 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0, help="root seed (0: evaluation seeds; 100: tuning)")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", help="write every run's solutions to this JSON file")
-    parser.add_argument("--tables", help="print the tables of a JSON file written by --out, and stop")
+    parser.add_argument(
+        "--tables", nargs="+", help="print the tables of JSON files written by --out (runs pooled), and stop"
+    )
     parser.add_argument("--check", action="store_true", help="compare ioh with hireps.tasks.multimodal first")
     args = parser.parse_args()
     if args.check:
         check_against_multimodal()
     if args.tables:
-        with open(args.tables) as fh:
-            tables([Run(**r) for r in json.load(fh)["runs"]])
+        pooled = []
+        for name in args.tables:
+            with open(name) as fh:
+                pooled += [Run(**r) for r in json.load(fh)["runs"]]
+        tables(pooled)
         return
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     if unknown := set(methods) - set(METHODS):
