@@ -28,9 +28,10 @@ standard deviation of 1,000 uniform points, the same for all methods) of its bes
     python benchmarks/niching.py --seed 100 ...          # the tuning seeds (evaluation seeds: root 0)
 
 Runs use ``SeedSequence(--seed).spawn(20 × runs)``: run r of function F draws from child (F − 1) × runs + r,
-the same child for every method. ``--out FILE.json`` keeps every run's solutions (and ``--tables FILE.json``
-prints the tables of such files again, their runs pooled: e.g. the methods run one after the other). ``--check`` compares ioh's F1–F7 and F10 with
-`hireps.tasks.multimodal` first (values on 2,000 random points of the common box, optima, radii, boxes).
+the same child for every method. ``--out FILE.json`` keeps every run's solutions; ``--tables FILE.json ...``
+prints the tables of such files again, their runs pooled (e.g. of methods run one after the other).
+``--check`` compares ioh's F1–F7 and F10 with `hireps.tasks.multimodal` first (values on 2,000 random
+points of the common box, optima, radii, boxes).
 """
 
 from __future__ import annotations
