@@ -973,7 +973,7 @@ class VersatileHiREPS:
                 continue
             first, second = by_id[ia], by_id[ib]
             key = Backoff.key(ia, ib)
-            loser, winner = (first, second) if self._score(first) < self._score(second) else (second, first)
+            loser, winner = self._worse(first, second)
             if one and values is not None:  # with contexts: never delete an option that is best somewhere
                 tol = 2 * (first.spread + second.spread) / np.sqrt(self._lam)
                 one = not bool(np.any(values[:, position[loser.id]] > values[:, position[winner.id]] + tol))
@@ -998,6 +998,15 @@ class VersatileHiREPS:
             self._backoff.forget(gone)
             self._unchecked = [i for i in self._unchecked if i not in gone]
         return deleted
+
+    def _worse(self, a: Option, b: Option) -> tuple[Option, Option]:
+        """(worse, better) of two options in one basin: the lower score — unless the scores differ by less
+        than twice the noise of a generation's mean reward, when the option with fewer samples is the worse
+        (it is the less converged; with noisy rewards the younger duplicate's mean is often the higher by
+        chance, and deleting the older one cost a 2-D peak its precision)."""
+        if self.noise_ > 0 and abs(self._score(a) - self._score(b)) < 2 * self.noise_ / np.sqrt(self._lam):
+            return (a, b) if a.samples < b.samples else (b, a)
+        return (a, b) if self._score(a) < self._score(b) else (b, a)
 
     @staticmethod
     def _mahalanobis2(option: Option, x: Array) -> Array:
