@@ -106,8 +106,10 @@ def _viapoint_trial(job: tuple[str, np.random.SeedSequence]) -> dict[int, tuple[
     return out
 
 
-def viapoint_table(trials: int, seed: int, workers: int) -> None:
-    methods = ["versatile", "versatile, no budget", "hireps", "reps", "cmaes", "2 x cmaes/2"]
+VIAPOINT_METHODS = ("versatile", "versatile, no budget", "hireps", "reps", "cmaes", "2 x cmaes/2")
+
+
+def viapoint_table(trials: int, seed: int, workers: int, methods: tuple[str, ...] = VIAPOINT_METHODS) -> None:
     seeds = np.random.SeedSequence(seed).spawn(trials)
     jobs = [(m, s) for m in methods for s in seeds]
     start = time.perf_counter()
@@ -309,9 +311,16 @@ def main() -> None:
     p.add_argument("--context-seeds", type=int, default=5, help="seeds of the contexts table (default 5)")
     p.add_argument("--workers", type=int, default=2, help="processes for the via-point trials (default 2)")
     p.add_argument("--only", choices=["viapoint", "peaks", "contexts", "cost"], default=None)
+    p.add_argument(
+        "--methods",
+        nargs="+",
+        choices=VIAPOINT_METHODS,
+        default=VIAPOINT_METHODS,
+        help="methods of the via-point table (default: all)",
+    )
     args = p.parse_args()
     if args.only in (None, "viapoint"):
-        viapoint_table(args.trials, args.seed, args.workers)
+        viapoint_table(args.trials, args.seed, args.workers, tuple(args.methods))
     if args.only in (None, "peaks"):
         peaks_table(args.peak_seeds, args.peak_root, args.workers)
     if args.only in (None, "contexts"):

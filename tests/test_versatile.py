@@ -536,6 +536,37 @@ def test_contextual_greedy_policy_switches_at_the_true_context_and_is_exact(seed
     np.testing.assert_allclose(np.exp(policy.gating.log_probs(grid)).sum(axis=1), 1.0)
 
 
+def test_a_contextual_quadratic_in_10d_is_solved_exactly_from_batches_larger_than_lambda():
+    # One mode whose optimum moves with the context; 200 contexts per ask, λ = 32: a generation ranks only
+    # samples drawn from the option's current distribution (several generations on one batch once kept
+    # every greedy action about 2.3 from the optimum, σ growing while the covariance collapsed).
+    task = np.random.default_rng(5)
+    offset, gain = task.uniform(-2, 2, 10), 0.5 * task.standard_normal(10)
+    contexts = np.random.default_rng(6)
+    opt = VersatileHiREPS(10, init_cov=4.0, context_dim=1, budget=20_000, rng=7)
+    for _ in range(100):
+        s = contexts.uniform(-1, 1, (200, 1))
+        a = opt.ask(contexts=s)
+        opt.tell(a, -np.sum((a - offset - gain * s) ** 2, axis=1), contexts=s)
+    grid = np.linspace(-1, 1, 101)[:, None]
+    greedy = opt.solutions(grid)[0][:, 0]
+    assert np.max(np.linalg.norm(greedy - offset - gain * grid, axis=1)) < 1e-3
+
+
+def test_a_batch_larger_than_lambda_is_one_generation_of_all_its_samples():
+    opt = VersatileHiREPS(2, np.zeros(2), np.eye(2), rng=0)
+    f = peaks(SQUARE[:1])
+    while not any(o.live for o in opt._options):
+        a = opt.ask()
+        opt.tell(a, f(a))
+    (o,) = [o for o in opt._options if o.live]
+    before = o.cma.generations
+    a = opt.ask(5 * o.lam)
+    assert np.all(opt.last_options_ == 0)
+    opt.tell(a, f(a))
+    assert o.cma.generations == before + 1 and not o.pending_f
+
+
 def test_contextual_runs_are_deterministic_and_resume_bit_identically(tmp_path):
     a = _learn_contextual(3, iterations=12)
     b = _learn_contextual(3, iterations=12)

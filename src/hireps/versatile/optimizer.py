@@ -714,9 +714,7 @@ class VersatileHiREPS:
         for o in self._options:
             if not o.live:
                 continue
-            if not o.run_generations(
-                self._cma_params(o.lam), self._max_std, self._min_std, tol, self._contexts
-            ):
+            if not o.run_generations(self._cma_params, self._max_std, self._min_std, tol, self._contexts):
                 continue
             o.behind = o.behind + 1 if self._behind(o) else 0
             why = self._done(o, tol)
@@ -747,10 +745,10 @@ class VersatileHiREPS:
             return "out of contention"
         if o.cma.max_std() <= _TOL_X * self._sigma0:
             return "converged"
+        if o.spread <= tol:  # noise keeps a generation's spread above it (with contexts: its advantages')
+            return "converged"
         if self.noise_ != 0:  # a noisy (or not yet assessed) reward: only the step size says converged
             return ""
-        if o.spread <= tol:
-            return "converged"
         if not self.context_dim and o.stalled(self._stall):
             return "stalled"
         return ""
@@ -799,13 +797,15 @@ class VersatileHiREPS:
         """A new exploration once every option of the last one has finished or settled (noise, or contexts
         whose value an option's model cannot fit, can keep a search live that no longer improves) — with a
         budget, only if what is left pays for its draws, as many evaluations again for clustering them and
-        starting options, and three times the samples an option has needed so far (the median) to finish:
-        options of a late restart that cannot converge would draw the last batches."""
+        starting options, and three times the samples an option has needed so far (the median) to finish or
+        settle: options of a late restart that cannot converge would draw the last batches. (What a settled
+        option drew since it settled, e.g. one straddling two contextual modes, does not count.)"""
         if self._discovery.seeds or any(o.live and not o.settled() for o in self._options):
             return
         size = self._discovery.next_size()
         if self.budget is not None:
-            finish = float(np.median([o.samples for o in self._options])) if self._options else 0.0
+            needed = [o.settled_at if o.settled_at >= 0 else o.samples for o in self._options]
+            finish = float(np.median(needed)) if needed else 0.0
             if 2 * size + 3 * finish > self.budget - self.n_evaluations_:
                 return
         self._discovery.start(size)
@@ -875,9 +875,13 @@ class VersatileHiREPS:
 
     def _maybe_merge(self) -> None:
         """A round of duplicate tests: every newly archived solution, and — every ``merge_every``
-        generations' worth of samples — every live option, against its nearest other option."""
+        generations' worth of samples — every live option, against its nearest other option (not when the
+        budget ends within two generations of every live option: a merge then saves nothing and its probes
+        would be among the last evaluations)."""
         live = [o for o in self._options if o.live]
         due = bool(live) and self._since_merge >= self.merge_every * self._lam * len(live)
+        if due and self.budget is not None:
+            due = self.budget - self.n_evaluations_ >= 2 * self._lam * len(live)
         if len(self._options) < 2 or not (due or self._unchecked):
             self._unchecked = []
             return

@@ -9,6 +9,7 @@ its solution on a deterministic task.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -63,6 +64,7 @@ class Option:
     behind: int = 0  # consecutive generations in which it could not have become the best
     status: str = "live"
     why: str = ""
+    settled_at: int = -1  # `samples` when it first settled (-1: not yet)
 
     @classmethod
     def start(
@@ -138,33 +140,45 @@ class Option:
         return max(0.0, (self.trace[-1] - self.trace[0]) / (len(self.trace) - 1))
 
     def run_generations(
-        self, params: CMAParams, max_std: float, min_std: float, tol: float, contexts: Contexts
+        self,
+        params: Callable[[int], CMAParams],
+        max_std: float,
+        min_std: float,
+        tol: float,
+        contexts: Contexts,
     ) -> int:
-        """Every generation the pending samples complete (λ at a time); returns how many ran.
+        """One generation on every pending sample once there are at least λ of them (returns 1; else 0).
+
+        All pending samples were drawn from the current search distribution (a generation consumes them
+        all), so a batch larger than λ is one generation of a larger population (``params(n)``: the CMA-ES
+        parameters for n samples), never several generations of which all but the first would rank samples
+        drawn from a distribution that is no longer the option's.
 
         ``tol``: an improvement of the best reward by at most this much does not reset `since_best`.
         """
-        ran = 0
-        while len(self.pending_f) >= self.lam:
-            x = np.array(self.pending_x[: self.lam])
-            f = np.array(self.pending_f[: self.lam])
-            s = np.array(self.pending_s[: self.lam]).reshape(self.lam, contexts.dim)
-            del self.pending_x[: self.lam], self.pending_f[: self.lam], self.pending_s[: self.lam]
-            if contexts.dim:
-                contextual_generation(self, x, s, f, params, max_std, min_std, contexts)
-            else:
-                k = int(np.argmax(f))
-                if f[k] > self.best_f + tol:
-                    self.since_best, self.std_at_best = -1, self.cma.max_std()
-                if f[k] > self.best_f:
-                    self.best_x, self.best_f = x[k].copy(), float(f[k])
-                self.last_x, self.last_f = x[k].copy(), float(f[k])
-                generation(self.cma, x, f, params, max_std, min_std)
-                self.value, self.spread = float(f.mean()), float(f.std())
-            self.since_best += 1
-            self.trace = [*self.trace, self.value][-(TRACE + 1) :]
-            ran += 1
-        return ran
+        n = len(self.pending_f)
+        if n < self.lam:
+            return 0
+        x = np.array(self.pending_x)
+        f = np.array(self.pending_f)
+        s = np.array(self.pending_s).reshape(n, contexts.dim)
+        self.pending_x, self.pending_f, self.pending_s = [], [], []
+        if contexts.dim:
+            contextual_generation(self, x, s, f, params(n), max_std, min_std, contexts)
+        else:
+            k = int(np.argmax(f))
+            if f[k] > self.best_f + tol:
+                self.since_best, self.std_at_best = -1, self.cma.max_std()
+            if f[k] > self.best_f:
+                self.best_x, self.best_f = x[k].copy(), float(f[k])
+            self.last_x, self.last_f = x[k].copy(), float(f[k])
+            generation(self.cma, x, f, params(n), max_std, min_std)
+            self.value, self.spread = float(f.mean()), float(f.std())
+        self.since_best += 1
+        self.trace = [*self.trace, self.value][-(TRACE + 1) :]
+        if self.settled_at < 0 and self.settled():
+            self.settled_at = self.samples
+        return 1
 
     # ------------------------------------------------------------------------------------------------
     # State
@@ -187,6 +201,7 @@ class Option:
             "behind": self.behind,
             "status": self.status,
             "why": self.why,
+            "settled_at": self.settled_at,
             "sigma": self.cma.sigma,
             "generations": self.cma.generations,
         }
@@ -267,6 +282,7 @@ class Option:
             int(meta["behind"]),
             status,
             str(meta["why"]),
+            int(meta.get("settled_at", -1)),
         )
 
 
