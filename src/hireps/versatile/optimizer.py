@@ -28,7 +28,7 @@ from .box import Box
 from .contexts import Contexts
 from .discovery import MAX_NEIGHBOURS, ClusterStage, Discovery, Seed
 from .hillvalley import Edge, Probes, interior_points, one_basin
-from .option import TRACE, Option
+from .option import Option
 
 __all__ = ["VersatileHiREPS", "VersatileInfo"]
 
@@ -908,15 +908,6 @@ class VersatileHiREPS:
             if not np.isfinite(dist[j]):
                 continue
             other = opts[j]
-            if (
-                self.context_dim
-                and o.live
-                and other.live
-                and min(o.cma.generations, other.cma.generations) < TRACE
-            ):
-                # Young contextual means lie far from their modes, where the kink between two basins is
-                # shallower than the test's tolerance (a two-mode contextual quadratic lost a mode so).
-                continue
             if (
                 o.live
                 and other.live
