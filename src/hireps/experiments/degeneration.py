@@ -1,21 +1,18 @@
 """Degeneration of the solution space: learn the via-point task, remove a via point, see who copes.
 
-The paper's case for learning several solutions (Abstract, Section I) is that a robot that knows another
-solution is not stopped by a partial degeneration of the solution space. A trial:
+The paper's case for learning several solutions (Abstract, Section I): a robot that knows another solution
+is not stopped by a partial degeneration of the solution space. A trial (docs/experiments-versatility.md)
 
-1. **learns** as ``hireps viapoint`` does (same methods and budget: its first iterations are those of the
-   main job's trial with the same seed);
-2. **changes the task** at the start of iteration ``n_learn``: the via point at 0.25 s on one side is
-   removed (`blocked_via_points`), which makes that side's two modes infeasible; by default the side the
-   method's own selected solution uses (``--blocked used``), so every method loses the solution it uses;
-3. **selects, without learning**: each option mean is evaluated once on the changed (deterministic) task
-   and the best is kept (HiREPS and the versatile optimiser: one episode per option, counted in
-   ``selection_episodes``; REPS and CMA-ES have one mean, nothing to select); the same rule gives the
-   reward *before* the change, on the original task;
-4. **recovers**: learning goes on on the changed task (HiREPS and REPS first forget their reused samples,
-   whose rewards belong to the old task); ``samples_to_recover`` counts the new samples until the selected
-   mean is within `FOUND_WITHIN` of the changed task's exact optimum (0 if right after the change; None
-   if not within the budget). The monitoring evaluations are not counted, for any method.
+1. **learns** as ``hireps viapoint`` does (its first iterations are the main job's trial with that seed);
+2. **changes the task** at iteration ``n_learn``: the via point at 0.25 s on one side is removed
+   (`blocked_via_points`), making that side's two modes infeasible; by default the side of the method's
+   own selected solution (``--blocked used``);
+3. **selects, without learning** (`select_option`): each option mean evaluated once on the changed
+   (deterministic) task, the best kept; the same rule gives the reward *before*, on the original task;
+4. **recovers**: learning goes on (HiREPS and REPS forget their reused samples: their rewards belong to the
+   old task); ``samples_to_recover`` counts the new samples until the selected mean is within
+   `FOUND_WITHIN` of the changed task's exact optimum (0: right after the change; None: not within the
+   budget). The monitoring evaluations are not counted, for any method.
 """
 
 from __future__ import annotations
@@ -73,16 +70,11 @@ class DegenerationTrial(Trial):
         self._blocked(blocked)
         chosen, after, episodes = select_option(self.task, means)
         optimum = self.task.optimum().reward
-        self.change = {
-            "blocked": blocked,
-            "before": before,
-            "after": after,
-            "before_mode": before_mode,
-            "after_mode": str(self.task.mode_of(means[chosen])[0]),
-            "selection_episodes": episodes,
-            "optimum_after": optimum,
-            "samples_to_recover": 0 if optimum - after <= FOUND_WITHIN else None,
-        }
+        self.change = {"blocked": blocked, "before": before, "after": after, "before_mode": before_mode}
+        self.change.update(after_mode=str(self.task.mode_of(means[chosen])[0]), selection_episodes=episodes)
+        self.change.update(
+            optimum_after=optimum, samples_to_recover=0 if optimum - after <= FOUND_WITHIN else None
+        )
         if isinstance(self.opt, HiREPS):
             self.opt.buffer_ = SampleBuffer(self.opt.keep_samples)  # reused rewards belong to the old task
 
@@ -93,8 +85,7 @@ class DegenerationTrial(Trial):
         rewards = self.task.evaluate(actions)
         self.opt.tell(actions, rewards)
         means = means_and_priors(self.opt)[0]
-        selected = select_option(self.task, means)[1]
-        change = self.change
+        selected, change = select_option(self.task, means)[1], self.change
         if change is not None and change["samples_to_recover"] is None:
             if change["optimum_after"] - selected <= FOUND_WITHIN:
                 change["samples_to_recover"] = (i + 1 - self.n_learn) * self.n
@@ -133,11 +124,9 @@ class Degeneration(Trials):
     recover_samples: int = option(6200, "budget on the changed task", at_least(1))
     keep_samples: int | None = keep_option(200)
     blocked: str = option(
-        "used",
-        "side whose via point at 0.25 s is removed: the side of each method's "
-        "selected solution ('used') or a fixed side",
-        choices=("used", "+", "-"),
-    )
+        "used", "side whose via point at 0.25 s is removed: the side of each method's selected solution "
+        "('used') or a fixed side", choices=("used", "+", "-"),
+    )  # fmt: skip
     methods: tuple[str, ...] = methods_option(("versatile", "hireps", "reps", "cmaes"), CONFIGS)
 
     def check(self) -> None:
@@ -146,12 +135,8 @@ class Degeneration(Trials):
                 raise ValueError(f"--{name}-samples must be at least --samples-per-iteration")
 
     def trial(self, method: MethodConfig, k: int, seed: np.random.SeedSequence, threads: int | None) -> Trial:
-        task, n = ViaPoint(init_std=self.init_std), self.samples_per_iteration
-        learn = self.total_samples // n
-        rng = streams(seed).optimiser
-        opt = method.build(
-            task.action_dim, task.init_mean, task.init_cov, n, self.keep(method), rng, n * learn
-        )
+        n, learn = self.samples_per_iteration, self.total_samples // self.samples_per_iteration
+        opt = self.build(method, ViaPoint(init_std=self.init_std), streams(seed).optimiser, learn)
         return DegenerationTrial(self, opt, n, learn, self.recover_samples // n)
 
     def summarise(self, records: Any, trials: list[dict[str, Any]]) -> dict[str, Any]:
@@ -164,61 +149,45 @@ class Degeneration(Trials):
         for method, ts in by_method(trials).items():
             selected, retained = records[method]["selected_reward"], [t["before"] / t["after"] for t in ts]
             done = [float(t["samples_to_recover"]) for t in ts if t["samples_to_recover"] is not None]
-            out[method] = {
+            s = {
                 "trials": len(ts),
-                **{key: stat([t[key] for t in ts]) for key in ("before", "after")},
-                "retained": stat(retained),
-                "retained_95": int(sum(f >= 0.95 for f in retained)),
-                "feasible_after": int(sum(t["after_mode"][0] != t["blocked"] for t in ts)),
-                "selection_episodes": stat([t["selection_episodes"] for t in ts]),
-                "recovered": len(done),
-                "samples_to_recover": stat(done),
-                "recover_budget": (selected.shape[1] - k) * n,
-                "sampling_average_before": stat(records[method]["mean_reward"][:, k - 1]),
-                "optimum_before": ts[0]["optimum_before"],
-                "optimum_after": ts[0]["optimum_after"],
-                "constraint_warnings": int(sum(t["constraint_warnings"] for t in ts)),
+                "before": stat(t["before"] for t in ts),
+                "after": stat(t["after"] for t in ts),
             }
+            s.update(retained=stat(retained), retained_95=int(sum(f >= 0.95 for f in retained)))
+            s.update(feasible_after=int(sum(t["after_mode"][0] != t["blocked"] for t in ts)))
+            s.update(selection_episodes=stat(t["selection_episodes"] for t in ts), recovered=len(done))
+            s.update(samples_to_recover=stat(done), recover_budget=(selected.shape[1] - k) * n)
+            s.update(sampling_average_before=stat(records[method]["mean_reward"][:, k - 1]))
+            s.update(optimum_before=ts[0]["optimum_before"], optimum_after=ts[0]["optimum_after"])
+            out[method] = {**s, "constraint_warnings": int(sum(t["constraint_warnings"] for t in ts))}
         return {"methods": out}
 
     def report(self, summary: dict[str, Any]) -> list[Any]:
-        n = self.samples_per_iteration
-        rows = [
-            [
-                m,
-                (s["before"], ".1f"),
-                (s["after"], ".1f"),
-                f"{s['feasible_after']}/{s['trials']}",
+        n, rows = self.samples_per_iteration, []
+        for m, s in summary["methods"].items():
+            trials, choice = s["trials"], f"{s['selection_episodes']['mean']:.1f}"
+            rows.append([m, (s["before"], ".1f"), (s["after"], ".1f"), f"{s['feasible_after']}/{trials}"])
+            rows[-1] += [
                 (s["retained"], ".2f"),
-                f"{s['selection_episodes']['mean']:.1f}",
-                f"{s['recovered']}/{s['trials']}",
+                choice,
+                f"{s['recovered']}/{trials}",
                 (s["samples_to_recover"], ".0f"),
             ]
-            for m, s in summary["methods"].items()
-        ]
-        optimum = next(iter(summary["methods"].values()))["optimum_after"]
         note = (
             "rewards: of the selected option mean (the best option mean, each evaluated once); feasible: "
             "selected mean on the side that kept its via point; retained = before / after; select: episodes "
             f"spent selecting (mean); recovered: within {FOUND_WITHIN} of the changed task's exact optimum "
-            f"({optimum:.2f}); samples to recover: over the recovered trials. [a, b]: 95% bootstrap interval."
+            f"({next(iter(summary['methods'].values()))['optimum_after']:.2f}); samples to recover: over the "
+            "recovered trials. [a, b]: 95% bootstrap interval."
         )
-        columns = [
-            "method",
-            "reward\nbefore",
-            "reward after,\nno learning",
-            "feasible",
-            "retained",
-            "select",
-            "recovered",
-            "samples to\nrecover",
-        ]
+        columns = ["method", "reward\nbefore", "reward after,\nno learning", "feasible", "retained", "select"]
         head = (
             f"degeneration: {self.trials} trials; learn {self.total_samples // n * n} samples, then the via "
-            "point at 0.25 s on "
-            f"the {self.blocked} side is removed; recover up to {self.recover_samples // n * n} samples"
+            f"point at 0.25 s on the {self.blocked} side is removed; recover up to "
+            f"{self.recover_samples // n * n} samples"
         )
-        return [head, Table(columns, rows, note)]
+        return [head, Table([*columns, "recovered", "samples to\nrecover"], rows, note)]
 
     def figure(self, records: Any, trials: list[dict[str, Any]]) -> dict[str, Any]:
         """Left: the selected option mean's gap to the current task's exact optimum over samples (median,
@@ -229,62 +198,41 @@ class Degeneration(Trials):
 
         n, k = self.samples_per_iteration, self.total_samples // self.samples_per_iteration
         side = "the side each trial used" if self.blocked == "used" else f"the {self.blocked} side"
-        fig = figure(
-            f"hireps reproduce degeneration — the via point at 0.25 s on {side} removed after {k * n} "
-            "samples, "
-            f"then up to {self.recover_samples // n * n} samples of recovery; {self.trials} trials per "
-            "method",
-            (12, 5),
-        )
+        what = f"the via point at 0.25 s on {side} removed after {k * n} samples, then up to"
+        recovery = f"{self.recover_samples // n * n} samples of recovery; {self.trials} trials per method"
+        fig = figure(f"hireps reproduce degeneration — {what} {recovery}", (12, 5))
         ax_gap, ax_pts = fig.subplots(1, 2, width_ratios=[2, 1])
         groups = by_method(trials)
         for i, (method, ts) in enumerate(groups.items()):
             colour, sel = f"C{i % 10}", records[method]["selected_reward"]
-            before, after = (np.array([t[key] for t in ts]) for key in ("before", "after"))
-            opt_b, opt_a = (
-                np.array([t[key] for t in ts])[:, None] for key in ("optimum_before", "optimum_after")
+            before, after, opt_b, opt_a = (
+                np.array([t[key] for t in ts])
+                for key in ("before", "after", "optimum_before", "optimum_after")
             )
-            gap = np.concatenate([opt_b - sel[:, :k], opt_a - after[:, None], opt_a - sel[:, k:]], axis=1)
+            gap = [opt_b[:, None] - sel[:, :k], opt_a[:, None] - after[:, None], opt_a[:, None] - sel[:, k:]]
             x = np.concatenate([np.arange(1, k + 1), [k], np.arange(k + 1, sel.shape[1] + 1)]) * float(n)
             width = 1.2 + 2.0 * (len(groups) - 1 - i) / max(len(groups) - 1, 1)  # equal medians stay visible
-            band(ax_gap, x, np.maximum(gap, GAP_FLOOR), colour, method, linewidth=width)
+            band(
+                ax_gap, x, np.maximum(np.concatenate(gap, axis=1), GAP_FLOOR), colour, method, linewidth=width
+            )
             for offset, values, fill in ((-0.15, -before, "none"), (0.15, -after, colour)):
                 lo, mid, hi = median_band(values)
-                ax_pts.errorbar(
-                    [i + offset],
-                    [mid],
-                    yerr=[[mid - lo], [hi - mid]],
-                    fmt="o",
-                    color=colour,
-                    markerfacecolor=fill,
-                    capsize=3,
-                )
+                style = {"fmt": "o", "color": colour, "markerfacecolor": fill, "capsize": 3}
+                ax_pts.errorbar([i + offset], [mid], yerr=[[mid - lo], [hi - mid]], **style)
         ax_gap.axvline(k * n, color="black", linewidth=0.8)
         ax_gap.axhline(FOUND_WITHIN, color="grey", linewidth=0.8, linestyle=":")
         ax_gap.set(
-            yscale="log",
-            xlabel="samples [episodes] (vertical line: the via point is removed)",
-            ylabel="exact optimum − selected option's reward [unitless, log]",
-            gid="gap",
+            yscale="log", xlabel="samples [episodes] (vertical line: the via point is removed)", gid="gap"
         )
+        ax_gap.set(ylabel="exact optimum − selected option's reward [unitless, log]")
         ax_gap.set_title("the selected option mean's gap to the current task's optimum", fontsize="medium")
         ax_pts.set_xticks(range(len(groups)), list(groups))
-        ax_pts.set(
-            xlim=(-0.6, len(groups) - 0.4),
-            yscale="log",
-            ylabel="−reward of the selected option mean [unitless, log]",
-            gid="rewards",
-        )
+        ax_pts.set(xlim=(-0.6, len(groups) - 0.4), yscale="log", gid="rewards")
+        ax_pts.set(ylabel="−reward of the selected option mean [unitless, log]")
         ax_pts.set_title("before (open) and right after (filled) the change", fontsize="medium")
-        legend(
-            fig,
-            {m: f"{len(ts)} trials" for m, ts in groups.items()},
-            [
-                Line2D([], [], color="grey", ls=":", lw=0.8, label=f"gap {FOUND_WITHIN:g}: recovered"),
-                Patch(
-                    color="none",
-                    label=f"gaps below {GAP_FLOOR:g} drawn at it; whiskers: {BAND[0]:g}–{BAND[1]:g}%",
-                ),
-            ],
+        found = Line2D([], [], color="grey", ls=":", lw=0.8, label=f"gap {FOUND_WITHIN:g}: recovered")
+        floor = Patch(
+            color="none", label=f"gaps below {GAP_FLOOR:g} drawn at it; whiskers: {BAND[0]:g}–{BAND[1]:g}%"
         )
+        legend(fig, {m: f"{len(ts)} trials" for m, ts in groups.items()}, [found, floor])
         return {"degeneration": fig}

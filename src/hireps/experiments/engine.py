@@ -1,23 +1,13 @@
 """The one trial engine: the loop, the checkpoint, the records, the seeds, parallel trials.
 
-An experiment (`hireps.experiments.spec.Experiment`) builds a `Trial` (task, optimiser, generators); the
-engine owns the rest, the same for every experiment:
-
-* `run_trial` calls ``trial.step(i)`` for each iteration and keeps the row it returns (the experiment's
-  ``columns``), counts `hireps.ConstraintWarning` s, and at the end keeps ``trial.finish()``, the result:
-  JSON scalars and numpy arrays;
-* in a directory, the trial appends each row to ``{method}-{trial}.csv`` (flushed) and replaces its
-  checkpoint ``{method}-{trial}.ckpt.npz`` (temp file, fsync, rename) at most every `CHECKPOINT_SECONDS`,
-  after its last iteration and when asked to stop: the job's identity, the rows so far, the optimiser
-  (`hireps.io`), ``trial.state()`` and, once finished, the result (and, where the experiment keeps
-  them, the final optimiser alone in ``{method}-{trial}.npz``, `hireps.load`). A trial that finds its
-  own checkpoint continues from it to the numbers of an uninterrupted run; another job's checkpoint is
-  refused (ValueError naming the file);
-* **one seeding rule**: trial k of every method gets ``SeedSequence(seed).spawn(trials)[k]``, whose
-  children 0, 1 and 2 seed its optimiser, its noise and its task (`streams`): results depend on the seed
-  only, never on the workers, the executor or the order in which trials finish;
-* `run_trials` runs them in this process or on any `concurrent.futures.Executor` (a default process pool,
-  a Dask cluster), in the order of the jobs, with one progress bar.
+An experiment builds a `Trial`; `run_trial` calls ``trial.step(i)`` for each iteration, keeps the row it
+returns (the experiment's ``columns``), counts `hireps.ConstraintWarning` s and ends with ``trial.finish()``.
+In a directory each trial appends its rows to ``{method}-{trial}.csv`` and replaces its checkpoint
+``{method}-{trial}.ckpt.npz`` (docs/formats.md) at most every `CHECKPOINT_SECONDS`, after its last iteration
+and when asked to stop; a trial that finds its own checkpoint continues from it to the numbers of an
+uninterrupted run. **One seeding rule**: trial k of every method gets ``SeedSequence(seed).spawn(trials)[k]``,
+whose children 0, 1, 2 seed its optimiser, noise and task (`streams`): results depend on the seed only, never
+on the workers or the executor. `run_trials` runs them here or on any `concurrent.futures.Executor`.
 """
 
 from __future__ import annotations
@@ -140,11 +130,8 @@ class Outcome:
 
 def csv_line(method: str, trial: int, i: int, records: Mapping[str, Any], columns: Mapping[str, str]) -> str:
     """Row ``i`` as the CSV files write it: exact (``repr``) floats, integers, ``nan``."""
-    values = [records[c][i] for c in columns]
-    cells = [
-        str(int(v)) if k == "int" and np.isfinite(v) else repr(float(v))
-        for v, k in zip(values, columns.values(), strict=False)
-    ]
+    values = zip((records[c][i] for c in columns), columns.values(), strict=True)
+    cells = [str(int(v)) if k == "int" and np.isfinite(v) else repr(float(v)) for v, k in values]
     return ",".join([method, str(trial), str(i + 1), *cells]) + "\n"
 
 
@@ -217,11 +204,8 @@ class _Files:
         arrays.update({f"opt/{k}": v for k, v in to_arrays(trial.opt).items()})
         result = meta.pop("result", None)
         if result is not None:
-            meta["result"] = {
-                k: v.item() if isinstance(v, np.generic) else v
-                for k, v in result.items()
-                if not isinstance(v, np.ndarray)
-            }
+            scalars = {k: v for k, v in result.items() if not isinstance(v, np.ndarray)}
+            meta["result"] = {k: v.item() if isinstance(v, np.generic) else v for k, v in scalars.items()}
             arrays.update({f"result/{k}": v for k, v in result.items() if isinstance(v, np.ndarray)})
         arrays["meta"] = np.array(json.dumps({**meta, "state": trial.state()}))
         write_npz_atomic(self.npz, arrays)
@@ -357,9 +341,11 @@ def run_trials(
                 if bar:
                     bar.update()
         except BaseException:
-            for f in futures if getattr(pool, "stop_trials", None) is None else ():
-                f.cancel()
-            if hasattr(pool, "stop_trials"):  # a Dask executor: its running trials checkpoint first
-                pool.stop_trials(futures)
+            stop_trials = getattr(pool, "stop_trials", None)
+            if stop_trials is None:
+                for f in futures:
+                    f.cancel()
+            else:  # a Dask executor: its running trials checkpoint first
+                stop_trials(futures)
             raise
     return [results[i] for i in range(len(jobs))]

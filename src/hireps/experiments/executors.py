@@ -1,24 +1,12 @@
 """Where trials run: this process, a local process pool (the default), or a Dask cluster; and interrupts.
 
-`hireps.experiments.engine.run_trials` accepts any `concurrent.futures.Executor`. Dask is imported only here
-and only when asked for (the extra ``hireps[dask]``): ``distributed.Client.get_executor()`` *is* an
-Executor, so trials need no second code path, and a local cluster can be bound to 127.0.0.1 only.
-
-Threads: a trial is one process doing small matrix products, so BLAS threads would only oversubscribe the
-cores. OpenBLAS reads ``OMP_NUM_THREADS``/``OPENBLAS_NUM_THREADS`` once, when numpy is imported, and a Dask
-worker imports numpy before it runs a task; `local_cluster` therefore sets `THREAD_ENV` in this process
-while it starts the workers (a value already in the environment wins over Dask's ``pre-spawn-environ``),
-and `dask_executor` warns about a worker of your own cluster that runs BLAS on more than one thread.
-
-Interrupts. Pool workers ignore SIGINT (a terminal's Ctrl-C reaches the whole process group; only the main
-process acts on it) and die with the main process (``PR_SET_PDEATHSIG`` on Linux, else a thread watching
-the parent), so ``kill -9`` of the main process leaves no orphans. A stopped pool (Ctrl-C, a failed trial)
-cancels the trials not started and asks the running ones to stop (SIGUSR1; on a Dask cluster at
-``--address``, `_ask_stop` run on every worker): each finishes its iteration, writes its checkpoint and
-raises `TrialStopped`. The pool waits for them however long an iteration takes, so no finished iteration
-is lost; a second Ctrl-C kills them at once. A trial in the main process (``--workers 1``) stops the same
-way (`stopping`). The workers of a local Dask cluster are in the terminal's process group: a Ctrl-C
-reaches and closes them, and their trials keep only their last periodic checkpoint.
+`engine.run_trials` accepts any `concurrent.futures.Executor`; Dask (the extra ``hireps[dask]``) is imported
+only here, when asked for: ``distributed.Client.get_executor()`` *is* one. A trial is one process of small
+matrix products, so every worker runs BLAS on one thread (`THREAD_ENV`, set while a local cluster starts:
+OpenBLAS reads it once, when numpy is imported). Pool workers ignore SIGINT and die with the main process.
+A stopped pool (Ctrl-C, a failed trial) cancels the trials not started and asks the running ones to stop
+(SIGUSR1; on a cluster at ``--address``, `_ask_stop` on every worker): each ends its iteration, checkpoints
+and raises `TrialStopped`, however long that takes; a second Ctrl-C kills them (docs/experiments.md).
 """
 
 from __future__ import annotations
@@ -65,14 +53,13 @@ def stop_requested() -> bool:
     return _stop
 
 
-def _ask_stop(signum: int = 0, frame: FrameType | None = None) -> None:
+def _ask_stop(signum: int = 0, frame: FrameType | None = None, value: bool = True) -> None:
     global _stop
-    _stop = True
+    _stop = value
 
 
 def _clear_stop() -> None:
-    global _stop
-    _stop = False
+    _ask_stop(value=False)
 
 
 def _watch_parent(parent: int) -> None:
@@ -90,7 +77,7 @@ def _worker_init(parent: int) -> None:
         try:  # the kernel kills this process when the thread that forked it (the main process) ends
             watched = ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL, 0, 0, 0) == 0
         except (OSError, AttributeError):
-            watched = False
+            pass
     if not watched:
         threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
     if os.getppid() != parent:  # the parent died before the watch began
@@ -103,14 +90,9 @@ def _wait(processes: list[Any]) -> None:
         deadline, said = time.monotonic() + STOP_GRACE, False
         while any(p.is_alive() for p in processes):
             if not said and time.monotonic() > deadline:
-                n = sum(p.is_alive() for p in processes)
-                print(
-                    f"waiting for {n} running trial(s) to end their iteration and checkpoint (Ctrl-C again: "
-                    "stop at once, losing it)",
-                    file=sys.stderr,
-                    flush=True,
-                )
-                said = True
+                n, said = sum(p.is_alive() for p in processes), True
+                what = "to end their iteration and checkpoint (Ctrl-C again: stop at once, losing it)"
+                print(f"waiting for {n} running trial(s) {what}", file=sys.stderr, flush=True)
             time.sleep(0.02)
     finally:
         for p in processes:
@@ -199,20 +181,18 @@ def worker_threads() -> dict[str, Any]:
 @contextmanager
 def local_cluster(n_workers: int | None = None) -> Iterator[Any]:
     """A Dask ``LocalCluster`` of single-threaded worker processes (default: one per core) on 127.0.0.1,
-    without dashboard, each started with `THREAD_ENV`; closed on exit."""
+    without dashboard, each started with `THREAD_ENV` (a value already in the environment wins over Dask's
+    ``pre-spawn-environ``, so it is set in this process while they start); closed on exit."""
     from distributed import LocalCluster
 
     saved = {name: os.environ.get(name) for name in THREAD_ENV}
     os.environ.update(THREAD_ENV)
     try:
+        n, kw = n_workers or os.cpu_count() or 1, {"dashboard": False, "dashboard_address": "127.0.0.1:0"}
         with LocalCluster(
-            n_workers=n_workers or os.cpu_count() or 1,
-            threads_per_worker=1,
-            processes=True,
-            host="127.0.0.1",
-            dashboard_address=None,
-            scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"},
-        ) as cluster:
+            n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None,
+            scheduler_kwargs=kw,
+        ) as cluster:  # fmt: skip
             yield cluster
     finally:
         for name, value in saved.items():
@@ -238,8 +218,7 @@ def _probe(address: str, timeout: float) -> None:
     if scheme != "tcp":
         return  # tls://, inproc://, ...: left to Dask
     try:
-        with socket.create_connection(parse_host_port(location, default_port=8786), timeout=timeout):
-            pass
+        socket.create_connection(parse_host_port(location, default_port=8786), timeout=timeout).close()
     except (OSError, ValueError) as exc:
         raise ConnectionError(f"no Dask scheduler reachable at {address} ({exc})") from None
 
@@ -265,12 +244,12 @@ def dask_executor(
 ) -> Iterator[Executor]:
     """An Executor on a Dask cluster: the one at ``address`` (unreachable: ``ConnectionError``, never local
     work), or a `local_cluster` of ``n_workers``. On a cluster at ``address`` its ``stop_trials(futures)``
-    asks the running trials to checkpoint and stop, and waits for them (a local cluster's workers are
-    reached by the terminal's Ctrl-C and closed: its trials keep their last periodic checkpoint). With a
-    checkpoint directory the workers write there, so it must be the same path on a shared file system."""
+    asks the running trials to checkpoint and stop, and waits for them (a local cluster's workers are in
+    the terminal's process group: its Ctrl-C closes them, and their trials keep their last periodic
+    checkpoint). Checkpoints are written by the workers: the same path on a shared file system."""
     from distributed import Client
 
-    if address is None:  # its workers are in the terminal's process group: a Ctrl-C reaches and closes them
+    if address is None:
         with local_cluster(n_workers) as cluster, Client(cluster, set_as_default=False) as client:
             yield client.get_executor()
         return
@@ -294,22 +273,18 @@ def dask_executor(
                 RuntimeWarning,
                 stacklevel=3,
             )
-        yield _stoppable(client)
+        executor = client.get_executor()
 
+        def stop_trials(futures: Iterable[Future[Any]]) -> None:
+            try:
+                client.run(_ask_stop)  # every running trial ends its iteration, checkpoints and raises
+                wait_for(list(futures))
+                client.run(_clear_stop)  # the cluster runs the next job as usual
+            except Exception:  # a local cluster that the terminal's Ctrl-C reached is closing already
+                pass
 
-def _stoppable(client: Any) -> Executor:
-    executor = client.get_executor()
-
-    def stop_trials(futures: Iterable[Future[Any]]) -> None:
-        try:
-            client.run(_ask_stop)  # every running trial ends its iteration, checkpoints and raises
-            wait_for(list(futures))
-            client.run(_clear_stop)  # the cluster runs the next job as usual
-        except Exception:  # a local cluster that the terminal's Ctrl-C reached is closing already
-            pass
-
-    executor.stop_trials = stop_trials
-    return executor
+        executor.stop_trials = stop_trials
+        yield executor
 
 
 @contextmanager
@@ -320,9 +295,9 @@ def open_executor(
     makes its own pool, or runs in this process for one worker), else `dask_executor`."""
     if kind not in EXECUTORS:
         raise ValueError(f"unknown executor {kind!r}; choose one of {', '.join(EXECUTORS)}")
+    if kind == "local" and address is not None:
+        raise ValueError("--address needs --executor dask")
     if kind == "local":
-        if address is not None:
-            raise ValueError("--address needs --executor dask")
         yield None
         return
     try:

@@ -12,26 +12,16 @@ from numpy.typing import NDArray
 from ..tasks.viapoint import ViaPoint
 from .methods import CONFIGS, MethodConfig, get_config
 from .plotting import MODE_COLOURS, figure
-from .spec import (
-    at_least,
-    defaults,
-    keep_option,
-    methods_among,
-    names,
-    one_of,
-    option,
-)
+from .spec import at_least, defaults, distinct, keep_option, methods_among, names, one_of, option
 from .tetherball import CONFIGS as TETHERBALL
 from .tetherball import HIREPS_ONLY, TetherballRun
-from .viapoint import _reuse, _ViaPoint
+from .viapoint import ViaPointBase, reuse
 
 __all__ = ["Fig2", "Fig3", "Fig5", "Fig8", "Fig9"]
 
-Array = NDArray[np.float64]
-
 
 @dataclass(frozen=True)
-class Fig2(_ViaPoint):
+class Fig2(ViaPointBase):
     """Fig 2: HiREPS with N new samples per iteration, with and without importance sampling.
 
     For each N, one run reusing the last --keep-samples samples by importance sampling (N30+IS, ...) and one
@@ -41,9 +31,7 @@ class Fig2(_ViaPoint):
     command: ClassVar = "reproduce fig2"
     runtime: ClassVar = "about 20 s"
 
-    sizes: tuple[int, ...] = option(
-        (30, 50, 100, 200), "values of N", lambda v: _distinct(v, 2), parse=int, nargs="+"
-    )
+    sizes: tuple[int, ...] = option((30, 50, 100, 200), "values of N", distinct(2), parse=int, nargs="+")
     total_samples: int = option(6200, "budget of new samples", at_least(1))
     keep_samples: int = option(200, "samples reused with importance sampling by the +IS runs", at_least(1))
     method: str = option("hireps-faithful", "HiREPS configuration", one_of(CONFIGS))
@@ -69,19 +57,13 @@ class Fig2(_ViaPoint):
         return f"Fig 2, N new samples per iteration {with_is}: {self.trials} trials"
 
 
-def _distinct(values: tuple[Any, ...], least: float) -> str | None:
-    twice = [v for v in values if values.count(v) > 1]
-    small = [v for v in values if v is not None and v < least]
-    return f"gives {twice[0]} twice" if twice else f"must be >= {least}, got {small[0]}" if small else None
-
-
 def kappa(text: str) -> float | None:
     return None if text.lower() in ("none", "inf") else float(text)
 
 
 @dataclass(frozen=True)
 @defaults(trials=20)
-class Fig3(_ViaPoint):
+class Fig3(ViaPointBase):
     """Fig 3: HiREPS with several entropy bounds κ against REPS (and the versatile optimiser beside).
 
     κ × the current responsibility entropy bounds the entropy after each update ('none': no bound); 200
@@ -94,20 +76,14 @@ class Fig3(_ViaPoint):
     samples_per_iteration: int = option(200, "new samples per iteration", at_least(2))
     iterations: int = option(100, "updates per trial", at_least(1))
     kappas: tuple[float | None, ...] = option(
-        (None, 0.5, 0.9, 1.0),
-        "κ values, 'none' for no bound",
-        lambda v: _distinct(v, 0),
-        parse=kappa,
-        nargs="+",
+        (None, 0.5, 0.9, 1.0), "κ values, 'none' for no bound", distinct(0), parse=kappa, nargs="+"
     )
     method: str = option("hireps-faithful", "HiREPS configuration", one_of(CONFIGS))
     baseline: str = option("reps-faithful", "REPS configuration", one_of(CONFIGS))
     extra: tuple[str, ...] = option(
-        ("versatile",),
-        "comma-separated configurations run beside ('' for none)",
-        lambda v: v and methods_among(CONFIGS)(v),
-        parse=names,
-    )
+        ("versatile",), "comma-separated configurations run beside ('' for none)",
+        lambda v: v and methods_among(CONFIGS)(v), parse=names,
+    )  # fmt: skip
 
     def configs(self) -> list[MethodConfig]:
         base = get_config(self.method)
@@ -126,7 +102,7 @@ class Fig3(_ViaPoint):
 
 @dataclass(frozen=True)
 @defaults(trials=1)
-class Fig5(_ViaPoint):
+class Fig5(ViaPointBase):
     """Fig 5: the option means of one trial at the end, against the via points, coloured by mode.
 
     Each mode's exact optimal trajectory is dashed; one figure per trial, trajectories_trial{k}.png (the
@@ -145,35 +121,25 @@ class Fig5(_ViaPoint):
         return [get_config(self.method)]
 
     def describe(self) -> str:
-        return (
-            f"Fig 5 run, {self.method}: {self.trials} trial(s), N = {self.samples_per_iteration}, "
-            + _reuse(self.keep(get_config(self.method)))
-        )
+        n, keep = self.samples_per_iteration, self.keep(get_config(self.method))
+        return f"Fig 5 run, {self.method}: {self.trials} trial(s), N = {n}, {reuse(keep)}"
 
     def summarise(self, records: Any, trials: list[dict[str, Any]]) -> dict[str, Any]:
         task, options = ViaPoint(), []
         for t in trials:
-            means = t["final_means"]
+            means, priors = t["final_means"], t["final_priors"].tolist()
             modes, rewards = task.mode_of(means).tolist(), task.evaluate(means).tolist()
-            options.append(
-                {
-                    "trial": t["trial"],
-                    "modes": modes,
-                    "rewards": rewards,
-                    "priors": t["final_priors"].tolist(),
-                }
-            )
+            options.append({"trial": t["trial"], "modes": modes, "rewards": rewards, "priors": priors})
         return {**super().summarise(records, trials), "options": options}
 
     def report(self, summary: dict[str, Any]) -> list[Any]:
-        lines = [
-            f"trial {o['trial']}: options "
-            + ", ".join(
-                f"{m} (reward {r:.1f}, prior {p:.2f})"
-                for m, r, p in zip(o["modes"], o["rewards"], o["priors"], strict=True)
+        lines = []
+        for o in summary["options"]:
+            each = zip(o["modes"], o["rewards"], o["priors"], strict=True)
+            lines.append(
+                f"trial {o['trial']}: options "
+                + ", ".join(f"{m} (reward {r:.1f}, prior {p:.2f})" for m, r, p in each)
             )
-            for o in summary["options"]
-        ]
         return [*super().report({k: v for k, v in summary.items() if k != "options"}), *lines]
 
     def figure(self, records: Any, trials: list[dict[str, Any]]) -> dict[str, Any]:
@@ -184,7 +150,7 @@ class Fig5(_ViaPoint):
         return out
 
 
-def trajectories(means: Array, priors: Array, title: str) -> Any:
+def trajectories(means: NDArray[np.float64], priors: NDArray[np.float64], title: str) -> Any:
     """The option means' trajectories (line width grows with the prior), coloured by mode, against the via
     points, with each mode's exact optimal trajectory dashed."""
     task = ViaPoint()
@@ -202,31 +168,17 @@ def trajectories(means: Array, priors: Array, title: str) -> Any:
         )
     seen: set[str] = set()
     for x, mode, prior in zip(task.rollout(means)[0], task.mode_of(means), priors, strict=True):
-        legend_label = None if mode in seen else f"options in mode {mode}"
+        label = None if mode in seen else f"options in mode {mode}"
         seen.add(str(mode))
-        ax.plot(
-            task.times, x, color=MODE_COLOURS[str(mode)], linewidth=1 + 3 * float(prior), label=legend_label
-        )
+        ax.plot(task.times, x, color=MODE_COLOURS[str(mode)], linewidth=1 + 3 * float(prior), label=label)
     for k, (time, choices) in enumerate(zip(task.via_times, task.via_choices, strict=True)):
         values = sorted(set(choices))
-        ax.plot(
-            [time] * len(values),
-            values,
-            "o",
-            color="red",
-            fillstyle="none",
-            ms=9,
-            label=None if k else "via points",
-        )
+        style = {"color": "red", "fillstyle": "none", "ms": 9, "label": None if k else "via points"}
+        ax.plot([time] * len(values), values, "o", **style)
     ax.set(xlabel="time t [s]", ylabel="position x [unitless]", xlim=(task.times[0], task.times[-1]))
-    title = "solid: option means (width ∝ prior)\ndashed: each mode's exact optimum"
-    fig.legend(
-        *ax.get_legend_handles_labels(),
-        fontsize="small",
-        title=title,
-        title_fontsize="small",
-        loc="outside right center",
-    )
+    key = "solid: option means (width ∝ prior)\ndashed: each mode's exact optimum"
+    style = {"fontsize": "small", "title": key, "title_fontsize": "small", "loc": "outside right center"}
+    fig.legend(*ax.get_legend_handles_labels(), **style)
     return fig
 
 

@@ -1,16 +1,10 @@
 """Figures with matplotlib's object API (a `Figure`, no pyplot state), drawn from a run's files.
 
-What every figure keeps to (the "honest figures"):
-
-* **Percentile bands.** Lines are medians over trials, bands the 25–75% percentiles (`BAND`): a percentile
-  of the trials' values lies between their extremes, so a band never leaves the attainable range (a
-  via-point reward never exceeds the best mode's optimum, a winding fraction stays in [0, 1]).
-* **Every listed method drawn in every panel**, each once in a legend outside the axes; a statistic that
-  is undefined for a method is named on the panel, not dropped (the via-point gap of a mode that at most
-  half the trials hold); a picture with nothing to show says so on it (`nothing`).
-* **Linear axes that show the final values** (the via-point reward is also drawn zoomed on the final
-  range); log axes only for positive quantities spanning decades (a gap).
-* Titles name the command and its budget; every axis says its quantity and unit.
+What every figure keeps to (the "honest figures"): lines are medians over trials and bands the 25–75%
+percentiles (`BAND`), which never leave the attainable range; every listed method is drawn in every panel,
+once in a legend outside the axes, and a statistic undefined for a method is named on the panel, not
+dropped; a picture with nothing to show says so (`nothing`); linear axes show the final values, log axes
+only positive quantities spanning decades; titles name the command and its budget, axes their unit.
 """
 
 from __future__ import annotations
@@ -26,17 +20,7 @@ if TYPE_CHECKING:  # matplotlib is imported where a figure is drawn, not by ever
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-__all__ = [
-    "BAND",
-    "GAP_FLOOR",
-    "MODE_COLOURS",
-    "band",
-    "curves_figure",
-    "figure",
-    "median_band",
-    "nothing",
-    "tetherball_curves",
-]
+__all__ = ["BAND", "GAP_FLOOR", "MODE_COLOURS", "band", "curves_figure", "figure", "median_band", "nothing"]
 
 Array = NDArray[np.float64]
 MODE_COLOURS = {"+-": "tab:purple", "-+": "tab:blue", "++": "tab:orange", "--": "tab:green"}
@@ -79,25 +63,19 @@ def legend(fig: Figure, methods: Mapping[str, str], keys: list[Any], ncol: int =
         Line2D([], [], color=f"C{i % 10}", lw=2, label=f"{m} ({text})")
         for i, (m, text) in enumerate(methods.items())
     ]
-    handles += [
-        Line2D([], [], color="black", lw=1.6, label="median over trials"),
-        Patch(color="black", alpha=0.2, label=f"{BAND[0]:g}–{BAND[1]:g}% of trials"),
-        *keys,
-    ]
+    handles += [Line2D([], [], color="black", lw=1.6, label="median over trials")]
+    handles += [Patch(color="black", alpha=0.2, label=f"{BAND[0]:g}–{BAND[1]:g}% of trials"), *keys]
     fig.legend(handles=handles, loc="outside lower center", ncol=min(len(handles), ncol), fontsize="small")
 
 
 def nothing(ax: Axes, text: str) -> None:
     """Say on the axes that there is nothing to draw (no empty, unlabelled axes)."""
-    ax.text(
-        0.5, 0.5, textwrap.fill(text, 50), ha="center", va="center", transform=ax.transAxes, gid="nothing"
-    )
+    kw = {"ha": "center", "va": "center", "transform": ax.transAxes, "gid": "nothing"}
+    ax.text(0.5, 0.5, textwrap.fill(text, 50), **kw)
     ax.set_axis_off()
 
 
-def curves_figure(
-    records: Mapping[str, Mapping[str, Array]], optima: Mapping[str, float], title: str
-) -> Figure:
+def curves_figure(records: Mapping[str, Mapping[str, Array]], optima: Mapping[str, float], title: str) -> Any:
     """Learning curves of a via-point run, sharing the x-axis (samples), one legend below:
 
     * the sampling-average reward zoomed on the final range and over the whole run (median, band; the best
@@ -115,45 +93,28 @@ def curves_figure(
     fig = figure(title, (12, 9))
     grid = fig.add_gridspec(4, 2)
     ax_final = fig.add_subplot(grid[0:2, 0])
-    ax_all, ax_gap = (
-        fig.add_subplot(grid[0:2, 1], sharex=ax_final),
-        fig.add_subplot(grid[2:4, 0], sharex=ax_final),
-    )
-    ax_held = {
-        mode: fig.add_subplot(grid[2 + k, 1], sharex=ax_final) for k, (mode, _) in enumerate(OPTIMAL_MODES)
-    }
-    final_low, overall_low = [], []
+    ax_all, ax_gap = (fig.add_subplot(cell, sharex=ax_final) for cell in (grid[0:2, 1], grid[2:4, 0]))
+    ax_held = {mode: fig.add_subplot(grid[2 + k, 1], sharex=ax_final) for k, mode in enumerate(("+-", "-+"))}
+    final_low, overall_low, names = [], [], {}
     not_drawn: dict[str, list[str]] = {"everywhere": [], "at the end": []}
-    names = {}
     for i, (method, cols) in enumerate(records.items()):
         colour, x, n_trials = f"C{i % 10}", cols["samples"][0], len(cols["mean_reward"])
         for ax in (ax_final, ax_all):
             low = band(ax, x, cols["mean_reward"], colour, method, linewidth=1.6)
         final_low.append(float(min(low[-1], np.median(cols["mean_reward"][:, -1]))))
         overall_low.append(float(np.min(low)))
+        width = 1.2 + 2.4 * (len(methods) - 1 - i) / max(len(methods) - 1, 1)  # equal fractions stay visible
         for mode, style in OPTIMAL_MODES:
             gap = optima[mode] - cols[f"best_{mode}"]
-            held = ~np.isnan(gap)
+            held, label = ~np.isnan(gap), f"{method} {mode}"
             median = np.median(np.where(held, gap, np.inf), axis=0)
             drawn = np.where(np.isfinite(median), np.maximum(median, GAP_FLOOR), np.nan)
-            ax_gap.plot(x, drawn, color=colour, linestyle=style, linewidth=1.4, label=f"{method} {mode}")
-            if not np.isfinite(median).any():
-                not_drawn["everywhere"].append(f"{method} {mode}")
-            elif not np.isfinite(median[-1]):
-                not_drawn["at the end"].append(f"{method} {mode}")
-            width = 1.2 + 2.4 * (len(methods) - 1 - i) / max(
-                len(methods) - 1, 1
-            )  # equal fractions stay visible
-            ax_held[mode].plot(
-                x,
-                held.sum(axis=0) / n_trials,
-                color=colour,
-                linestyle=style,
-                linewidth=width,
-                alpha=0.85,
-                drawstyle="steps-post",
-                label=f"{method} {mode}",
-            )
+            ax_gap.plot(x, drawn, color=colour, linestyle=style, linewidth=1.4, label=label)
+            if not np.isfinite(median[-1]):
+                not_drawn["at the end" if np.isfinite(median).any() else "everywhere"].append(label)
+            fraction = held.sum(axis=0) / n_trials
+            kw = {"linestyle": style, "linewidth": width, "alpha": 0.85, "drawstyle": "steps-post"}
+            ax_held[mode].plot(x, fraction, color=colour, label=label, **kw)
         names[method] = f"{n_trials} trials"
         for earlier in methods[:i]:  # e.g. fig2's N200 and N200+IS: reusing 200 of 200 samples reuses nothing
             if all(np.array_equal(records[earlier][k], cols[k], equal_nan=True) for k in cols):
@@ -166,58 +127,39 @@ def curves_figure(
     ax_final.set_ylim(*zoom)
     ax_all.set_ylim(everything - 0.03 * (best - everything), best + 0.03 * (best - everything))
     ax_all.axhspan(*zoom, color="0.85", zorder=0, linewidth=0)
-    for ax, what in (
-        (ax_final, "zoomed on the final range"),
-        (ax_all, "the whole run (grey: the zoomed range)"),
-    ):
+    whole = "the whole run (grey: the zoomed range)"
+    for ax, what in ((ax_final, "zoomed on the final range"), (ax_all, whole)):
         ax.axhline(best, color="black", linewidth=0.9, linestyle=":")
         ax.set(title=f"sampling-average reward, {what}", ylabel="sampling-average reward [unitless]")
     ax_gap.set_yscale("log")
     ax_gap.axhline(2.0, color="grey", linewidth=0.8, linestyle=":")
-    ax_gap.set(
-        title="optimal modes: gap of the best option mean in the mode (median over trials)",
-        ylabel="mode's optimum − best option's reward [unitless, log]",
-    )
+    ax_gap.set(title="optimal modes: gap of the best option mean in the mode (median over trials)")
+    ax_gap.set(ylabel="mode's optimum − best option's reward [unitless, log]")
     notes = [f"not drawn {where}: {', '.join(items)}" for where, items in not_drawn.items() if items]
     if notes:
         text = "median undefined (at most half the trials hold the mode; see the right panel) —\n"
-        ax_gap.text(
-            0.02,
-            0.03,
-            text + "\n".join(textwrap.fill(n, 70) for n in notes),
-            transform=ax_gap.transAxes,
-            fontsize="x-small",
-            va="bottom",
-            bbox={"facecolor": "white", "edgecolor": "0.7"},
-            gid="not-drawn",
-        )
+        text += "\n".join(textwrap.fill(n, 70) for n in notes)
+        box = {"facecolor": "white", "edgecolor": "0.7"}
+        kw = {"fontsize": "x-small", "va": "bottom", "bbox": box, "gid": "not-drawn"}
+        ax_gap.text(0.02, 0.03, text, transform=ax_gap.transAxes, **kw)
     for mode, ax in ax_held.items():
         ax.set_ylim(-0.04, 1.04)
         ax.axhline(0.5, color="grey", linewidth=0.8, linestyle=":")
         ax.set_title(f"mode {mode}: trials holding an option mean in the mode")
         ax.set_ylabel("fraction of trials [0–1]", fontsize="small")
         ax.set_gid(f"held {mode}")
-    for gid, ax in (
-        ("reward-final", ax_final),
-        ("reward-all", ax_all),
-        ("gap", ax_gap),
-        *((None, a) for a in ax_held.values()),
-    ):
+    gids = ("reward-final", "reward-all", "gap", None, None)
+    for gid, ax in zip(gids, (ax_final, ax_all, ax_gap, *ax_held.values()), strict=True):
         ax.set_xlabel("samples [episodes]")
         ax.tick_params(labelbottom=True)
         ax.title.set_fontsize("medium")
         if gid:
             ax.set_gid(gid)
-    legend(
-        fig,
-        names,
-        [
-            Line2D([], [], color="black", ls=":", lw=0.9, label=f"best mode's optimum {best:.2f}"),
-            Line2D([], [], color="black", ls="-", label="mode +- (bottom panels)"),
-            Line2D([], [], color="black", ls="--", label="mode -+ (bottom panels)"),
-            Line2D([], [], color="grey", ls=":", lw=0.8, label="gap 2.0 ('found') / half"),
-        ],
-    )
+    keys = [Line2D([], [], color="black", ls=":", lw=0.9, label=f"best mode's optimum {best:.2f}")]
+    keys += [Line2D([], [], color="black", ls="-", label="mode +- (bottom panels)")]
+    keys += [Line2D([], [], color="black", ls="--", label="mode -+ (bottom panels)")]
+    keys += [Line2D([], [], color="grey", ls=":", lw=0.8, label="gap 2.0 ('found') / half")]
+    legend(fig, names, keys)
     return fig
 
 
@@ -240,13 +182,10 @@ def tetherball_curves(records: Mapping[str, Mapping[str, Array]], n: int, title:
         ax_o.plot(it[done], (left | right).mean(0), color=colour, lw=5, alpha=0.3, label=f"{name} any")
         ax_o.plot(it[done], (left & right).mean(0), color=colour, marker="o", ms=3, label=f"{name} both")
     ax_r.axhline(0.0, color="grey", linewidth=0.8, linestyle=":")
-    ax_r.set(
-        title="mean reward of the iteration's episodes",
-        ylabel="reward [m/s if it winds, else rad short of π]",
-    )
-    ax_w.set(
-        title="episodes that wind", ylabel="fraction of the iteration's episodes [0–1]", ylim=(-0.03, 1.03)
-    )
+    ax_r.set_title("mean reward of the iteration's episodes")
+    ax_r.set(ylabel="reward [m/s if it winds, else rad short of π]")
+    ax_w.set_title("episodes that wind")
+    ax_w.set(ylabel="fraction of the iteration's episodes [0–1]", ylim=(-0.03, 1.03))
     ax_o.set(title="trials whose option means wind", ylabel="fraction of trials [0–1]", ylim=(-0.03, 1.03))
     for gid, ax in (("reward", ax_r), ("wound", ax_w), ("options", ax_o)):
         ax.set(xlabel="iteration [updates]", gid=gid)

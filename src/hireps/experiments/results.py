@@ -1,19 +1,11 @@
-"""A run's directory, its files, its table and its figures: the same for every experiment.
+"""A run's directory, its files, its table and its figures: the same for every experiment (docs/formats.md).
 
-``--out DIR`` of every command holds, once the run has finished:
-
-* ``config.json``: the format and version, the command, its ``settings`` (the experiment's fields, which
-  ``--resume DIR`` reads back), the methods as built, and what the task supplies (e.g. ``physics``);
-  written atomically when the run starts;
-* ``records.csv``: one row per method, trial and iteration, the experiment's ``columns`` (exact floats);
-* ``trials.csv``: one row per trial, its result's scalars; ``trials.npz``: its arrays (``method/trial/name``);
-* ``summary.json``: the experiment's ``summarise`` of those files (NaN written as null), with per method the
-  trials' own wall seconds (``trial_seconds``);
-* the figures, drawn by the experiment's ``figure`` from those files (``hireps plot DIR`` draws the same);
-* ``trials/``: each trial's checkpoint, incremental CSV and final optimiser (`hireps.experiments.engine`).
-
-`stat` is the one summary of a quantity over trials (mean, std, median and a percentile-bootstrap 95%
-interval of the mean, `scipy.stats.bootstrap`), and `format_table` the one table printer.
+``--out DIR`` holds ``config.json`` (the command, its ``settings``, the methods as built, what the task
+supplies: ``physics``), ``records.csv`` (a row per method, trial and iteration: the experiment's ``columns``),
+``trials.csv`` and ``trials.npz`` (per trial its result's scalars, its arrays), ``summary.json`` (the
+experiment's ``summarise`` of those files), its figures (its ``figure`` of the same files: ``hireps plot``
+draws the same) and ``trials/`` (the checkpoints, `engine`). `stat` is the one summary of a quantity over
+trials and `format_table` the one table printer.
 """
 
 from __future__ import annotations
@@ -72,8 +64,13 @@ def stat(values: Iterable[Any]) -> dict[str, Any]:
         res = bootstrap((x,), np.mean, method="percentile", rng=np.random.default_rng(0))
         ci = [float(res.confidence_interval.low), float(res.confidence_interval.high)]
         ci = [min(ci[0], float(x.mean())), max(ci[1], float(x.mean()))]  # one value repeated: a point
-    mean, std, median = float(x.mean()), float(x.std()), float(np.median(x))
-    return {"mean": mean, "std": std, "median": median, "ci95": ci, "n": len(x)}
+    return {
+        "mean": float(x.mean()),
+        "std": float(x.std()),
+        "median": float(np.median(x)),
+        "ci95": ci,
+        "n": len(x),
+    }
 
 
 @dataclasses.dataclass(frozen=True)
@@ -88,13 +85,13 @@ class Table:
 
 
 def _cell(cell: Any) -> tuple[str, str]:
-    if isinstance(cell, tuple):
-        s, fmt = cell
-        if s.get("mean") is None:
-            return "-", ""
-        ci = "" if s["ci95"] is None else f"[{s['ci95'][0]:{fmt}}, {s['ci95'][1]:{fmt}}]"
-        return f"{s['mean']:{fmt}} ± {s['std']:{fmt}}", ci
-    return ("-" if cell is None else str(cell)), ""
+    if not isinstance(cell, tuple):
+        return ("-" if cell is None else str(cell)), ""
+    s, fmt = cell
+    if s.get("mean") is None:
+        return "-", ""
+    ci = "" if s["ci95"] is None else f"[{s['ci95'][0]:{fmt}}, {s['ci95'][1]:{fmt}}]"
+    return f"{s['mean']:{fmt}} ± {s['std']:{fmt}}", ci
 
 
 def format_table(table: Table) -> str:
@@ -116,11 +113,6 @@ def format_table(table: Table) -> str:
         if any(b for _, b in row):
             lines.append(line([b for _, b in row]))
     return "\n".join(lines + ([textwrap.fill(table.note, WIDTH)] if table.note else []))
-
-
-def report_text(items: Sequence[Any]) -> str:
-    """An experiment's report: tables, and lines of text wrapped at 100 columns."""
-    return "\n".join(format_table(x) if isinstance(x, Table) else textwrap.fill(x, WIDTH) for x in items)
 
 
 def write_json(path: Path, content: Any) -> None:
@@ -174,21 +166,16 @@ def check_provenance(directory: Path, use: str, provenance: dict[str, Any], reme
         )
 
 
-def run_files(out: Path) -> tuple[list[Path], list[Path]]:
-    """(data, all): the files that make ``out`` hold a run, and all its files (--overwrite removes those)."""
+def claim(out: Path, command: str, overwrite: bool) -> Callable[[], None]:
+    """Refuse (ValueError) an ``out`` that holds a run, unless ``overwrite``; returns what removes the old
+    run's files then (and only those hireps writes; called once the directory is known to be writable)."""
     if not out.is_dir():
-        return [], []
+        return lambda: None
     data = [out / n for n in (*DATA, *LEGACY) if (out / n).is_file()]
     if (out / "trials").is_dir():
         data += sorted(p for p in (out / "trials").iterdir() if p.suffix in (".npz", ".csv", ".tmp", ".lock"))
-    other = [p for p in out.iterdir() if p.suffix[1:] in (*FORMATS, "gif") and p.stem.startswith(PICTURES)]
-    return data, data + other + list(out.glob("*.json.tmp"))
-
-
-def claim(out: Path, command: str, overwrite: bool) -> Callable[[], None]:
-    """Refuse (ValueError) an ``out`` that holds a run, unless ``overwrite``; returns what removes the old
-    run's files then (called once the directory is known to be writable)."""
-    data, files = run_files(out)
+    pictures = [p for p in out.iterdir() if p.suffix[1:] in (*FORMATS, "gif") and p.stem.startswith(PICTURES)]
+    files = data + pictures + list(out.glob("*.json.tmp"))
     if data and not overwrite:
         try:
             previous = read_config(out, "--out").get("command")
@@ -229,26 +216,31 @@ def write_data(out: Path, columns: dict[str, str], outcomes: Sequence[Outcome]) 
     with open(out / "trials.csv", "w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(names)
-        writer.writerows(
-            [
-                ["" if r.get(k) is None else repr(r[k]) if isinstance(r[k], float) else r[k] for k in names]
-                for r in rows
-            ]
-        )
+        writer.writerows([[_csv_cell(r.get(k)) for k in names] for r in rows])
     np.savez(out / "trials.npz", allow_pickle=False, **arrays)
 
 
+def _csv_cell(value: Any) -> Any:
+    return "" if value is None else repr(value) if isinstance(value, float) else value
+
+
 def _typed(text: str) -> Any:
-    if text == "":
-        return None
+    if text in ("", "True", "False"):
+        return None if text == "" else text == "True"
     if re.fullmatch(r"-?\d+", text):
         return int(text)
-    if text in ("True", "False"):
-        return text == "True"
     try:
         return float(text)
     except ValueError:
         return text
+
+
+def _need(out: Path, *names: str) -> None:
+    missing = [n for n in names if not (out / n).is_file()]
+    if missing:
+        raise ValueError(
+            f"{out} holds a run without {', '.join(missing)} (unfinished? continue it with --resume {out})"
+        )
 
 
 def read_data(out: Path) -> tuple[Records, list[dict[str, Any]]]:
@@ -274,28 +266,11 @@ def read_data(out: Path) -> tuple[Records, list[dict[str, Any]]]:
     return records, trials
 
 
-def _need(out: Path, *names: str) -> None:
-    missing = [n for n in names if not (out / n).is_file()]
-    if missing:
-        raise ValueError(
-            f"{out} holds a run without {', '.join(missing)} (unfinished? continue it with --resume {out})"
-        )
-
-
-def summarise(out: Path, spec: Any) -> dict[str, Any]:
-    """The experiment's summary of the files in ``out``, with each method's ``trial_seconds``."""
-    records, trials = read_data(out)
-    summary = spec.summarise(records, trials)
-    seconds: dict[str, float] = {}
-    for t in trials:
-        seconds[t["method"]] = seconds.get(t["method"], 0.0) + t["seconds"]
-    return {**summary, "trial_seconds": seconds}
-
-
 def show(out: Path, spec: Any) -> str:
-    """The report of a finished run, from its ``summary.json``."""
+    """The report of a finished run, from its ``summary.json``: tables, and lines wrapped at 100 columns."""
     _need(out, "summary.json")
-    return report_text(spec.report(json.loads((out / "summary.json").read_text())))
+    items = spec.report(json.loads((out / "summary.json").read_text()))
+    return "\n".join(format_table(x) if isinstance(x, Table) else textwrap.fill(x, WIDTH) for x in items)
 
 
 def plot(out: Path, spec: Any, formats: Sequence[str] = ("png",)) -> list[str]:
@@ -317,7 +292,8 @@ def plot(out: Path, spec: Any, formats: Sequence[str] = ("png",)) -> list[str]:
 
 def run(spec: Any, methods: Sequence[Any], flags: Any) -> None:
     """A command's run in ``flags.out`` (checked and claimed): config.json, the trials (continued from their
-    checkpoints with ``flags.resume``), the files, summary.json, the report, the figures."""
+    checkpoints with ``flags.resume``), the files, summary.json (with each method's ``trial_seconds``: its
+    trials' wall seconds, summed), the report, the figures."""
     out: Path = flags.out
     start = time.perf_counter()
     config = {
@@ -334,10 +310,15 @@ def run(spec: Any, methods: Sequence[Any], flags: Any) -> None:
     lines = None if quiet else (lambda text: print(text, file=sys.stderr, flush=True))
     with open_executor(flags.executor, flags.address, flags.workers) as executor:
         write_json(out / "config.json", {**config, **spec.provenance()})
-        bar = not flags.quiet and lines is None
-        outcomes = run_trials(spec, methods, workers, executor, bar, out / "trials", lines)
+        outcomes = run_trials(
+            spec, methods, workers, executor, not flags.quiet and lines is None, out / "trials", lines
+        )
     write_data(out, dict(spec.columns), outcomes)
-    write_json(out / "summary.json", summarise(out, spec))
+    records, trials = read_data(out)
+    seconds: dict[str, float] = {}
+    for t in trials:
+        seconds[t["method"]] = seconds.get(t["method"], 0.0) + t["seconds"]
+    write_json(out / "summary.json", {**spec.summarise(records, trials), "trial_seconds": seconds})
     print(show(out, spec))
     for line in plot(out, spec):
         if not line.startswith("wrote"):

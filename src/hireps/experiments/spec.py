@@ -1,14 +1,11 @@
 """An experiment is one frozen dataclass whose fields are its command's flags.
 
-A field is declared once, with `option`: its default, its ``--help`` text, the check of its value and, for
-a setting that only some optimisers use, their kinds (``used_by``) and the constructor keyword it sets
-(``param``). `Experiment.__post_init__` runs every check (a ValueError that names the flag, before anything
-touches the disk), and `Experiment.plan` refuses a setting that none of the chosen methods uses. The class
-docstring is the command's ``--help``; ``dataclasses.asdict`` of it is ``config.json``'s ``settings``.
-
-An experiment then says what differs between experiments: ``trial`` (build one trial for the engine),
-``summarise`` (``summary.json`` from the files the run wrote), ``report`` (what the table shows) and
-``figure`` (the figures, from the same files); `hireps.experiments.engine` and `.results` do the rest.
+A field is declared once, with `option`: its default, its ``--help`` text, its check and, for a setting
+that only some optimisers use, their kinds (``used_by``) and the constructor keyword it sets (``param``).
+The checks run when the dataclass is built (a ValueError naming the flag, before anything touches the
+disk); `Experiment.plan` refuses a setting that no chosen method uses. The class docstring is the command's
+``--help``, ``dataclasses.asdict`` of it ``config.json``'s ``settings``. An experiment then says what
+differs: ``trial``, ``summarise``, ``report`` and ``figure``; `engine` and `results` do the rest.
 """
 
 from __future__ import annotations
@@ -33,12 +30,21 @@ Check = Callable[[Any], str | None]
 def option(
     default: Any, help: str, check: Check | None = None, *, used_by: Iterable[str] = (), **kw: Any
 ) -> Any:
-    """A field of an experiment: ``check(value)`` returns what is wrong with a value (None: fine);
-    ``used_by`` the method kinds that use it (a value None means: each method's own default); ``param`` the
-    constructor keyword it sets on them; ``parse`` its argparse type and other keywords ``add_argument``'s."""
+    """A field: ``check(value)`` says what is wrong with a value (None: fine); ``used_by`` the method kinds
+    that use it (a value None means: each method's own default), ``param`` the constructor keyword it sets on
+    them; ``parse`` its argparse type, ``method_default`` what None stands for; other keywords go to
+    ``add_argument``."""
     meta = {"help": help, "check": check, "used_by": tuple(used_by), "param": kw.pop("param", None)}
     meta.update(parse=kw.pop("parse", None), method_default=kw.pop("method_default", None))
     return field(default=default, metadata={**meta, "kw": kw})
+
+
+def check_fields(obj: Any) -> None:
+    """Run the check of every field of the dataclass ``obj``: ValueError naming the flag."""
+    for f in dataclasses.fields(obj):
+        value, check = getattr(obj, f.name), f.metadata.get("check")
+        if value is not None and check is not None and (why := check(value)):
+            raise ValueError(f"{flag(f.name)} {why}")
 
 
 def flag(name: str) -> str:
@@ -58,17 +64,29 @@ def non_negative(v: float) -> str | None:
     return None if math.isfinite(v) and v >= 0 else f"must be >= 0, got {v}"
 
 
+def distinct(least: float) -> Check:
+    """The check of a list of numbers (None allowed): none twice, each >= ``least``."""
+
+    def check(values: tuple[Any, ...]) -> str | None:
+        twice = [v for v in values if values.count(v) > 1]
+        small = [v for v in values if v is not None and v < least]
+        return (
+            f"gives {twice[0]} twice" if twice else f"must be >= {least}, got {small[0]}" if small else None
+        )
+
+    return check
+
+
 def methods_among(known: Iterable[str]) -> Check:
     """The check of a ``--methods`` list: at least one, each known, none empty or twice."""
     known = list(known)
 
     def check(names: tuple[str, ...]) -> str | None:
+        unknown, twice = [n for n in names if n not in known], [n for n in names if names.count(n) > 1]
         if not names:
             return f"gives no method; choose among {', '.join(known)}"
         if "" in names:
             return "holds an empty method name"
-        unknown = [n for n in names if n not in known]
-        twice = [n for n in names if names.count(n) > 1]
         if unknown:
             return f"names an unknown method {unknown[0]!r}; known: {', '.join(known)}"
         return f"gives method {twice[0]!r} twice" if twice else None
@@ -104,12 +122,8 @@ def defaults(**values: Any) -> Callable[[type], type]:
     checks kept: a command that is a variant of another (``reproduce fig8`` of ``tetherball``)."""
 
     def apply(cls: type) -> type:
-        inherited = {
-            f.name: f
-            for base in cls.__mro__[1:]
-            if dataclasses.is_dataclass(base)
-            for f in dataclasses.fields(base)
-        }
+        bases = [b for b in cls.__mro__[1:] if dataclasses.is_dataclass(b)]
+        inherited = {f.name: f for base in bases for f in dataclasses.fields(base)}
         annotations = dict(inspect.get_annotations(cls))
         for name, value in values.items():
             setattr(cls, name, field(default=value, metadata=inherited[name].metadata))
@@ -134,10 +148,7 @@ class Experiment:
     keep_optimisers: ClassVar[bool] = False  # each trial's final optimiser in trials/{method}-{trial}.npz
 
     def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            value, check = getattr(self, f.name), f.metadata.get("check")
-            if value is not None and check is not None and (why := check(value)):
-                raise ValueError(f"{flag(f.name)} {why}")
+        check_fields(self)
         self.check()
 
     def check(self) -> None:
@@ -180,6 +191,13 @@ class Experiment:
             except (TypeError, ValueError) as exc:
                 raise ValueError(f"method {m.name}: {exc}") from None
         return methods
+
+    def build(self, method: MethodConfig, task: Any, rng: np.random.Generator, iterations: int) -> Any:
+        """The optimiser of ``method`` for ``task``'s initial distribution, budget ``iterations``."""
+        n = self.batch(method)
+        return method.build(
+            task.action_dim, task.init_mean, task.init_cov, n, self.keep(method), rng, n * iterations
+        )
 
     def batch(self, method: MethodConfig) -> int:
         """Samples per iteration of ``method`` (CMA-ES: its population)."""

@@ -1,4 +1,4 @@
-"""The via-point runs: ``hireps viapoint`` (the main job) and the paper's Fig 2, 3 and 5.
+"""The via-point runs: ``hireps viapoint`` (the main job) and the paper's Fig 2, 3 and 5 (`figures`).
 
 A trial runs one optimiser from its own seed until the sample budget is spent: ask N, evaluate, tell. After
 each update it records the sampling-average reward (the mean reward of the new batch), the options, and per
@@ -28,6 +28,7 @@ Array = NDArray[np.float64]
 FOUND_WITHIN = 2.0
 """A mode counts as found when an option mean in it has a reward within this of the mode's exact optimum."""
 BEST = tuple(f"best_{m}" for m in MODES)
+BEST_COLUMNS = dict.fromkeys(BEST, "float")
 NOTE = (
     "held: trials ending with an option mean in the mode; best option reward: per held trial, the reward of "
     "its best option mean in the mode, mean ± std over the held trials; gap: the mode's optimum − that mean; "
@@ -50,6 +51,10 @@ def best_mode_rewards(task: ViaPoint, means: Array) -> Array:
     return np.array([rewards[modes == m].max() if np.any(modes == m) else np.nan for m in MODES])
 
 
+def reuse(keep: int) -> str:
+    return f"reuse of the last {keep}" if keep else "no reuse"
+
+
 class ViaPointTrial(Trial):
     def __init__(self, task: ViaPoint, opt: Any, n: int, iterations: int):
         self.task, self.opt, self.n, self.iterations = task, opt, n, iterations
@@ -68,15 +73,10 @@ class ViaPointTrial(Trial):
 
 
 @dataclass(frozen=True)
-class _ViaPoint(Trials):
+class ViaPointBase(Trials):
     """What every via-point command shares: the task, the trial, the summary, the table and the curves."""
 
-    columns: ClassVar = {
-        "samples": "int",
-        "mean_reward": "float",
-        "n_options": "int",
-        **dict.fromkeys(BEST, "float"),
-    }
+    columns: ClassVar = {"samples": "int", "mean_reward": "float", "n_options": "int", **BEST_COLUMNS}
     catalogue: ClassVar = CONFIGS
 
     init_std: float = option(500.0, "initial std of every DMP weight", positive)
@@ -87,16 +87,10 @@ class _ViaPoint(Trials):
     def describe(self) -> str:
         raise NotImplementedError
 
-    def trial(
-        self, method: MethodConfig, k: int, seed: np.random.SeedSequence, threads: int | None
-    ) -> ViaPointTrial:
-        task, n = ViaPoint(init_std=self.init_std), self.batch(method)
-        rng = streams(seed).optimiser  # the task is deterministic
-        iterations = self.n_iterations(method)
-        opt = method.build(
-            task.action_dim, task.init_mean, task.init_cov, n, self.keep(method), rng, n * iterations
-        )
-        return ViaPointTrial(task, opt, n, iterations)
+    def trial(self, method: MethodConfig, k: int, seed: np.random.SeedSequence, threads: int | None) -> Trial:
+        task, iterations = ViaPoint(init_std=self.init_std), self.n_iterations(method)
+        opt = self.build(method, task, streams(seed).optimiser, iterations)  # the task is deterministic
+        return ViaPointTrial(task, opt, self.batch(method), iterations)
 
     def summarise(self, records: Any, trials: list[dict[str, Any]]) -> dict[str, Any]:
         """Per method: the final sampling-average reward, and per mode its exact ``optimum``, the trials that
@@ -109,59 +103,39 @@ class _ViaPoint(Trials):
                 best, optimum = cols[f"best_{m}"][:, -1], optima[m].reward
                 held = ~np.isnan(best)
                 found = held & (optimum - np.where(held, best, -np.inf) <= FOUND_WITHIN)
-                modes[m] = {
-                    "optimum": optimum,
-                    "best_option_reward": float(np.mean(best[held])) if held.any() else None,
-                    "found_fraction": float(np.mean(found)),
-                    **{"held": int(held.sum()), "found": int(found.sum()), "best_option": stat(best[held])},
-                }
+                mean, fraction = float(np.mean(best[held])) if held.any() else None, float(np.mean(found))
+                modes[m] = dict(optimum=optimum, best_option_reward=mean, found_fraction=fraction)
+                modes[m].update(held=int(held.sum()), found=int(found.sum()), best_option=stat(best[held]))
             final = cols["mean_reward"][:, -1]
-            summary[method] = {
-                "mean_reward": float(np.mean(final)),
-                "final_reward": stat(final),
-                "modes": modes,
-            }
+            summary[method] = dict(mean_reward=float(np.mean(final)), final_reward=stat(final), modes=modes)
         return summary
 
     def report(self, summary: dict[str, Any]) -> list[Any]:
         methods = {k: v for k, v in summary.items() if k != "trial_seconds"}
         seconds = summary.get("trial_seconds", {})
-        first = Table(
-            ["method", "final sampling-avg reward\nmean ± std over trials", "trial time [s]\n(wall, summed)"],
-            [
-                [m, (s["final_reward"], ".1f"), f"{seconds.get(m, float('nan')):.1f}"]
-                for m, s in methods.items()
-            ],
-        )
-        rows = []
+        reward, time = "final sampling-avg reward\nmean ± std over trials", "trial time [s]\n(wall, summed)"
+        titles = ["method", reward, time]
+        rows = [[m, (s["final_reward"], ".1f"), f"{seconds.get(m, np.nan):.1f}"] for m, s in methods.items()]
+        modes = []
         for mode in MODES:
             for k, (m, s) in enumerate(methods.items()):
                 c, n = s["modes"][mode], s["final_reward"]["n"]
-                gap = (
-                    "-"
-                    if c["best_option_reward"] is None
-                    else f"{c['optimum'] - c['best_option_reward']:.3g}"
-                )
+                best = c["best_option_reward"]
+                gap = "-" if best is None else f"{c['optimum'] - best:.3g}"
                 head = [mode, f"{c['optimum']:.2f}"] if k == 0 else ["", ""]
-                rows.append(
+                modes.append(
                     [*head, m, f"{c['held']}/{n}", (c["best_option"], ".2f"), gap, f"{c['found']}/{n}"]
                 )
-        second = Table(
-            ["mode", "optimum", "method", "held", "best option reward", "gap", "found"], rows, NOTE, left=3
-        )
-        return [self.describe(), first, "", second]
+        columns = ["mode", "optimum", "method", "held", "best option reward", "gap", "found"]
+        return [self.describe(), Table(titles, rows), "", Table(columns, modes, NOTE, left=3)]
 
     def figure(self, records: Any, trials: list[dict[str, Any]]) -> dict[str, Any]:
         optima = {m: o.reward for m, o in ViaPoint().mode_optima().items()}
         return {"curves": curves_figure(records, optima, f"hireps {self.command} — {self.describe()}")}
 
 
-def _reuse(keep: int) -> str:
-    return f"reuse of the last {keep}" if keep else "no reuse"
-
-
 @dataclass(frozen=True)
-class ViaPointRun(_ViaPoint):
+class ViaPointRun(ViaPointBase):
     """The main job: the versatile optimiser, REPS and CMA-ES on the via-point task.
 
     A 1-D point moved by a 10-basis DMP through via points at 0.25 s (±0.5), 0.5 s (0) and 0.75 s (∓0.2):
@@ -192,9 +166,6 @@ class ViaPointRun(_ViaPoint):
         return [CONFIGS[n] for n in dict.fromkeys((*self.methods, *extra))]
 
     def describe(self) -> str:
-        n = self.samples_per_iteration
-        it = self.total_samples // n
-        return (
-            f"via-point task: {self.trials} trials, {it} iterations of N = {n} ({it * n} samples), "
-            + _reuse(max(self.keep(m) for m in self.configs()))
-        )
+        n, it = self.samples_per_iteration, self.total_samples // self.samples_per_iteration
+        what = f"via-point task: {self.trials} trials, {it} iterations of N = {n} ({it * n} samples)"
+        return f"{what}, {reuse(max(self.keep(m) for m in self.configs()))}"
