@@ -29,36 +29,23 @@ __all__ = ["CONFIGS", "Contextual", "greedy_actions"]
 Array = NDArray[np.float64]
 NEAR = 0.25
 """Half-width of the window of contexts around the switch that is reported apart."""
+REGIONS = {"all": "all contexts", "near_switch": "near the switch", "away": "away from it"}
 CONFIGS = catalogue(
     MethodConfig(
-        "versatile",
-        "versatile",
-        (("context_dim", 1),),
-        description="VersatileHiREPS with contexts: "
-        "one contextual CMA-ES per basin, greedy choice of the option with the best value V_o(s)",
+        "versatile", "versatile", (("context_dim", 1),), description="VersatileHiREPS with contexts: one "
+        "contextual CMA-ES per basin, greedy choice of the option with the best value V_o(s)",
     ),
     MethodConfig(
-        "hireps",
-        "hireps",
-        (
-            ("context_dim", 1),
-            ("cov_shrinkage", 30.0),
-            ("epsilon", 0.3),
-            ("features", "quadratic"),
-            ("min_samples_per_option", 5),
-            ("n_options", 10),
-        ),
-        description="contextual HiREPS: Gaussian gating over 10 linear-Gaussian options, ε = 0.3, "
-        "quadratic "
+        "hireps", "hireps", (("context_dim", 1), ("cov_shrinkage", 30.0), ("epsilon", 0.3),
+        ("features", "quadratic"), ("min_samples_per_option", 5), ("n_options", 10)),
+        description="contextual HiREPS: Gaussian gating over 10 linear-Gaussian options, ε = 0.3, quadratic "
         "context features, ≥ 5 samples per option, covariances shrunk with 30 pseudo-samples",
     ),
     MethodConfig(
-        "reps",
-        "reps",
-        (("context_dim", 1), ("cov_shrinkage", 11.0), ("epsilon", 0.5)),
+        "reps", "reps", (("context_dim", 1), ("cov_shrinkage", 11.0), ("epsilon", 0.5)),
         description="contextual REPS: one linear-Gaussian policy, ε = 0.5, linear features",
     ),
-)
+)  # fmt: skip
 """The methods of ``hireps reproduce contextual``."""
 
 
@@ -73,23 +60,9 @@ def greedy_actions(opt: HiREPS | VersatileHiREPS, contexts: Array) -> tuple[Arra
 
 
 class ContextualTrial(Trial):
-    def __init__(
-        self,
-        task: ContextualViaPoint,
-        opt: Any,
-        rng: np.random.Generator,
-        n: int,
-        iterations: int,
-        grid: Array,
-    ):
-        self.task, self.opt, self.rng, self.n, self.iterations, self.grid = (
-            task,
-            opt,
-            rng,
-            n,
-            iterations,
-            grid,
-        )
+    def __init__(self, spec: Contextual, task: ContextualViaPoint, opt: Any, rng: np.random.Generator):
+        self.task, self.opt, self.rng, self.grid = task, opt, rng, task.context_grid(spec.grid)
+        self.n, self.iterations = spec.samples_per_iteration, spec.total_samples // spec.samples_per_iteration
 
     def state(self) -> dict[str, Any]:
         return {"contexts": self.rng.bit_generator.state}
@@ -107,12 +80,8 @@ class ContextualTrial(Trial):
 
     def finish(self) -> dict[str, Any]:
         actions, options = greedy_actions(self.opt, self.grid)
-        return {
-            "final_reward": self.task.evaluate(actions, self.grid),
-            "final_option": options,
-            "final_mode": self.task.mode_of(actions),
-            "n_options": self.opt.policy_.n_options,
-        }
+        out = {"final_reward": self.task.evaluate(actions, self.grid), "final_option": options}
+        return {**out, "final_mode": self.task.mode_of(actions), "n_options": self.opt.policy_.n_options}
 
 
 @dataclass(frozen=True)
@@ -141,33 +110,18 @@ class Contextual(Trials):
         ContextualViaPoint(shift=self.shift)  # its own checks, as a ValueError
 
     def trial(self, method: MethodConfig, k: int, seed: np.random.SeedSequence, threads: int | None) -> Trial:
-        task, n, rng = ContextualViaPoint(shift=self.shift), self.samples_per_iteration, streams(seed)
-        iterations = self.total_samples // n
-        opt = method.build(
-            task.action_dim,
-            task.init_mean,
-            task.init_cov,
-            n,
-            self.keep(method),
-            rng.optimiser,
-            n * iterations,
-        )
-        return ContextualTrial(task, opt, rng.task, n, iterations, task.context_grid(self.grid))
+        task, rng = ContextualViaPoint(shift=self.shift), streams(seed)
+        opt = self.build(method, task, rng.optimiser, self.total_samples // self.samples_per_iteration)
+        return ContextualTrial(self, task, opt, rng.task)
 
-    def _exact(
-        self,
-    ) -> tuple[ContextualViaPoint, Array, Array, NDArray[np.str_], dict[str, NDArray[np.bool_]]]:
+    def _exact(self) -> tuple[ContextualViaPoint, Array, Array, NDArray[np.str_], dict[str, Any]]:
+        """The task, the grid of contexts, the exact optimum and its mode on it, and the regions' masks."""
         task = ContextualViaPoint(shift=self.shift)
         grid = task.context_grid(self.grid)
         optimum, _, optimal_mode = task.optimum(grid)
         near = np.abs(grid[:, 0] - task.threshold()) <= NEAR
-        return (
-            task,
-            grid,
-            optimum,
-            optimal_mode,
-            {"all": np.ones(len(grid), dtype=bool), "near_switch": near, "away": ~near},
-        )
+        regions = {"all": np.ones(len(grid), dtype=bool), "near_switch": near, "away": ~near}
+        return task, grid, optimum, optimal_mode, regions
 
     def summarise(self, records: Any, trials: list[dict[str, Any]]) -> dict[str, Any]:
         """Per method and region of contexts: the greedy policy's expected reward, its relative gap to the
@@ -182,53 +136,36 @@ class Contextual(Trials):
                 values = np.array([t["final_reward"][mask].mean() for t in ts])
                 gaps = (exact[key] - values) / abs(exact[key])
                 modes = np.array([np.mean(t["final_mode"][mask] == optimal_mode[mask]) for t in ts])
-                cells[key] = {
-                    "greedy_reward": stat(values),
-                    "gap": stat(gaps),
-                    "within_5_percent": int(np.sum(gaps <= 0.05)),
-                    "optimal_mode_fraction": {"mean": float(modes.mean()), "min": float(modes.min())},
-                }
+                fraction = {"mean": float(modes.mean()), "min": float(modes.min())}
+                cells[key] = {"greedy_reward": stat(values), "gap": stat(gaps)}
+                cells[key].update(within_5_percent=int(np.sum(gaps <= 0.05)), optimal_mode_fraction=fraction)
             cells["optimal_mode_fraction"] = cells["all"]["optimal_mode_fraction"]["mean"]
             cells["options_used"] = float(np.mean([len(set(t["final_option"].tolist())) for t in ts]))
             cells["options_final"] = float(np.mean([t["n_options"] for t in ts]))
             cells["sampling_average_final"] = float(np.mean(records[method]["mean_reward"][:, -1]))
             cells["constraint_warnings"] = int(sum(t["constraint_warnings"] for t in ts))
-            cells["trials"] = len(ts)
-            summary["methods"][method] = cells
+            summary["methods"][method] = {**cells, "trials": len(ts)}
         return summary
 
     def report(self, summary: dict[str, Any]) -> list[Any]:
-        regions = {"all": "all contexts", "near_switch": "near the switch", "away": "away from it"}
+        exact = summary["exact_optimum"]
         rows: list[list[Any]] = [
-            ["optimum", label, f"{summary['exact_optimum'][key]:.2f}", "", "", ""]
-            for key, label in regions.items()
+            ["optimum", REGIONS[key], f"{exact[key]:.2f}", "", "", ""] for key in REGIONS
         ]
         for method, c in summary["methods"].items():
-            for key, label in regions.items():
-                cell = c[key]
-                rows.append(
-                    [
-                        method,
-                        label,
-                        (cell["greedy_reward"], ".2f"),
-                        (cell["gap"], ".1%"),
-                        f"{cell['within_5_percent']}/{c['trials']}",
-                        f"{cell['optimal_mode_fraction']['mean']:.1%}",
-                    ]
-                )
+            for key, label in REGIONS.items():
+                cell, trials = c[key], f"{c[key]['within_5_percent']}/{c['trials']}"
+                reward, gap, share = cell["greedy_reward"], cell["gap"], cell["optimal_mode_fraction"]["mean"]
+                rows.append([method, label, (reward, ".2f"), (gap, ".1%"), trials, f"{share:.1%}"])
         note = (
             f"greedy: the most likely option's mean per context; E[R] over {self.grid} grid contexts; gap = "
             "(optimum − E[R]) / |optimum|, mean ± std over trials and [95% bootstrap interval]; ≤ 5%: trials "
             f"within 5%; near the switch: |s − s*| ≤ {NEAR}; optimal mode: the fraction of the contexts "
-            "whose "
-            "chosen option is in the best mode (mean over trials)."
+            "whose chosen option is in the best mode (mean over trials)."
         )
-        it = self.total_samples // self.samples_per_iteration
-        head = (
-            f"contextual via-point task (shift {self.shift}, s ~ U(-1, 1)): {self.trials} trials, {it} "
-            "iterations of "
-            f"N = {self.samples_per_iteration} ({it * self.samples_per_iteration} episodes)"
-        )
+        n, it = self.samples_per_iteration, self.total_samples // self.samples_per_iteration
+        task = f"contextual via-point task (shift {self.shift}, s ~ U(-1, 1))"
+        head = f"{task}: {self.trials} trials, {it} iterations of N = {n} ({it * n} episodes)"
         columns = ["method", "contexts", "greedy E[R]", "gap to optimum", "≤ 5%", "optimal mode\nof contexts"]
         return [head, Table(columns, rows, note, left=2)]
 
@@ -239,32 +176,21 @@ class Contextual(Trials):
         task, grid, optimum, optimal_mode, _ = self._exact()
         x, groups = grid[:, 0], by_method(trials)
         episodes = self.total_samples // self.samples_per_iteration * self.samples_per_iteration
-        fig = figure(
-            f"hireps reproduce contextual — contextual via-point task (shift {self.shift:g}): the greedy "
-            "policies "
-            f"after {episodes} episodes, {self.trials} trials per method",
-            (10, 7.4),
-        )
+        what = f"(shift {self.shift:g}): the greedy policies after {episodes} episodes, {self.trials} trials"
+        fig = figure(f"hireps reproduce contextual — contextual via-point task {what} per method", (10, 7.4))
         ax_r, ax_o = fig.subplots(2, 1, sharex=True, height_ratios=[2, 1])
         n = max((len(ts) for ts in groups.values()), default=0)
         for i, (method, ts) in enumerate(groups.items()):
-            band(
-                ax_r,
-                x,
-                np.array([t["final_reward"] for t in ts]),
-                f"C{i}",
-                f"{method} (median of {len(ts)} trials)",
-                sign=-1,
-            )
+            rewards = np.array([t["final_reward"] for t in ts])
+            band(ax_r, x, rewards, f"C{i}", f"{method} (median of {len(ts)} trials)", sign=-1)
             for k, t in enumerate(ts):
                 for mode, colour in MODE_COLOURS.items():
                     sel = t["final_mode"] == mode
                     ax_o.scatter(x[sel], np.full(sel.sum(), i * (n + 1) + k), s=3, color=colour, marker="s")
         ax_r.fill_between([], [], [], color="black", alpha=0.2, label=f"{BAND[0]:g}–{BAND[1]:g}% of trials")
         ax_r.plot(x, -optimum, color="black", linestyle="--", label="exact optimum")
-        ax_r.axvline(
-            task.threshold(), color="grey", linewidth=0.8, linestyle=":", label="where the best mode switches"
-        )
+        switch = {"linewidth": 0.8, "linestyle": ":", "label": "where the best mode switches"}
+        ax_r.axvline(task.threshold(), color="grey", **switch)
         ax_r.set(yscale="log", ylabel="−reward of the greedy policy [unitless, log]", gid="rewards")
         ax_r.set_title("the greedy policy's reward per context (lower is better)", fontsize="medium")
         row = len(groups) * (n + 1)
@@ -277,17 +203,9 @@ class Contextual(Trials):
         for ax in (ax_r, ax_o):
             ax.set_xlabel("context s [unitless]")
             ax.tick_params(labelbottom=True)
-        handles, labels = (
-            a + b
-            for a, b in zip(ax_r.get_legend_handles_labels(), ax_o.get_legend_handles_labels(), strict=True)
-        )
+        (h_r, l_r), (h_o, l_o) = ax_r.get_legend_handles_labels(), ax_o.get_legend_handles_labels()
+        handles, labels = h_r + h_o, l_r + l_o
         keep = [j for j, label in enumerate(labels) if not label.endswith(" band")]
-        fig.legend(
-            [handles[j] for j in keep],
-            [labels[j] for j in keep],
-            loc="outside lower center",
-            ncol=5,
-            fontsize="small",
-            markerscale=3,
-        )
+        style = {"loc": "outside lower center", "ncol": 5, "fontsize": "small", "markerscale": 3}
+        fig.legend([handles[j] for j in keep], [labels[j] for j in keep], **style)
         return {"contextual": fig}

@@ -23,43 +23,29 @@ from .engine import Trial, streams
 from .methods import REUSE, MethodConfig, catalogue
 from .plotting import figure, nothing, tetherball_curves
 from .results import Table, stat
-from .spec import (
-    Trials,
-    at_least,
-    by_method,
-    keep_option,
-    methods_option,
-    non_negative,
-    option,
-    positive,
-)
+from .spec import Trials, at_least, by_method, keep_option, methods_option, non_negative, option, positive
 from .viapoint import means_and_priors
 
 __all__ = ["CONFIGS", "TetherballRun", "reference_check"]
 
 CONFIGS = catalogue(
     MethodConfig(
-        "hireps",
-        "hireps",
-        (("epsilon", 1.0), ("kappa", 1.0), ("min_options", 5), ("n_options", 30)),
+        "hireps", "hireps", (("epsilon", 1.0), ("kappa", 1.0), ("min_options", 5), ("n_options", 30)),
         description="the paper's HiREPS of Fig 8: 30 options, deleted down to >= 5, ε = 1, κ = 1",
     ),
     MethodConfig("reps", "reps", (("epsilon", 1.0),), description="REPS, ε = 1"),
     MethodConfig("versatile", "versatile", description="VersatileHiREPS, its defaults"),
-)
+)  # fmt: skip
 SPEED_TOLERANCE = 0.25
 """Relative difference of a winding speed at the reference step within which it counts as the same."""
 COUNTS = ("wound", "left", "right", "n_options", "options_left", "options_right")
+HIREPS_ONLY = ("hireps",)
 
 
 class TetherballTrial(Trial):
     def __init__(self, spec: TetherballRun, method: MethodConfig, k: int, seed: Any, threads: int | None):
         rng, self.task = streams(seed), Tetherball(episode_duration=spec.episode_duration, threads=threads)
-        t, n = self.task, spec.samples_per_iteration
-        budget = n * spec.iterations
-        self.opt = method.build(
-            t.action_dim, t.init_mean, t.init_cov, n, spec.keep(method), rng.optimiser, budget
-        )
+        self.opt = spec.build(method, self.task, rng.optimiser, spec.iterations)
         self.spec, self.noise, self.name, self.k = spec, rng.noise, method.name, k
         self.iterations, self.diverged = spec.iterations, 0
 
@@ -94,14 +80,10 @@ class TetherballTrial(Trial):
     def finish(self) -> dict[str, Any]:
         means, priors = means_and_priors(self.opt)
         final, ref = self.task.simulate(means), self.task.reference().simulate(means)
-        out: dict[str, Any] = {
-            "option_direction": final.direction.astype(np.intp),
-            "option_speed": final.speed,
-        }
+        out = {"option_direction": final.direction.astype(np.intp), "option_speed": final.speed}
         out.update(option_prior=priors, option_means=means, reference_direction=ref.direction.astype(np.intp))
-        out.update(
-            reference_speed=ref.speed, speed_bound=self.task.speed_bound(means), diverged=self.diverged
-        )
+        out.update(reference_speed=ref.speed, speed_bound=self.task.speed_bound(means))
+        out["diverged"] = self.diverged
         return out
 
 
@@ -110,9 +92,8 @@ def reference_check(trials: list[dict[str, Any]]) -> dict[str, Any]:
     at the reference step and no faster than the ball physically can (``still_wind_at_reference``; faster:
     ``implausible_speed``, an integration artefact), of those how many keep their speed within
     `SPEED_TOLERANCE` (``speed_agrees``), and the trials that still wind both ways with the survivors."""
-    c: dict[str, Any] = dict.fromkeys(
-        ("winding_means", "still_wind_at_reference", "speed_agrees", "implausible_speed"), 0
-    )
+    keys = ("winding_means", "still_wind_at_reference", "speed_agrees", "implausible_speed")
+    c: dict[str, Any] = dict.fromkeys(keys, 0)
     both, speeds, speeds_ref = 0, list[float](), list[float]()
     for t in trials:
         direction, speed, ref_speed = t["option_direction"], t["option_speed"], t["reference_speed"]
@@ -139,9 +120,6 @@ def best_options(trials: list[dict[str, Any]]) -> dict[int, Any]:
             if fast and (sign not in out or t["option_speed"][j] > out[sign][0]):
                 out[sign] = (t["option_speed"][j], t["option_means"][j])
     return {sign: out[sign][1] for sign in (1, -1) if sign in out}
-
-
-HIREPS_ONLY = ("hireps",)
 
 
 @dataclass(frozen=True)
@@ -181,8 +159,7 @@ class TetherballRun(Trials):
     )  # fmt: skip
     max_entropy_loss: float | None = option(
         None, "most entropy an option fit may lose, nats per dimension and update (not in the paper; "
-        "default: "
-        "no bound)", positive, used_by=REUSE, param="max_entropy_loss",
+        "default: no bound)", positive, used_by=REUSE, param="max_entropy_loss",
     )  # fmt: skip
     reward_noise: float = option(
         0.0, "std of the noise on the rewards the optimiser is told [m/s]", non_negative
@@ -201,23 +178,14 @@ class TetherballRun(Trials):
         reward and winding fraction, the exploit guard, and per trial its options and best speeds."""
         summary, n = {}, self.samples_per_iteration
         for name, ts in by_method(trials).items():
-            reward, wound, d = records[name]["mean_reward"][:, -1], records[name]["wound"][:, -1], []
+            reward, wound = records[name]["mean_reward"][:, -1], records[name]["wound"][:, -1]
             d = [t["option_direction"] for t in ts]
-            s = {
-                "trials": len(ts),
-                "reference_check": reference_check(ts),
-                "final_mean_reward": float(np.mean(reward)),
-            }
-            s.update(
-                final_wound_fraction=float(np.mean(wound) / n),
-                final_reward=stat(reward),
-                final_wound=stat(wound / n),
-            )
-            s.update(trials_winding=sum(bool(x.any()) for x in d), per_trial=[self._trial(t) for t in ts])
-            summary[name] = {
-                **s,
-                "trials_both_directions": sum(bool((x > 0).any() and (x < 0).any()) for x in d),
-            }
+            s = dict(trials=len(ts), reference_check=reference_check(ts), final_mean_reward=reward.mean())
+            s.update(final_wound_fraction=wound.mean() / n, final_reward=stat(reward))
+            s.update(final_wound=stat(wound / n), trials_winding=sum(bool(x.any()) for x in d))
+            s["per_trial"] = [self._trial(t) for t in ts]
+            both = sum(bool((x > 0).any() and (x < 0).any()) for x in d)
+            summary[name] = {**s, "trials_both_directions": both}
         return summary
 
     @staticmethod
@@ -235,9 +203,8 @@ class TetherballRun(Trials):
             if name == "trial_seconds":
                 continue
             speeds = [[t[f"best_speed_{side}"] for t in s["per_trial"]] for side in ("left", "right")]
-            best = [
-                f"{max(v):.2f} m/s" if v else "-" for v in ([x for x in b if x is not None] for b in speeds)
-            ]
+            best = [max((x for x in b if x is not None), default=None) for b in speeds]
+            best = ["-" if v is None else f"{v:.2f} m/s" for v in best]
             counts = [s["trials"], s["trials_winding"], s["trials_both_directions"]]
             rows.append([name, *counts, (s["final_reward"], ".2f"), (s["final_wound"], ".2f"), *best])
             each = " ".join(f"{t['options_left']}/{t['options_right']}" for t in s["per_trial"])
@@ -254,20 +221,14 @@ class TetherballRun(Trials):
                     f"{c['implausible_speed']} faster than physically possible; both directions at the "
                     f"reference in {both}"
                 )
-        columns = [
-            "method",
-            "trials",
-            "winding",
-            "both\ndirs",
-            "last iteration:\nmean reward",
-            "episodes\nwinding",
-        ]
+        columns = ["method", "trials", "winding", "both\ndirs", "last iteration:\nmean reward"]
         note = (
             "winding, both dirs: trials whose final option means wind (one way, both ways); the last "
             "iteration's episodes: mean ± std over trials, [95% bootstrap interval]; best: the fastest final "
             "option mean."
         )
-        return [self.title(), Table([*columns, "best left", "best right"], rows, note), *lines]
+        table = Table([*columns, "episodes\nwinding", "best left", "best right"], rows, note)
+        return [self.title(), table, *lines]
 
     def title(self) -> str:
         noise = f", reward noise σ = {self.reward_noise:g} m/s" if self.reward_noise else ""
@@ -279,16 +240,12 @@ class TetherballRun(Trials):
     def figure(self, records: Any, trials: list[dict[str, Any]]) -> dict[str, Any]:
         """The learning curves (gids ``reward``, ``wound``, ``options``); the top view, the swings, the
         filmstrip and a GIF per direction of the fastest option means of the first mixture method."""
-        fig = tetherball_curves(records, self.samples_per_iteration, self.title())
         groups, kinds = by_method(trials), {m.name: m.kind for m in self.plan()}
         mixtures = [m for m in groups if kinds.get(m) in ("hireps", "versatile")] + [list(groups)[-1]]
         chosen = best_options(groups[mixtures[0]]) or best_options(groups[mixtures[-1]])
         task = Tetherball(episode_duration=self.episode_duration)
-        out: dict[str, Any] = {
-            "curves": fig,
-            "topview": draw.topview(task, chosen),
-            "swings": draw.swings(task, chosen),
-        }
+        curves = tetherball_curves(records, self.samples_per_iteration, self.title())
+        out = {"curves": curves, "topview": draw.topview(task, chosen), "swings": draw.swings(task, chosen)}
         labelled = {f"best {draw.NAMES[s]}": chosen[s] for s in (1, -1) if s in chosen}
         strip = draw.filmstrip(task, labelled) if labelled else "no option mean winds: no film"
         if isinstance(strip, str):  # no OpenGL, or nothing to film: the picture says so

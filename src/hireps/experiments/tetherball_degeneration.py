@@ -47,21 +47,14 @@ class TetherballDegenerationTrial(Trial):
         before = Tetherball(demonstration=demo, threads=threads).simulate(means)
         best = int(np.argmax(before.reward))
         blocked = int(before.direction[best]) or 1  # nothing winds: block left, there is nothing to lose
-        self.changed = Tetherball(
-            dataclasses.replace(Scene(), blocked=blocked), demonstration=demo, threads=threads
-        )
+        scene = dataclasses.replace(Scene(), blocked=blocked)
+        self.changed = Tetherball(scene, demonstration=demo, threads=threads)
         after = self.changed.simulate(means)
         chosen = int(np.argmax(after.reward))
-        self.row = {
-            "blocked": blocked,
-            "options": len(means),
-            "reward_before": float(before.reward[best]),
-            "reward_after": float(after.reward[chosen]),
-            "wound_after": bool(after.wound[chosen]),
-            "direction_after": int(after.direction[chosen]),
-            "selection_episodes": len(means),
-            "samples_to_recover": 0 if after.wound.any() else None,
-        }
+        self.row = {"blocked": blocked, "options": len(means), "reward_before": float(before.reward[best])}
+        self.row.update(reward_after=float(after.reward[chosen]), wound_after=bool(after.wound[chosen]))
+        self.row.update(direction_after=int(after.direction[chosen]), selection_episodes=len(means))
+        self.row["samples_to_recover"] = 0 if after.wound.any() else None
         if self.row["samples_to_recover"] is None and isinstance(opt, HiREPS):
             opt.buffer_ = SampleBuffer(opt.keep_samples)  # reused rewards belong to the old scene
 
@@ -114,20 +107,15 @@ class TetherballDegeneration(Experiment):
     def check(self) -> None:
         if self.learned is None:
             raise ValueError("--learned DIR is required: the output directory of hireps reproduce fig8")
-        object.__setattr__(
-            self, "learned", Path(os.path.abspath(self.learned))
-        )  # for --resume from elsewhere
+        object.__setattr__(self, "learned", Path(os.path.abspath(self.learned)))  # --resume from elsewhere
         if not self._saved():
-            raise ValueError(
-                f"--learned {self.learned}: no saved optimisers in {self.learned}/trials (run hireps "
-                "reproduce fig8 first)"
-            )
+            why = f"no saved optimisers in {self.learned}/trials (run hireps reproduce fig8 first)"
+            raise ValueError(f"--learned {self.learned}: {why}")
 
     def _saved(self) -> list[Path]:
         assert self.learned is not None
-        return sorted(
-            p for p in (Path(self.learned) / "trials").glob("*.npz") if not p.name.endswith(".ckpt.npz")
-        )
+        saved = (Path(self.learned) / "trials").glob("*.npz")
+        return sorted(p for p in saved if not p.name.endswith(".ckpt.npz"))
 
     def _path(self, method: str, k: int) -> Path:
         return Path(str(self.learned)) / "trials" / f"{method}-{k}.npz"
@@ -157,63 +145,34 @@ class TetherballDegeneration(Experiment):
     def trial(self, method: MethodConfig, k: int, seed: np.random.SeedSequence, threads: int | None) -> Trial:
         path = self._path(method.name, k)
         if not path.is_file():
-            raise ValueError(
-                f"--learned {self.learned}: no {path.name} (its methods have different numbers of trials)"
-            )
+            why = f"no {path.name} (its methods have different numbers of trials)"
+            raise ValueError(f"--learned {self.learned}: {why}")
         return TetherballDegenerationTrial(self, load(path), method.name, k, threads)
 
     def summarise(self, records: Any, trials: list[dict[str, Any]]) -> dict[str, Any]:
         summary = {}
         for method, ts in by_method(trials).items():
-            before, after = (
-                np.array([t["reward_before"] for t in ts]),
-                np.array([t["reward_after"] for t in ts]),
-            )
+            before, after = (np.array([t[key] for t in ts]) for key in ("reward_before", "reward_after"))
             recovered = [t["samples_to_recover"] for t in ts if t["samples_to_recover"] is not None]
-            summary[method] = {
-                "trials": len(ts),
-                "reward_before": stat(before),
-                "reward_after": stat(after),
-                "winding_after_without_learning": int(sum(t["wound_after"] for t in ts)),
-                "kept_95_percent": int(np.sum(after >= 0.95 * before)),
-                "selection_episodes": float(np.mean([t["selection_episodes"] for t in ts])),
-                "recovered": len(recovered),
-                "samples_to_recover": stat(recovered),
-            }
+            s = {"trials": len(ts), "reward_before": stat(before), "reward_after": stat(after)}
+            s.update(winding_after_without_learning=int(sum(t["wound_after"] for t in ts)))
+            s.update(kept_95_percent=int(np.sum(after >= 0.95 * before)))
+            s.update(selection_episodes=float(np.mean([t["selection_episodes"] for t in ts])))
+            summary[method] = {**s, "recovered": len(recovered), "samples_to_recover": stat(recovered)}
         return summary
 
     def report(self, summary: dict[str, Any]) -> list[Any]:
-        rows = [
-            [
-                m,
-                s["trials"],
-                (s["reward_before"], ".2f"),
-                (s["reward_after"], ".2f"),
-                s["winding_after_without_learning"],
-                s["kept_95_percent"],
-                s["recovered"],
-                (s["samples_to_recover"], ".0f"),
-            ]
-            for m, s in summary.items()
-            if m != "trial_seconds"
-        ]
+        rows = []
+        for m, s in ((m, s) for m, s in summary.items() if m != "trial_seconds"):
+            before, after = (s["reward_before"], ".2f"), (s["reward_after"], ".2f")
+            counts = [s["winding_after_without_learning"], s["kept_95_percent"], s["recovered"]]
+            rows.append([m, s["trials"], before, after, *counts, (s["samples_to_recover"], ".0f")])
         note = (
             "rewards [m/s if it winds]: of the best option mean, mean ± std over trials and [95% bootstrap "
-            "interval]; "
-            "winding after, kept 95% (the reward after, without learning, at least 95% of the one before), "
-            "recovered: trials; samples to recover: over the recovered trials."
+            "interval]; winding after, kept 95% (the reward after, without learning, at least 95% of the one "
+            "before), recovered: trials; samples to recover: over the recovered trials."
         )
-        columns = [
-            "method",
-            "trials",
-            "reward\nbefore",
-            "reward after,\nno learning",
-            "winding\nafter",
-            "kept\n95%",
-            "recovered",
-            "samples to\nrecover",
-        ]
-        return [
-            f"tetherball degeneration of {self.learned}: up to {self.iterations} recovery updates",
-            Table(columns, rows, note),
-        ]
+        columns = ["method", "trials", "reward\nbefore", "reward after,\nno learning", "winding\nafter"]
+        columns += ["kept\n95%", "recovered", "samples to\nrecover"]
+        head = f"tetherball degeneration of {self.learned}: up to {self.iterations} recovery updates"
+        return [head, Table(columns, rows, note)]
