@@ -1,18 +1,12 @@
 """The ``hireps`` command line, built from the list of experiments, `SPECS`.
 
 Each experiment's fields are its flags (`hireps.experiments.spec`), its docstring its ``--help``; every
-command that runs trials also takes the `RunFlags`, which change no result. Every command follows one
-policy:
-
-* every flag is checked before anything touches the disk (a usage error: exit status 2, one line
-  ``hireps: error: …`` naming the flag);
-* an ``--out DIR`` that holds a run is refused unless ``--resume DIR`` continues it or ``--overwrite``
-  replaces it (its files are removed first; files hireps does not write are left alone); ``--resume``
-  refuses a run of another command, of an earlier hireps, or of another model (the task's provenance);
-* ``--out`` is made absolute before it reaches any worker;
-* Ctrl-C stops the run once the running trials have ended their iteration and checkpointed, prints
-  ``interrupted — continue with: hireps … --resume DIR`` and exits with status 130.
-
+command that runs trials also takes the `RunFlags`, which change no result. Every flag is checked before
+anything touches the disk (exit status 2, one line ``hireps: error: …`` naming the flag). An ``--out DIR``
+that holds a run is refused unless ``--resume DIR`` continues it or ``--overwrite`` replaces it; ``--resume``
+refuses a run of another command, of an earlier hireps, or of another model (the task's provenance).
+``--out`` is made absolute before it reaches any worker. Ctrl-C stops the run once the running trials have
+checkpointed, prints ``interrupted — continue with: hireps … --resume DIR`` and exits with status 130.
 ``hireps show DIR`` prints a finished run's table again; ``hireps plot DIR`` redraws its figures.
 """
 
@@ -36,7 +30,7 @@ from .experiments.contextual import Contextual
 from .experiments.degeneration import Degeneration
 from .experiments.executors import EXECUTORS, TrialStopped
 from .experiments.figures import Fig2, Fig3, Fig5, Fig8, Fig9
-from .experiments.spec import Experiment, at_least, flag, option
+from .experiments.spec import Experiment, at_least, check_fields, flag, option
 from .experiments.tetherball import TetherballRun
 from .experiments.tetherball_degeneration import TetherballDegeneration
 from .experiments.viapoint import ViaPointRun
@@ -65,18 +59,14 @@ class RunFlags:
 
     out: Path | None = option(None, "output directory (default: results/COMMAND)", metavar="DIR")
     workers: int | None = option(
-        None,
-        "worker processes (default: every core; tetherball: 1, simulating each batch on every core); 1 runs "
-        "in this process. Results do not depend on it",
-        at_least(1),
-    )
+        None, "worker processes (default: every core; tetherball: 1, simulating each batch on every core); 1 "
+        "runs in this process. Results do not depend on it", at_least(1),
+    )  # fmt: skip
     quiet: bool = option(False, "no progress bar or progress lines")
     executor: str = option(
-        "local",
-        "'local' process pool, or 'dask' (pip install 'hireps[dask]'): a local Dask cluster of "
-        "--workers processes, or the cluster at --address",
-        choices=EXECUTORS,
-    )
+        "local", "'local' process pool, or 'dask' (pip install 'hireps[dask]'): a local Dask cluster of "
+        "--workers processes, or the cluster at --address", choices=EXECUTORS,
+    )  # fmt: skip
     address: str | None = option(
         None, "scheduler of a running Dask cluster, e.g. tcp://10.0.0.5:8786", metavar="ADDR"
     )
@@ -86,8 +76,7 @@ class RunFlags:
     overwrite: bool = option(False, "replace the run that --out DIR holds (without it such a DIR is refused)")
 
     def __post_init__(self) -> None:
-        if self.workers is not None and self.workers < 1:
-            raise ValueError(f"--workers must be >= 1, got {self.workers}")
+        check_fields(self)
 
 
 FREE = {f.name for f in dataclasses.fields(RunFlags)} | {"command", "figure", "dir", "formats"}
@@ -114,11 +103,8 @@ def _add(parser: argparse.ArgumentParser, cls: type[Any]) -> None:
         if kind is bool:
             parser.add_argument(flag(f.name), action="store_true", help=text)
             continue
-        shown = (
-            " ".join("none" if v is None else str(v) for v in default)
-            if isinstance(default, tuple)
-            else default
-        )
+        listed = isinstance(default, tuple)
+        shown = " ".join("none" if v is None else str(v) for v in default) if listed else default
         text += "" if default is None or "(default" in text else f" (default: {shown})"
         parse = m.get("parse") or (kind if kind in (int, float, str, Path) else str)
         parser.add_argument(flag(f.name), type=parse, default=default, help=text, **m["kw"])
@@ -126,59 +112,47 @@ def _add(parser: argparse.ArgumentParser, cls: type[Any]) -> None:
 
 def from_values(cls: type[Any], values: dict[str, Any]) -> Any:
     """The dataclass ``cls`` of parsed flags or of a config.json's ``settings`` (lists as tuples)."""
-    hints = typing.get_type_hints(cls)
-    kw = {}
+    hints, kw = typing.get_type_hints(cls), {}
     for f in dataclasses.fields(cls):
         v = values[f.name]
-        if isinstance(v, list):
-            v = tuple(v)
-        elif isinstance(v, str) and _hint(hints[f.name]) is Path:
-            v = Path(v)
-        kw[f.name] = v
+        path = isinstance(v, str) and _hint(hints[f.name]) is Path
+        kw[f.name] = tuple(v) if isinstance(v, list) else Path(v) if path else v
     return cls(**kw)
 
 
 def _parser() -> argparse.ArgumentParser:
     from . import __version__
 
-    parser = _Parser(
-        prog="hireps",
-        description="HiREPS (Daniel, Neumann & Peters, IROS 2012) and the versatile "
-        "optimiser: the via-point and tetherball experiments, their tables and figures.",
-    )
+    what = "the via-point and tetherball experiments, their tables and figures"
+    description = f"HiREPS (Daniel, Neumann & Peters, IROS 2012) and the versatile optimiser: {what}."
+    parser = _Parser(prog="hireps", description=description)
     parser.add_argument("--version", action="version", version=f"hireps {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    reproduce = None
+    groups = {"": sub}
     for spec in SPECS:
         first, _, rest = inspect.cleandoc(spec.__doc__ or "").partition("\n")
-        head = f"{first.rstrip('.')} ({spec.runtime} on 2 cores)"
-        text = {"help": head, "description": f"{head}.\n{rest}"}
-        text["formatter_class"] = argparse.RawDescriptionHelpFormatter  # type: ignore[assignment]
-        if spec.command.startswith("reproduce "):
-            if reproduce is None:
-                rep = sub.add_parser("reproduce", help="the paper's figures and the versatility experiments")
-                reproduce = rep.add_subparsers(dest="figure", required=True, metavar="FIGURE")
-            p = reproduce.add_parser(spec.command.removeprefix("reproduce "), **text)  # type: ignore[arg-type]
-        else:
-            p = sub.add_parser(spec.command, **text)  # type: ignore[arg-type]
+        head, raw = f"{first.rstrip('.')} ({spec.runtime} on 2 cores)", argparse.RawDescriptionHelpFormatter
+        group, _, name = spec.command.rpartition(" ")
+        if group not in groups:  # "reproduce", where its first experiment comes in the list
+            rep = sub.add_parser(group, help="the paper's figures and the versatility experiments")
+            groups[group] = rep.add_subparsers(dest="figure", required=True, metavar="FIGURE")
+        p = groups[group].add_parser(name, help=head, description=f"{head}.\n{rest}", formatter_class=raw)
         _add(p, spec)
         _add(p, RunFlags)
     for name, what in (("show", "print a finished run's table again"), ("plot", "redraw a run's figures")):
-        p = sub.add_parser(
-            name, help=f"{what} from the files in DIR", description=f"{what} from the files in DIR."
-        )
+        what += " from the files in DIR"
+        p = sub.add_parser(name, help=what, description=f"{what}.")
         p.add_argument("dir", type=Path, help="a results directory (the --out of a hireps command)")
         if name == "plot":
-            p.add_argument(
-                "--formats", default="png,pdf", help="comma-separated among png, pdf, svg (default: png,pdf)"
-            )
+            formats = "comma-separated among png, pdf, svg (default: png,pdf)"
+            p.add_argument("--formats", default="png,pdf", help=formats)
     return parser
 
 
 def _explicit(argv: Sequence[str]) -> dict[str, Any]:
     """The options given on the command line (parsed again with every default suppressed)."""
-    parser, stack = _parser(), []
-    stack.append(parser)
+    parser = _parser()
+    stack = [parser]
     while stack:
         for action in stack.pop()._actions:
             if isinstance(action, argparse._SubParsersAction):
@@ -188,39 +162,36 @@ def _explicit(argv: Sequence[str]) -> dict[str, Any]:
     return vars(parser.parse_args(argv))
 
 
-def _resumed(cls: type[Experiment], flags: RunFlags, argv: Sequence[str]) -> Any:
+def _resumed(cls: type[Experiment], directory: Path, argv: Sequence[str]) -> Any:
     """The experiment of the run in ``--resume DIR``; ValueError if it is another command's, or a flag
     given contradicts it."""
-    assert flags.resume is not None
-    directory, config = (
-        flags.resume,
-        results.read_config(flags.resume, "--resume", "start it afresh with --overwrite"),
-    )
+    config = results.read_config(directory, "--resume", "start it afresh with --overwrite")
     if config.get("command") != cls.command:
         raise ValueError(f"--resume {directory}: that run was {config.get('command')!r}, not {cls.command!r}")
     spec = from_values(cls, config["settings"])
-    saved = json.loads(json.dumps(dataclasses.asdict(spec), default=str))
+    saved = _normal(spec)
     for key, value in _explicit(argv).items():
         if key == "out" and Path(value).resolve() != directory.resolve():
             raise ValueError(f"--resume {directory} writes into {directory}; --out {value} conflicts")
-        if key not in FREE:
-            given = json.loads(
-                json.dumps(dataclasses.asdict(from_values(cls, {**saved, key: value})), default=str)
-            )
-            if given[key] != saved[key]:
-                raise ValueError(
-                    f"--resume {directory}: {flag(key)} {given[key]!r} conflicts with the run's "
-                    f"{saved[key]!r}"
-                )
+        given = None if key in FREE else _normal(from_values(cls, {**saved, key: value}))[key]
+        if key not in FREE and given != saved[key]:
+            conflict = f"{flag(key)} {given!r} conflicts with the run's {saved[key]!r}"
+            raise ValueError(f"--resume {directory}: {conflict}")
     return spec
 
 
+def _normal(spec: Any) -> dict[str, Any]:
+    """The settings of ``spec`` as config.json holds them."""
+    return dict(json.loads(json.dumps(dataclasses.asdict(spec), default=str)))
+
+
 def _hint_line(argv: Sequence[str], out: Path | None) -> str:
-    """The one line printed when a run is interrupted."""
+    """The one line printed when a run is interrupted: the same command line, but for what --resume DIR
+    replaces."""
     if out is None or not (out / "config.json").is_file():
         return "interrupted before the run started (nothing to resume)"
     kept, skip = [], False
-    for a in argv:  # the same command line, but for what --resume DIR replaces
+    for a in argv:
         if skip:
             skip = False
         elif a in ("--out", "--resume"):
@@ -242,9 +213,8 @@ def _directory_command(args: argparse.Namespace) -> None:
         raise ValueError(f"--formats: choose among {', '.join(results.FORMATS)} (got {args.formats!r})")
     lines = results.plot(args.dir, spec, formats)
     if not lines:
-        raise ValueError(
-            f"{args.dir} holds a {spec.command} run, which has no figures (its table: hireps show DIR)"
-        )
+        what = f"a {spec.command} run, which has no figures (its table: hireps show DIR)"
+        raise ValueError(f"{args.dir} holds {what}")
     print("\n".join(lines))
 
 
@@ -262,27 +232,23 @@ def main(argv: Sequence[str] | None = None) -> int:
         flags = from_values(RunFlags, vars(args))
         if flags.resume is not None and flags.overwrite:
             raise ValueError("--resume continues the run in DIR, --overwrite replaces it: give one")
-        spec = from_values(cls, vars(args)) if flags.resume is None else _resumed(cls, flags, argv)
+        spec = from_values(cls, vars(args)) if flags.resume is None else _resumed(cls, flags.resume, argv)
         # Absolute before it reaches any worker (a Dask worker's working directory is its own).
         out = Path(os.path.abspath(flags.resume or flags.out or cls.default_out()))
-        flags = dataclasses.replace(flags, out=out)
         methods = spec.plan()  # every flag checked: nothing touched the disk yet
         for use, directory in spec.inputs().items():
             if directory == out:
                 raise ValueError(f"--out {out} is the {use} directory: give another --out")
-            results.check_provenance(
-                directory, use, spec.provenance(), "learn them again with this hireps (fig8)"
-            )
+            again = "learn them again with this hireps (fig8)"
+            results.check_provenance(directory, use, spec.provenance(), again)
         if flags.resume is not None:
             results.check_provenance(out, "--resume", spec.provenance(), "start it afresh with --overwrite")
-        remove = (
-            (lambda: None) if flags.resume is not None else results.claim(out, cls.command, flags.overwrite)
-        )
+        remove = results.claim(out, cls.command, flags.overwrite) if flags.resume is None else (lambda: None)
         out.mkdir(parents=True, exist_ok=True)  # writable? before minutes of work, not after
         (out / ".hireps-write-test").write_text("")
         (out / ".hireps-write-test").unlink()
         remove()
-        results.run(spec, methods, flags)
+        results.run(spec, methods, dataclasses.replace(flags, out=out))
     except (ValueError, OSError) as error:
         print(f"hireps: error: {error}", file=sys.stderr)
         return 2
