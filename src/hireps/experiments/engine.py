@@ -33,21 +33,13 @@ except ImportError:  # not POSIX: no lock
 import numpy as np
 from numpy.typing import NDArray
 
+from .._format import prefixed, read_npz, sub, write_npz_atomic
 from ..hireps import ConstraintWarning
-from ..io import from_arrays, save, to_arrays, write_npz_atomic
+from ..io import from_arrays, save, to_arrays
 from .executors import TrialStopped, process_pool, stop_requested, stopping
 from .methods import MethodConfig
 
-__all__ = [
-    "CHECKPOINT_SECONDS",
-    "Job",
-    "Outcome",
-    "ProgressBar",
-    "Trial",
-    "run_trial",
-    "run_trials",
-    "streams",
-]
+__all__ = ["Job", "Outcome", "ProgressBar", "Trial", "run_trial", "run_trials", "streams"]
 
 Array = NDArray[np.float64]
 FORMAT, VERSION = "hireps-trial", 2
@@ -110,9 +102,8 @@ class Job:
         """What a checkpoint must match to belong to this job (JSON-normalised)."""
         m, s = self.method, self.seed
         identity = {"experiment": self.spec.command, "settings": dataclasses.asdict(self.spec)}
-        identity.update(
-            method=[m.name, m.kind, repr(m.params)], trial=self.trial, seed=[repr(s.entropy), s.spawn_key]
-        )
+        identity.update(method=[m.name, m.kind, repr(m.params)], trial=self.trial)
+        identity["seed"] = [repr(s.entropy), s.spawn_key]
         return dict(json.loads(json.dumps(identity, default=str)))
 
 
@@ -133,10 +124,6 @@ def csv_line(method: str, trial: int, i: int, records: Mapping[str, Any], column
     values = zip((records[c][i] for c in columns), columns.values(), strict=True)
     cells = [str(int(v)) if k == "int" and np.isfinite(v) else repr(float(v)) for v, k in values]
     return ",".join([method, str(trial), str(i + 1), *cells]) + "\n"
-
-
-def _sub(arrays: Mapping[str, NDArray[Any]], prefix: str) -> dict[str, NDArray[Any]]:
-    return {k[len(prefix) :]: v for k, v in arrays.items() if k.startswith(prefix)}
 
 
 def _lock(path: Path) -> TextIO:
@@ -167,8 +154,7 @@ class _Files:
         """(meta, arrays) of the trial's checkpoint, None without one; ValueError if it is another job's."""
         if not self.npz.exists():
             return None
-        with np.load(self.npz, allow_pickle=False) as data:
-            arrays = {k: data[k] for k in data.files}
+        arrays = read_npz(self.npz)
         try:
             meta = json.loads(str(arrays.pop("meta")[()]))
         except (KeyError, TypeError, ValueError) as exc:
@@ -201,12 +187,12 @@ class _Files:
         """Replace the checkpoint: ``done`` iterations, their records, the trial's state (and result)."""
         meta = {"format": FORMAT, "version": VERSION, "job": self.identity, "iteration": done, **meta}
         arrays = {f"record/{c}": records[c][:done] for c in self.columns}
-        arrays.update({f"opt/{k}": v for k, v in to_arrays(trial.opt).items()})
+        arrays.update(prefixed("opt/", to_arrays(trial.opt)))
         result = meta.pop("result", None)
         if result is not None:
             scalars = {k: v for k, v in result.items() if not isinstance(v, np.ndarray)}
             meta["result"] = {k: v.item() if isinstance(v, np.generic) else v for k, v in scalars.items()}
-            arrays.update({f"result/{k}": v for k, v in result.items() if isinstance(v, np.ndarray)})
+            arrays.update(prefixed("result/", {k: v for k, v in result.items() if isinstance(v, np.ndarray)}))
         arrays["meta"] = np.array(json.dumps({**meta, "state": trial.state()}))
         write_npz_atomic(self.npz, arrays)
         if result is not None and getattr(self.job.spec, "keep_optimisers", False):
@@ -243,9 +229,9 @@ def run_trial(
                 records[c][:first] = arrays[f"record/{c}"]
             if "result" in meta:
                 return Outcome(
-                    name, k, records, {**meta["result"], **_sub(arrays, "result/")}, warned, seconds
+                    name, k, records, {**meta["result"], **sub(arrays, "result/")}, warned, seconds
                 )
-            opt = from_arrays(_sub(arrays, "opt/"))
+            opt = from_arrays(sub(arrays, "opt/"))
             if type(opt) is not type(trial.opt):
                 raise ValueError(
                     f"{files.npz}: holds a {type(opt).__name__}, not a {type(trial.opt).__name__}"
