@@ -103,8 +103,9 @@ def _add(parser: argparse.ArgumentParser, cls: type[Any]) -> None:
         if kind is bool:
             parser.add_argument(flag(f.name), action="store_true", help=text)
             continue
-        listed = isinstance(default, tuple)
-        shown = " ".join("none" if v is None else str(v) for v in default) if listed else default
+        shown = default
+        if isinstance(default, tuple):
+            shown = " ".join("none" if v is None else str(v) for v in default)
         text += "" if default is None or "(default" in text else f" (default: {shown})"
         parse = m.get("parse") or (kind if kind in (int, float, str, Path) else str)
         parser.add_argument(flag(f.name), type=parse, default=default, help=text, **m["kw"])

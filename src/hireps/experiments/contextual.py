@@ -206,6 +206,7 @@ class Contextual(Trials):
         (h_r, l_r), (h_o, l_o) = ax_r.get_legend_handles_labels(), ax_o.get_legend_handles_labels()
         handles, labels = h_r + h_o, l_r + l_o
         keep = [j for j, label in enumerate(labels) if not label.endswith(" band")]
-        style = {"loc": "outside lower center", "ncol": 5, "fontsize": "small", "markerscale": 3}
-        fig.legend([handles[j] for j in keep], [labels[j] for j in keep], **style)
+        where: Any = "outside lower center"
+        legend = [handles[j] for j in keep], [labels[j] for j in keep]
+        fig.legend(*legend, loc=where, ncol=5, fontsize="small", markerscale=3)
         return {"contextual": fig}

@@ -156,29 +156,24 @@ def trajectories(means: NDArray[np.float64], priors: NDArray[np.float64], title:
     task = ViaPoint()
     fig = figure(title, (8, 4.2))
     ax = fig.subplots()
-    for label, opt in task.mode_optima().items():
-        x = task.rollout(opt.weights)[0][0]
-        ax.plot(
-            task.times,
-            x,
-            color=MODE_COLOURS[label],
-            ls="--",
-            lw=1,
-            label=f"optimum {label} ({opt.reward:.2f})",
-        )
+    for mode, opt in task.mode_optima().items():
+        x, optimum = task.rollout(opt.weights)[0][0], f"optimum {mode} ({opt.reward:.2f})"
+        ax.plot(task.times, x, color=MODE_COLOURS[mode], ls="--", lw=1, label=optimum)
     seen: set[str] = set()
     for x, mode, prior in zip(task.rollout(means)[0], task.mode_of(means), priors, strict=True):
-        label = None if mode in seen else f"options in mode {mode}"
+        first = None if mode in seen else f"options in mode {mode}"
         seen.add(str(mode))
-        ax.plot(task.times, x, color=MODE_COLOURS[str(mode)], linewidth=1 + 3 * float(prior), label=label)
+        ax.plot(task.times, x, color=MODE_COLOURS[str(mode)], linewidth=1 + 3 * float(prior), label=first)
     for k, (time, choices) in enumerate(zip(task.via_times, task.via_choices, strict=True)):
         values = sorted(set(choices))
-        style = {"color": "red", "fillstyle": "none", "ms": 9, "label": None if k else "via points"}
-        ax.plot([time] * len(values), values, "o", **style)
+        via = None if k else "via points"
+        ax.plot([time] * len(values), values, "o", color="red", fillstyle="none", ms=9, label=via)
     ax.set(xlabel="time t [s]", ylabel="position x [unitless]", xlim=(task.times[0], task.times[-1]))
     key = "solid: option means (width ∝ prior)\ndashed: each mode's exact optimum"
-    style = {"fontsize": "small", "title": key, "title_fontsize": "small", "loc": "outside right center"}
-    fig.legend(*ax.get_legend_handles_labels(), **style)
+    handles, labels = ax.get_legend_handles_labels()
+    fig.legend(
+        handles, labels, fontsize="small", title=key, title_fontsize="small", loc="outside right center"
+    )
     return fig
 
 

@@ -44,7 +44,8 @@ class MethodConfig:
     ) -> HiREPS | VersatileHiREPS | CMAES:  # fmt: skip
         """The optimiser, starting from N(init_mean, init_cov) and drawing from ``rng``; ``budget``: the
         episodes the run will give it (the versatile optimiser plans its restarts with it)."""
-        kw, start = dict(self.params), {"init_mean": init_mean, "init_cov": init_cov, "rng": rng}
+        kw: dict[str, Any] = dict(self.params)
+        start: dict[str, Any] = {"init_mean": init_mean, "init_cov": init_cov, "rng": rng}
         if self.kind in REUSE:
             keep = keep_samples if keep_samples > 0 else None
             return (HiREPS if self.kind == "hireps" else REPS)(action_dim, keep_samples=keep, **start, **kw)

@@ -70,7 +70,7 @@ def legend(fig: Figure, methods: Mapping[str, str], keys: list[Any], ncol: int =
 
 def nothing(ax: Axes, text: str) -> None:
     """Say on the axes that there is nothing to draw (no empty, unlabelled axes)."""
-    kw = {"ha": "center", "va": "center", "transform": ax.transAxes, "gid": "nothing"}
+    kw: dict[str, Any] = {"ha": "center", "va": "center", "transform": ax.transAxes, "gid": "nothing"}
     ax.text(0.5, 0.5, textwrap.fill(text, 50), **kw)
     ax.set_axis_off()
 
@@ -113,8 +113,8 @@ def curves_figure(records: Mapping[str, Mapping[str, Array]], optima: Mapping[st
             if not np.isfinite(median[-1]):
                 not_drawn["at the end" if np.isfinite(median).any() else "everywhere"].append(label)
             fraction = held.sum(axis=0) / n_trials
-            kw = {"linestyle": style, "linewidth": width, "alpha": 0.85, "drawstyle": "steps-post"}
-            ax_held[mode].plot(x, fraction, color=colour, label=label, **kw)
+            steps: dict[str, Any] = {"linestyle": style, "alpha": 0.85, "drawstyle": "steps-post"}
+            ax_held[mode].plot(x, fraction, color=colour, linewidth=width, label=label, **steps)
         names[method] = f"{n_trials} trials"
         for earlier in methods[:i]:  # e.g. fig2's N200 and N200+IS: reusing 200 of 200 samples reuses nothing
             if all(np.array_equal(records[earlier][k], cols[k], equal_nan=True) for k in cols):
@@ -140,7 +140,7 @@ def curves_figure(records: Mapping[str, Mapping[str, Array]], optima: Mapping[st
         text = "median undefined (at most half the trials hold the mode; see the right panel) —\n"
         text += "\n".join(textwrap.fill(n, 70) for n in notes)
         box = {"facecolor": "white", "edgecolor": "0.7"}
-        kw = {"fontsize": "x-small", "va": "bottom", "bbox": box, "gid": "not-drawn"}
+        kw: dict[str, Any] = {"fontsize": "x-small", "va": "bottom", "bbox": box, "gid": "not-drawn"}
         ax_gap.text(0.02, 0.03, text, transform=ax_gap.transAxes, **kw)
     for mode, ax in ax_held.items():
         ax.set_ylim(-0.04, 1.04)

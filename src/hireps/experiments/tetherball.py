@@ -80,7 +80,8 @@ class TetherballTrial(Trial):
     def finish(self) -> dict[str, Any]:
         means, priors = means_and_priors(self.opt)
         final, ref = self.task.simulate(means), self.task.reference().simulate(means)
-        out = {"option_direction": final.direction.astype(np.intp), "option_speed": final.speed}
+        out: dict[str, Any] = {"option_direction": final.direction.astype(np.intp)}
+        out["option_speed"] = final.speed
         out.update(option_prior=priors, option_means=means, reference_direction=ref.direction.astype(np.intp))
         out.update(reference_speed=ref.speed, speed_bound=self.task.speed_bound(means))
         out["diverged"] = self.diverged
@@ -245,7 +246,8 @@ class TetherballRun(Trials):
         chosen = best_options(groups[mixtures[0]]) or best_options(groups[mixtures[-1]])
         task = Tetherball(episode_duration=self.episode_duration)
         curves = tetherball_curves(records, self.samples_per_iteration, self.title())
-        out = {"curves": curves, "topview": draw.topview(task, chosen), "swings": draw.swings(task, chosen)}
+        out: dict[str, Any] = {"curves": curves, "topview": draw.topview(task, chosen)}
+        out["swings"] = draw.swings(task, chosen)
         labelled = {f"best {draw.NAMES[s]}": chosen[s] for s in (1, -1) if s in chosen}
         strip = draw.filmstrip(task, labelled) if labelled else "no option mean winds: no film"
         if isinstance(strip, str):  # no OpenGL, or nothing to film: the picture says so

@@ -51,7 +51,8 @@ class TetherballDegenerationTrial(Trial):
         self.changed = Tetherball(scene, demonstration=demo, threads=threads)
         after = self.changed.simulate(means)
         chosen = int(np.argmax(after.reward))
-        self.row = {"blocked": blocked, "options": len(means), "reward_before": float(before.reward[best])}
+        self.row: dict[str, Any] = {"blocked": blocked, "options": len(means)}
+        self.row["reward_before"] = float(before.reward[best])
         self.row.update(reward_after=float(after.reward[chosen]), wound_after=bool(after.wound[chosen]))
         self.row.update(direction_after=int(after.direction[chosen]), selection_episodes=len(means))
         self.row["samples_to_recover"] = 0 if after.wound.any() else None

@@ -98,7 +98,7 @@ class ViaPointBase(Trials):
         trials (``best_option_reward`` its mean, None if no trial holds the mode)."""
         optima, summary = ViaPoint().mode_optima(), {}
         for method, cols in records.items():
-            modes = {}
+            modes: dict[str, dict[str, Any]] = {}
             for m in MODES:
                 best, optimum = cols[f"best_{m}"][:, -1], optima[m].reward
                 held = ~np.isnan(best)
