@@ -51,6 +51,8 @@ SPECS: list[type[Experiment]] = [
 ]
 """Every command that runs trials, in the order of ``hireps --help``."""
 COMMANDS = {spec.command: spec for spec in SPECS}
+PICTURES = tuple(p for spec in SPECS for p in spec.pictures)
+"""What the figures of every command are called (``--overwrite`` removes them, nothing else)."""
 
 
 @dataclass(frozen=True)
@@ -244,7 +246,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             results.check_provenance(directory, use, spec.provenance(), again)
         if flags.resume is not None:
             results.check_provenance(out, "--resume", spec.provenance(), "start it afresh with --overwrite")
-        remove = results.claim(out, cls.command, flags.overwrite) if flags.resume is None else (lambda: None)
+        fresh = flags.resume is None  # a fresh run claims the directory; a resumed one holds it already
+        remove = results.claim(out, cls.command, flags.overwrite, PICTURES) if fresh else (lambda: None)
         out.mkdir(parents=True, exist_ok=True)  # writable? before minutes of work, not after
         (out / ".hireps-write-test").write_text("")
         (out / ".hireps-write-test").unlink()

@@ -96,6 +96,7 @@ class Contextual(Trials):
     runtime: ClassVar = "about 40 s"
     columns: ClassVar = {"samples": "int", "mean_reward": "float", "greedy_reward": "float"}
     catalogue: ClassVar = CONFIGS
+    pictures = ("contextual",)
 
     samples_per_iteration: int = option(200, "episodes per iteration", at_least(2))
     total_samples: int = option(20000, "budget of episodes", at_least(1))

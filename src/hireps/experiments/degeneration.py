@@ -117,6 +117,7 @@ class Degeneration(Trials):
     runtime: ClassVar = "about 1 min"
     columns: ClassVar = {"selected_reward": "float", "mean_reward": "float", "n_options": "int"}
     catalogue: ClassVar = CONFIGS
+    pictures = ("degeneration",)
 
     init_std: float = option(500.0, "initial std of every DMP weight", positive)
     samples_per_iteration: int = option(30, "new samples per iteration", at_least(2))

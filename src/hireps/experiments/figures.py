@@ -111,6 +111,7 @@ class Fig5(ViaPointBase):
 
     command: ClassVar = "reproduce fig5"
     runtime: ClassVar = "about 3 s"
+    pictures = ("curves", "trajectories_")
 
     samples_per_iteration: int = option(200, "new samples per iteration", at_least(2))
     total_samples: int = option(20000, "budget of new samples", at_least(1))

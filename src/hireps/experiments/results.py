@@ -34,17 +34,6 @@ __all__ = ["Records", "Table", "format_table", "read_config", "stat", "write_jso
 FORMAT, VERSION = "hireps-run", 2
 DATA = ("config.json", "summary.json", "records.csv", "trials.csv", "trials.npz")
 LEGACY = ("curves.csv", "contexts.csv", "degeneration.csv")  # files of the runs of hireps before version 2
-PICTURES = (
-    "curves",
-    "topview",
-    "swings",
-    "filmstrip",
-    "best_",
-    "degeneration",
-    "contextual",
-    "trajectories_",
-)
-"""What the figures of every experiment are called (``--overwrite`` removes them, nothing else)."""
 FORMATS = ("png", "pdf", "svg")
 WIDTH = 100
 Records = dict[str, dict[str, NDArray[np.float64]]]
@@ -166,16 +155,17 @@ def check_provenance(directory: Path, use: str, provenance: dict[str, Any], reme
         )
 
 
-def claim(out: Path, command: str, overwrite: bool) -> Callable[[], None]:
+def claim(out: Path, command: str, overwrite: bool, pictures: tuple[str, ...]) -> Callable[[], None]:
     """Refuse (ValueError) an ``out`` that holds a run, unless ``overwrite``; returns what removes the old
-    run's files then (and only those hireps writes; called once the directory is known to be writable)."""
+    run's files then: only those hireps writes, figures of a name in ``pictures`` (called once the directory
+    is known to be writable)."""
     if not out.is_dir():
         return lambda: None
     data = [out / n for n in (*DATA, *LEGACY) if (out / n).is_file()]
     if (out / "trials").is_dir():
         data += sorted(p for p in (out / "trials").iterdir() if p.suffix in (".npz", ".csv", ".tmp", ".lock"))
-    pictures = [p for p in out.iterdir() if p.suffix[1:] in (*FORMATS, "gif") and p.stem.startswith(PICTURES)]
-    files = data + pictures + list(out.glob("*.json.tmp"))
+    drawn = [p for p in out.iterdir() if p.suffix[1:] in (*FORMATS, "gif") and p.stem.startswith(pictures)]
+    files = data + drawn + list(out.glob("*.json.tmp"))
     if data and not overwrite:
         try:
             previous = read_config(out, "--out").get("command")

@@ -146,6 +146,7 @@ class Experiment:
     workers: ClassVar[int | None] = None  # the default --workers (None: every core)
     progress_lines: ClassVar[bool] = False  # in this process, a line per iteration instead of a progress bar
     keep_optimisers: ClassVar[bool] = False  # each trial's final optimiser in trials/{method}-{trial}.npz
+    pictures: ClassVar[tuple[str, ...]] = ()  # what its figures' names start with (--overwrite removes them)
 
     def __post_init__(self) -> None:
         check_fields(self)

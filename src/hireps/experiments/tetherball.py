@@ -138,6 +138,7 @@ class TetherballRun(Trials):
     runtime: ClassVar = "about 5 min"
     columns: ClassVar = {"samples": "int", "mean_reward": "float", **dict.fromkeys(COUNTS, "int")}
     catalogue: ClassVar = CONFIGS
+    pictures = ("curves", "topview", "swings", "filmstrip", "best_")
     action_dim: ClassVar = 29
     workers: ClassVar = 1  # one trial at a time, each simulation batch on every core
     progress_lines: ClassVar = True

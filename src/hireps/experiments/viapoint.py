@@ -78,6 +78,7 @@ class ViaPointBase(Trials):
 
     columns: ClassVar = {"samples": "int", "mean_reward": "float", "n_options": "int", **BEST_COLUMNS}
     catalogue: ClassVar = CONFIGS
+    pictures: ClassVar[tuple[str, ...]] = ("curves",)
 
     init_std: float = option(500.0, "initial std of every DMP weight", positive)
 
