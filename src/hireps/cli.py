@@ -1,13 +1,9 @@
-"""The ``hireps`` command line, built from the list of experiments, `SPECS`.
+"""The ``hireps`` command line, built from the list of experiments, `SPECS` (docs/experiments.md).
 
-Each experiment's fields are its flags (`hireps.experiments.spec`), its docstring its ``--help``; every
-command that runs trials also takes the `RunFlags`, which change no result. Every flag is checked before
-anything touches the disk (exit status 2, one line ``hireps: error: …`` naming the flag). An ``--out DIR``
-that holds a run is refused unless ``--resume DIR`` continues it or ``--overwrite`` replaces it; ``--resume``
-refuses a run of another command, of an earlier hireps, or of another model (the task's provenance).
-``--out`` is made absolute before it reaches any worker. Ctrl-C stops the run once the running trials have
-checkpointed, prints ``interrupted — continue with: hireps … --resume DIR`` and exits with status 130.
-``hireps show DIR`` prints a finished run's table again; ``hireps plot DIR`` redraws its figures.
+Each experiment's fields are its flags, its docstring its ``--help``; the `RunFlags` change no result. Every
+flag is checked before anything touches the disk (``hireps: error: …``, status 2); an ``--out DIR`` that holds
+a run is refused unless ``--resume DIR`` continues it or ``--overwrite`` replaces it; Ctrl-C stops once the
+running trials have checkpointed and prints how to continue (status 130).
 """
 
 from __future__ import annotations

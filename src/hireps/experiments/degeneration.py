@@ -150,11 +150,7 @@ class Degeneration(Trials):
         for method, ts in by_method(trials).items():
             selected, retained = records[method]["selected_reward"], [t["before"] / t["after"] for t in ts]
             done = [float(t["samples_to_recover"]) for t in ts if t["samples_to_recover"] is not None]
-            s = {
-                "trials": len(ts),
-                "before": stat(t["before"] for t in ts),
-                "after": stat(t["after"] for t in ts),
-            }
+            s = dict(trials=len(ts), before=stat(t["before"] for t in ts), after=stat(t["after"] for t in ts))
             s.update(retained=stat(retained), retained_95=int(sum(f >= 0.95 for f in retained)))
             s.update(feasible_after=int(sum(t["after_mode"][0] != t["blocked"] for t in ts)))
             s.update(selection_episodes=stat(t["selection_episodes"] for t in ts), recovered=len(done))
@@ -169,12 +165,8 @@ class Degeneration(Trials):
         for m, s in summary["methods"].items():
             trials, choice = s["trials"], f"{s['selection_episodes']['mean']:.1f}"
             rows.append([m, (s["before"], ".1f"), (s["after"], ".1f"), f"{s['feasible_after']}/{trials}"])
-            rows[-1] += [
-                (s["retained"], ".2f"),
-                choice,
-                f"{s['recovered']}/{trials}",
-                (s["samples_to_recover"], ".0f"),
-            ]
+            recovered = [f"{s['recovered']}/{trials}", (s["samples_to_recover"], ".0f")]
+            rows[-1] += [(s["retained"], ".2f"), choice, *recovered]
         note = (
             "rewards: of the selected option mean (the best option mean, each evaluated once); feasible: "
             "selected mean on the side that kept its via point; retained = before / after; select: episodes "

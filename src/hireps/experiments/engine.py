@@ -1,13 +1,10 @@
-"""The one trial engine: the loop, the checkpoint, the records, the seeds, parallel trials.
+"""The one trial engine: the loop, the checkpoint, the records, the seeds, parallel trials (docs/formats.md).
 
-An experiment builds a `Trial`; `run_trial` calls ``trial.step(i)`` for each iteration, keeps the row it
-returns (the experiment's ``columns``), counts `hireps.ConstraintWarning` s and ends with ``trial.finish()``.
-In a directory each trial appends its rows to ``{method}-{trial}.csv`` and replaces its checkpoint
-``{method}-{trial}.ckpt.npz`` (docs/formats.md) at most every `CHECKPOINT_SECONDS`, after its last iteration
-and when asked to stop; a trial that finds its own checkpoint continues from it to the numbers of an
-uninterrupted run. **One seeding rule**: trial k of every method gets ``SeedSequence(seed).spawn(trials)[k]``,
-whose children 0, 1, 2 seed its optimiser, noise and task (`streams`): results depend on the seed only, never
-on the workers or the executor. `run_trials` runs them here or on any `concurrent.futures.Executor`.
+`run_trial` calls ``trial.step(i)`` for each iteration of a `Trial`, keeps the rows (the experiment's
+``columns``), counts `hireps.ConstraintWarning` s and ends with ``trial.finish()``; in a directory it appends
+the rows to ``{method}-{trial}.csv`` and checkpoints to ``{method}-{trial}.ckpt.npz``, from which a trial
+continues to the numbers of an uninterrupted run. **One seeding rule**: trial k of every method gets
+``SeedSequence(seed).spawn(trials)[k]``, whose children seed its optimiser, noise and task (`streams`).
 """
 
 from __future__ import annotations

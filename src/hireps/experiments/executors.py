@@ -1,12 +1,10 @@
 """Where trials run: this process, a local process pool (the default), or a Dask cluster; and interrupts.
 
-`engine.run_trials` accepts any `concurrent.futures.Executor`; Dask (the extra ``hireps[dask]``) is imported
-only here, when asked for: ``distributed.Client.get_executor()`` *is* one. A trial is one process of small
-matrix products, so every worker runs BLAS on one thread (`THREAD_ENV`, set while a local cluster starts:
-OpenBLAS reads it once, when numpy is imported). Pool workers ignore SIGINT and die with the main process.
-A stopped pool (Ctrl-C, a failed trial) cancels the trials not started and asks the running ones to stop
-(SIGUSR1; on a cluster at ``--address``, `_ask_stop` on every worker): each ends its iteration, checkpoints
-and raises `TrialStopped`, however long that takes; a second Ctrl-C kills them (docs/experiments.md).
+Dask (``hireps[dask]``) is imported only when asked for: ``distributed.Client.get_executor()`` *is* a
+`concurrent.futures.Executor`. Every worker runs BLAS on one thread (`THREAD_ENV`). A stopped pool (Ctrl-C, a
+failed trial) cancels the trials not started and asks the running ones to stop (SIGUSR1; on a cluster,
+`_ask_stop` on every worker): each ends its iteration, checkpoints and raises `TrialStopped`, however long
+that takes; a second Ctrl-C kills them. Pool workers ignore SIGINT and die with the main process.
 """
 
 from __future__ import annotations
@@ -171,11 +169,7 @@ def blas_threads() -> int | None:
 
 def worker_threads() -> dict[str, Any]:
     """What a process reports about its threads: its pid, `THREAD_ENV` as it sees it, `blas_threads`."""
-    return {
-        "pid": os.getpid(),
-        "env": {k: os.environ.get(k) for k in THREAD_ENV},
-        "blas_threads": blas_threads(),
-    }
+    return dict(pid=os.getpid(), env={k: os.environ.get(k) for k in THREAD_ENV}, blas_threads=blas_threads())
 
 
 @contextmanager

@@ -137,10 +137,8 @@ class Fig5(ViaPointBase):
         lines = []
         for o in summary["options"]:
             each = zip(o["modes"], o["rewards"], o["priors"], strict=True)
-            lines.append(
-                f"trial {o['trial']}: options "
-                + ", ".join(f"{m} (reward {r:.1f}, prior {p:.2f})" for m, r, p in each)
-            )
+            options = ", ".join(f"{m} (reward {r:.1f}, prior {p:.2f})" for m, r, p in each)
+            lines.append(f"trial {o['trial']}: options {options}")
         return [*super().report({k: v for k, v in summary.items() if k != "options"}), *lines]
 
     def figure(self, records: Any, trials: list[dict[str, Any]]) -> dict[str, Any]:

@@ -1,11 +1,9 @@
 """A run's directory, its files, its table and its figures: the same for every experiment (docs/formats.md).
 
-``--out DIR`` holds ``config.json`` (the command, its ``settings``, the methods as built, what the task
-supplies: ``physics``), ``records.csv`` (a row per method, trial and iteration: the experiment's ``columns``),
-``trials.csv`` and ``trials.npz`` (per trial its result's scalars, its arrays), ``summary.json`` (the
-experiment's ``summarise`` of those files), its figures (its ``figure`` of the same files: ``hireps plot``
-draws the same) and ``trials/`` (the checkpoints, `engine`). `stat` is the one summary of a quantity over
-trials and `format_table` the one table printer.
+``config.json``, ``records.csv`` (a row per method, trial and iteration), ``trials.csv`` and ``trials.npz``
+(each trial's result), ``summary.json`` (the experiment's ``summarise`` of those files) and the figures (its
+``figure`` of the same files, as ``hireps plot`` draws them). `stat` is the one summary of a quantity over
+trials, `format_table` the one table printer.
 """
 
 from __future__ import annotations
@@ -53,13 +51,7 @@ def stat(values: Iterable[Any]) -> dict[str, Any]:
         res = bootstrap((x,), np.mean, method="percentile", rng=np.random.default_rng(0))
         ci = [float(res.confidence_interval.low), float(res.confidence_interval.high)]
         ci = [min(ci[0], float(x.mean())), max(ci[1], float(x.mean()))]  # one value repeated: a point
-    return {
-        "mean": float(x.mean()),
-        "std": float(x.std()),
-        "median": float(np.median(x)),
-        "ci95": ci,
-        "n": len(x),
-    }
+    return dict(mean=float(x.mean()), std=float(x.std()), median=float(np.median(x)), ci95=ci, n=len(x))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -187,16 +179,12 @@ def write_data(out: Path, columns: dict[str, str], outcomes: Sequence[Outcome]) 
     """``records.csv``, ``trials.csv`` and ``trials.npz`` of finished trials (see the module docstring)."""
     lines = [",".join(["method", "trial", "iteration", *columns]) + "\n"]
     for o in outcomes:
-        lines += [
-            csv_line(o.method, o.trial, i, o.records, columns)
-            for i in range(len(o.records[next(iter(columns))]))
-        ]
+        n = len(o.records[next(iter(columns))])
+        lines += [csv_line(o.method, o.trial, i, o.records, columns) for i in range(n)]
     (out / "records.csv").write_text("".join(lines))
     rows, arrays = [], {}
     for o in outcomes:
-        rows.append(
-            {"method": o.method, "trial": o.trial, "constraint_warnings": o.warnings, "seconds": o.seconds}
-        )
+        rows.append(dict(method=o.method, trial=o.trial, constraint_warnings=o.warnings, seconds=o.seconds))
         for k, v in o.result.items():
             if isinstance(v, np.ndarray):
                 arrays[f"{o.method}/{o.trial}/{k}"] = v
@@ -286,12 +274,7 @@ def run(spec: Any, methods: Sequence[Any], flags: Any) -> None:
     trials' wall seconds, summed), the report, the figures."""
     out: Path = flags.out
     start = time.perf_counter()
-    config = {
-        "format": FORMAT,
-        "version": VERSION,
-        "command": spec.command,
-        "settings": dataclasses.asdict(spec),
-    }
+    config = dict(format=FORMAT, version=VERSION, command=spec.command, settings=dataclasses.asdict(spec))
     config["methods"] = [{"name": m.name, "kind": m.kind, "params": dict(m.params)} for m in methods]
     for m, entry in zip(methods, config["methods"], strict=True):
         entry.update(samples_per_iteration=spec.batch(m), keep_samples=spec.keep(m))
