@@ -4,10 +4,11 @@ by hill-valley tests; a basin that no option or archived solution holds yet gets
 A *restart* draws ``size`` samples of the initial distribution (inside the box), keeps the best
 ``seed_fraction`` of them as candidates and clusters them by nearest-better hill-valley tests
 (`ClusterStage`, after Maree et al.'s HillVallEA, GECCO 2018): every candidate is tested against its nearest
-*better* point — the held solutions (live options and the archive) count as better than every candidate — and
-joins its basin unless a valley lies between them; a candidate that is apart from its nearest better points
-(up to `MAX_NEIGHBOURS` of them, in rounds) starts a basin of its own. A basin with a held point is held
-already and is never explored again; every other basin's best candidate becomes a `Seed`.
+*better* point — a held solution (a live option or an archived one) counts as better than a candidate when
+its reward is at least the candidate's — and joins its basin unless a valley lies between them; a candidate
+that is apart from its nearest better points (d + 1 of them, at most `MAX_NEIGHBOURS`, in rounds) starts a
+basin of its own. A basin with a held point is held already and is not explored again; every other basin's
+best candidate becomes a `Seed`.
 
 The next restart starts once every option of this one has finished; when a restart found no new solution as
 good as the best, the next one is twice as large (HillVallEA's schedule), so the samples go to basins not yet
@@ -28,8 +29,10 @@ Array = NDArray[np.float64]
 
 __all__ = ["MAX_NEIGHBOURS", "ClusterStage", "Discovery", "Seed"]
 
-MAX_NEIGHBOURS = 3
-"""Nearest better points a candidate is tested against, one per round, before it starts a basin."""
+MAX_NEIGHBOURS = 10
+"""Most nearest better points a candidate is tested against (d + 1 of them, HillVallEA's number, at most
+this many), one per round, before it starts a basin: with 3, candidates of a held via-point mode whose
+three nearest better points lay in other modes seeded duplicates of it."""
 
 NOISE_REPEATS = 5
 """Candidates evaluated twice in the first restart to estimate the reward noise."""
@@ -82,6 +85,7 @@ class ClusterStage:
         edge: float,
         fresh: bool,
         estimate_noise: bool,
+        neighbours: int = 3,
     ) -> ClusterStage:
         """The stage and its first round of tests; ``z``: whitened (held, candidates), in that order."""
         d = cand_x.shape[1]
@@ -96,7 +100,7 @@ class ClusterStage:
             dist = np.sum((z[:j] - z[j]) ** 2, axis=1)
             if not fresh:  # a held point is a better neighbour only if it is better (with contexts: always)
                 dist[:h][np.asarray(held_f) < cand_f[i]] = np.inf
-            near = [int(k) for k in np.argsort(dist, kind="stable")[:MAX_NEIGHBOURS] if np.isfinite(dist[k])]
+            near = [int(k) for k in np.argsort(dist, kind="stable")[:neighbours] if np.isfinite(dist[k])]
             stage.neighbours.append(near)
         stage.failed = [[] for _ in range(n)]
         stage.link = [-1] * n
@@ -110,7 +114,7 @@ class ClusterStage:
                     stage.noise_pairs.append((first, second))
                 else:
                     stage.noise_pairs.append((h + i, probes.add(x)[0]))
-        stage._next_round(force=True)
+        stage._next_round()
         return stage
 
     @property
@@ -123,11 +127,13 @@ class ClusterStage:
             point = self.link[point - self.n_held]
         return point
 
-    def _next_round(self, force: bool = False) -> bool:
+    def _next_round(self) -> bool:
         """Queue the next test of every candidate that has not joined a basin; False when none is left.
 
-        ``force`` (the first round): a candidate in the worse half closer to its nearest better point than the
-        typical distance between candidates joins it without a test (HillVallEA's shortcut).
+        Every candidate is tested: HillVallEA's shortcut (a candidate of the worse half closer to its nearest
+        better point than the typical distance between candidates joins it untested) merged two modes of the
+        contextual via-point task in 10-D, where that distance is most distances (the seeding of a tuning
+        trial found 3 basins with it, 12 without).
         """
         h, n = self.n_held, self.n_candidates
         self.edges = []
@@ -143,9 +149,6 @@ class ClusterStage:
                 continue
             k = candidates[0]
             dist = float(np.linalg.norm(self.z[h + i] - self.z[k]))
-            if force and i >= n / 2 and dist < self.edge:
-                self.link[i] = k
-                continue
             refs = (None, self.held_refs[k] if (self.fresh and k < h) else None)
             edge = Edge.between(self.probes, h + i, k, interior_points(dist, self.edge), self.fresh, refs)
             self.edges.append((i, k, edge))

@@ -26,9 +26,9 @@ from . import allocation
 from .archive import MERGE_CONTEXTS, Backoff, DuplicateStage
 from .box import Box
 from .contexts import Contexts
-from .discovery import ClusterStage, Discovery, Seed
+from .discovery import MAX_NEIGHBOURS, ClusterStage, Discovery, Seed
 from .hillvalley import Edge, Probes, interior_points, one_basin
-from .option import TRACE, Option
+from .option import Option
 
 __all__ = ["VersatileHiREPS", "VersatileInfo"]
 
@@ -799,13 +799,14 @@ class VersatileHiREPS:
         """A new exploration once every option of the last one has finished or settled (noise, or contexts
         whose value an option's model cannot fit, can keep a search live that no longer improves) — with a
         budget, only if what is left pays for its draws, as many evaluations again for clustering them and
-        starting options, and the samples an option has needed so far (the median) to finish."""
+        starting options, and three times the samples an option has needed so far (the median) to finish:
+        options of a late restart that cannot converge would draw the last batches."""
         if self._discovery.seeds or any(o.live and not o.settled() for o in self._options):
             return
         size = self._discovery.next_size()
         if self.budget is not None:
             finish = float(np.median([o.samples for o in self._options])) if self._options else 0.0
-            if 2 * size + finish > self.budget - self.n_evaluations_:
+            if 2 * size + 3 * finish > self.budget - self.n_evaluations_:
                 return
         self._discovery.start(size)
 
@@ -850,6 +851,7 @@ class VersatileHiREPS:
             self._edge,
             fresh=bool(self.context_dim),
             estimate_noise=bool(np.isnan(self.noise_)),
+            neighbours=min(self.action_dim + 1, MAX_NEIGHBOURS),
         )
         if self._stage.probes.done():  # nothing to test (e.g. every candidate joined without a test)
             self._advance_clustering()
@@ -891,14 +893,13 @@ class VersatileHiREPS:
         seen: set[tuple[int, int]] = set()
         for i in np.argsort([self._score(o) for o in opts], kind="stable"):  # worst first
             o = opts[i]
-            if not ((o.live and due) or o.id in unchecked) or not self._mature(o):
+            if not ((o.live and due) or o.id in unchecked):
                 continue
             if o.live:
                 dist = self._mahalanobis2(o, points)
             else:
                 dist = np.sum((z - z[i]) ** 2, axis=1)
             dist[i] = np.inf
-            dist[[not self._mature(x) for x in opts]] = np.inf
             j = int(np.argmin(dist))
             if not np.isfinite(dist[j]):
                 continue
@@ -972,7 +973,7 @@ class VersatileHiREPS:
                 continue
             first, second = by_id[ia], by_id[ib]
             key = Backoff.key(ia, ib)
-            loser, winner = (first, second) if self._score(first) < self._score(second) else (second, first)
+            loser, winner = self._worse(first, second)
             if one and values is not None:  # with contexts: never delete an option that is best somewhere
                 tol = 2 * (first.spread + second.spread) / np.sqrt(self._lam)
                 one = not bool(np.any(values[:, position[loser.id]] > values[:, position[winner.id]] + tol))
@@ -998,11 +999,14 @@ class VersatileHiREPS:
             self._unchecked = [i for i in self._unchecked if i not in gone]
         return deleted
 
-    def _mature(self, o: Option) -> bool:
-        """Whether an option takes part in duplicate tests. With contexts: archived, or live for more than
-        `TRACE` generations (a young contextual option is broad and its mean does not follow its mode yet, so
-        a test in a few contexts means little; two modes were merged that way)."""
-        return not self.context_dim or not o.live or len(o.trace) > TRACE
+    def _worse(self, a: Option, b: Option) -> tuple[Option, Option]:
+        """(worse, better) of two options in one basin: the lower score — unless the scores differ by less
+        than twice the noise of a generation's mean reward, when the option with fewer samples is the worse
+        (it is the less converged; with noisy rewards the younger duplicate's mean is often the higher by
+        chance, and deleting the older one cost a 2-D peak its precision)."""
+        if self.noise_ > 0 and abs(self._score(a) - self._score(b)) < 2 * self.noise_ / np.sqrt(self._lam):
+            return (a, b) if a.samples < b.samples else (b, a)
+        return (a, b) if self._score(a) < self._score(b) else (b, a)
 
     @staticmethod
     def _mahalanobis2(option: Option, x: Array) -> Array:
