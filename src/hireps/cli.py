@@ -233,7 +233,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise ValueError("--resume continues the run in DIR, --overwrite replaces it: give one")
         spec = from_values(cls, vars(args)) if flags.resume is None else _resumed(cls, flags.resume, argv)
         # Absolute before it reaches any worker (a Dask worker's working directory is its own).
-        out = Path(os.path.abspath(flags.resume or flags.out or cls.default_out()))
+        out = Path(os.path.abspath(flags.resume or flags.out or "results/" + cls.command.split()[-1]))
         methods = spec.plan()  # every flag checked: nothing touched the disk yet
         for use, directory in spec.inputs().items():
             if directory == out:

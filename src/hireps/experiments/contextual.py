@@ -22,7 +22,7 @@ from .engine import Trial, streams
 from .methods import MethodConfig, catalogue
 from .plotting import BAND, MODE_COLOURS, band, figure
 from .results import Table, stat
-from .spec import Trials, at_least, by_method, keep_option, methods_option, option, positive
+from .spec import Budget, at_least, by_method, defaults, keep_option, methods_option, option, positive
 
 __all__ = ["CONFIGS", "Contextual", "greedy_actions"]
 
@@ -62,7 +62,7 @@ def greedy_actions(opt: HiREPS | VersatileHiREPS, contexts: Array) -> tuple[Arra
 class ContextualTrial(Trial):
     def __init__(self, spec: Contextual, task: ContextualViaPoint, opt: Any, rng: np.random.Generator):
         self.task, self.opt, self.rng, self.grid = task, opt, rng, task.context_grid(spec.grid)
-        self.n, self.iterations = spec.samples_per_iteration, spec.total_samples // spec.samples_per_iteration
+        self.n, self.iterations = spec.samples_per_iteration, spec.iterations
 
     def state(self) -> dict[str, Any]:
         return {"contexts": self.rng.bit_generator.state}
@@ -85,7 +85,8 @@ class ContextualTrial(Trial):
 
 
 @dataclass(frozen=True)
-class Contextual(Trials):
+@defaults(samples_per_iteration=200, total_samples=20000)
+class Contextual(Budget):
     """The contextual versatile optimiser against contextual HiREPS and REPS where the best mode switches.
 
     Learns ContextualViaPoint and compares the greedy policies' expected reward over the contexts with the
@@ -98,21 +99,18 @@ class Contextual(Trials):
     catalogue: ClassVar = CONFIGS
     pictures = ("contextual",)
 
-    samples_per_iteration: int = option(200, "episodes per iteration", at_least(2))
-    total_samples: int = option(20000, "budget of episodes", at_least(1))
     keep_samples: int | None = keep_option(400)
     shift: float = option(0.3, "via-point shift per unit of context", positive)
     grid: int = option(401, "evaluation contexts", at_least(2))
     methods: tuple[str, ...] = methods_option(tuple(CONFIGS), CONFIGS)
 
     def check(self) -> None:
-        if self.total_samples < self.samples_per_iteration:
-            raise ValueError("--total-samples must be at least --samples-per-iteration")
+        super().check()
         ContextualViaPoint(shift=self.shift)  # its own checks, as a ValueError
 
     def trial(self, method: MethodConfig, k: int, seed: np.random.SeedSequence, threads: int | None) -> Trial:
         task, rng = ContextualViaPoint(shift=self.shift), streams(seed)
-        opt = self.build(method, task, rng.optimiser, self.total_samples // self.samples_per_iteration)
+        opt = self.build(method, task, rng.optimiser, self.iterations)
         return ContextualTrial(self, task, opt, rng.task)
 
     def _exact(self) -> tuple[ContextualViaPoint, Array, Array, NDArray[np.str_], dict[str, Any]]:
@@ -164,7 +162,7 @@ class Contextual(Trials):
             f"within 5%; near the switch: |s − s*| ≤ {NEAR}; optimal mode: the fraction of the contexts "
             "whose chosen option is in the best mode (mean over trials)."
         )
-        n, it = self.samples_per_iteration, self.total_samples // self.samples_per_iteration
+        n, it = self.samples_per_iteration, self.iterations
         task = f"contextual via-point task (shift {self.shift}, s ~ U(-1, 1))"
         head = f"{task}: {self.trials} trials, {it} iterations of N = {n} ({it * n} episodes)"
         columns = ["method", "contexts", "greedy E[R]", "gap to optimum", "≤ 5%", "optimal mode\nof contexts"]
@@ -176,7 +174,7 @@ class Contextual(Trials):
         trial). Axes gids: ``rewards``, ``modes``."""
         task, grid, optimum, optimal_mode, _ = self._exact()
         x, groups = grid[:, 0], by_method(trials)
-        episodes = self.total_samples // self.samples_per_iteration * self.samples_per_iteration
+        episodes = self.iterations * self.samples_per_iteration
         what = f"(shift {self.shift:g}): the greedy policies after {episodes} episodes, {self.trials} trials"
         fig = figure(f"hireps reproduce contextual — contextual via-point task {what} per method", (10, 7.4))
         ax_r, ax_o = fig.subplots(2, 1, sharex=True, height_ratios=[2, 1])

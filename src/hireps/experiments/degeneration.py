@@ -1,18 +1,9 @@
 """Degeneration of the solution space: learn the via-point task, remove a via point, see who copes.
 
-The paper's case for learning several solutions (Abstract, Section I): a robot that knows another solution
-is not stopped by a partial degeneration of the solution space. A trial (docs/experiments-versatility.md)
-
-1. **learns** as ``hireps viapoint`` does (its first iterations are the main job's trial with that seed);
-2. **changes the task** at iteration ``n_learn``: the via point at 0.25 s on one side is removed
-   (`blocked_via_points`), making that side's two modes infeasible; by default the side of the method's
-   own selected solution (``--blocked used``);
-3. **selects, without learning** (`select_option`): each option mean evaluated once on the changed
-   (deterministic) task, the best kept; the same rule gives the reward *before*, on the original task;
-4. **recovers**: learning goes on (HiREPS and REPS forget their reused samples: their rewards belong to the
-   old task); ``samples_to_recover`` counts the new samples until the selected mean is within
-   `FOUND_WITHIN` of the changed task's exact optimum (0: right after the change; None: not within the
-   budget). The monitoring evaluations are not counted, for any method.
+A trial learns as ``hireps viapoint`` does, then at iteration ``n_learn`` removes the via point at 0.25 s on
+one side (`blocked_via_points`), selects the best option mean on the changed task without learning
+(`select_option`) and learns on; ``samples_to_recover`` counts the new samples until the selected mean is
+within `FOUND_WITHIN` of the changed optimum. The protocol: docs/experiments-versatility.md.
 """
 
 from __future__ import annotations
@@ -29,7 +20,7 @@ from .engine import Trial, streams
 from .methods import CONFIGS, MethodConfig
 from .plotting import BAND, GAP_FLOOR, band, figure, legend, median_band
 from .results import Table, stat
-from .spec import Trials, at_least, by_method, keep_option, methods_option, option, positive
+from .spec import Budget, at_least, by_method, keep_option, methods_option, option, positive
 from .viapoint import FOUND_WITHIN, means_and_priors
 
 __all__ = ["Degeneration", "blocked_via_points", "select_option"]
@@ -105,7 +96,7 @@ class DegenerationTrial(Trial):
 
 
 @dataclass(frozen=True)
-class Degeneration(Trials):
+class Degeneration(Budget):
     """Remove a via point after learning: select among the options, then recover.
 
     Learns as hireps viapoint does, removes the via point at 0.25 s on one side, evaluates the learned
@@ -120,8 +111,6 @@ class Degeneration(Trials):
     pictures = ("degeneration",)
 
     init_std: float = option(500.0, "initial std of every DMP weight", positive)
-    samples_per_iteration: int = option(30, "new samples per iteration", at_least(2))
-    total_samples: int = option(6200, "learning budget", at_least(1))
     recover_samples: int = option(6200, "budget on the changed task", at_least(1))
     keep_samples: int | None = keep_option(200)
     blocked: str = option(
@@ -131,12 +120,12 @@ class Degeneration(Trials):
     methods: tuple[str, ...] = methods_option(("versatile", "hireps", "reps", "cmaes"), CONFIGS)
 
     def check(self) -> None:
-        for name in ("total", "recover"):
-            if getattr(self, f"{name}_samples") < self.samples_per_iteration:
-                raise ValueError(f"--{name}-samples must be at least --samples-per-iteration")
+        super().check()
+        if self.recover_samples < self.samples_per_iteration:
+            raise ValueError("--recover-samples must be at least --samples-per-iteration")
 
     def trial(self, method: MethodConfig, k: int, seed: np.random.SeedSequence, threads: int | None) -> Trial:
-        n, learn = self.samples_per_iteration, self.total_samples // self.samples_per_iteration
+        n, learn = self.samples_per_iteration, self.iterations
         opt = self.build(method, ViaPoint(init_std=self.init_std), streams(seed).optimiser, learn)
         return DegenerationTrial(self, opt, n, learn, self.recover_samples // n)
 
@@ -145,7 +134,7 @@ class Degeneration(Trials):
         fraction of the reward kept (rewards are negative: 1 is no loss), ``retained_95`` the trials that
         kept 95%; ``feasible_after`` the trials whose selected mean after the change lies on the side that
         kept its via point; ``samples_to_recover`` over the ``recovered`` trials only."""
-        n, k = self.samples_per_iteration, self.total_samples // self.samples_per_iteration
+        n, k = self.samples_per_iteration, self.iterations
         out = {}
         for method, ts in by_method(trials).items():
             selected, retained = records[method]["selected_reward"], [t["before"] / t["after"] for t in ts]
@@ -176,7 +165,7 @@ class Degeneration(Trials):
         )
         columns = ["method", "reward\nbefore", "reward after,\nno learning", "feasible", "retained", "select"]
         head = (
-            f"degeneration: {self.trials} trials; learn {self.total_samples // n * n} samples, then the via "
+            f"degeneration: {self.trials} trials; learn {self.iterations * n} samples, then the via "
             f"point at 0.25 s on the {self.blocked} side is removed; recover up to "
             f"{self.recover_samples // n * n} samples"
         )
@@ -189,7 +178,7 @@ class Degeneration(Trials):
         from matplotlib.lines import Line2D
         from matplotlib.patches import Patch
 
-        n, k = self.samples_per_iteration, self.total_samples // self.samples_per_iteration
+        n, k = self.samples_per_iteration, self.iterations
         side = "the side each trial used" if self.blocked == "used" else f"the {self.blocked} side"
         what = f"the via point at 0.25 s on {side} removed after {k * n} samples, then up to"
         recovery = f"{self.recover_samples // n * n} samples of recovery; {self.trials} trials per method"

@@ -302,7 +302,7 @@ def run_trials(
     ``workers`` processes (default: every core); ordered by method, then trial. In ``directory`` every trial
     checkpoints and continues from its checkpoint (`run_trial`)."""
     methods = spec.plan() if methods is None else methods
-    seeds = np.random.SeedSequence(spec.seed_value).spawn(spec.n_trials)
+    seeds = np.random.SeedSequence(getattr(spec, "seed", 0)).spawn(spec.n_trials)
     jobs = [Job(spec, m, k, seeds[k]) for m in methods for k in range(spec.n_trials)]
     local = executor is None and workers == 1
     func = partial(

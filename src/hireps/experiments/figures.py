@@ -12,7 +12,7 @@ from numpy.typing import NDArray
 from ..tasks.viapoint import ViaPoint
 from .methods import CONFIGS, MethodConfig, get_config
 from .plotting import MODE_COLOURS, figure
-from .spec import at_least, defaults, distinct, keep_option, methods_among, names, one_of, option
+from .spec import Budget, at_least, defaults, distinct, keep_option, methods_among, names, one_of, option
 from .tetherball import CONFIGS as TETHERBALL
 from .tetherball import HIREPS_ONLY, TetherballRun
 from .viapoint import ViaPointBase, reuse
@@ -101,8 +101,8 @@ class Fig3(ViaPointBase):
 
 
 @dataclass(frozen=True)
-@defaults(trials=1)
-class Fig5(ViaPointBase):
+@defaults(trials=1, samples_per_iteration=200, total_samples=20000)
+class Fig5(Budget, ViaPointBase):
     """Fig 5: the option means of one trial at the end, against the via points, coloured by mode.
 
     Each mode's exact optimal trajectory is dashed; one figure per trial, trajectories_trial{k}.png (the
@@ -113,8 +113,6 @@ class Fig5(ViaPointBase):
     runtime: ClassVar = "about 3 s"
     pictures = ("curves", "trajectories_")
 
-    samples_per_iteration: int = option(200, "new samples per iteration", at_least(2))
-    total_samples: int = option(20000, "budget of new samples", at_least(1))
     keep_samples: int | None = keep_option(0)
     method: str = option("versatile", "configuration (the paper's: hireps-faithful)", one_of(CONFIGS))
 

@@ -26,6 +26,7 @@ from numpy.typing import NDArray
 
 from .engine import Outcome, csv_line, run_trials
 from .executors import open_executor
+from .spec import by_method
 
 __all__ = ["Records", "Table", "format_table", "read_config", "stat", "write_json"]
 
@@ -288,9 +289,7 @@ def run(spec: Any, methods: Sequence[Any], flags: Any) -> None:
         )
     write_data(out, dict(spec.columns), outcomes)
     records, trials = read_data(out)
-    seconds: dict[str, float] = {}
-    for t in trials:
-        seconds[t["method"]] = seconds.get(t["method"], 0.0) + t["seconds"]
+    seconds = {method: sum(t["seconds"] for t in ts) for method, ts in by_method(trials).items()}
     write_json(out / "summary.json", {**spec.summarise(records, trials), "trial_seconds": seconds})
     print(show(out, spec))
     for line in plot(out, spec):

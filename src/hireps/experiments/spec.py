@@ -22,8 +22,6 @@ import numpy as np
 
 from .methods import REUSE, MethodConfig
 
-__all__ = ["Experiment", "Trials", "at_least", "flag", "methods_among", "one_of", "option", "positive"]
-
 Check = Callable[[Any], str | None]
 
 
@@ -155,18 +153,9 @@ class Experiment:
     def check(self) -> None:
         """Checks between fields (ValueError naming the flags)."""
 
-    @classmethod
-    def default_out(cls) -> str:
-        """The default ``--out``: ``results/viapoint``, ``results/fig2``, ..."""
-        return "results/" + cls.command.split()[-1]
-
     @property
     def n_trials(self) -> int:
         return int(getattr(self, "trials", 1))
-
-    @property
-    def seed_value(self) -> int:
-        return int(getattr(self, "seed", 0))
 
     def configs(self) -> list[MethodConfig]:
         """The methods before the flags' hyper-parameters are applied (default: ``--methods``)."""
@@ -239,6 +228,24 @@ class Trials(Experiment):
         0, "root seed: trial k of every method draws from SeedSequence(seed).spawn(trials)[k]", at_least(0)
     )
     trials: int = option(10, "independent trials per method", at_least(1))
+
+
+@dataclass(frozen=True)
+class Budget(Trials):
+    """Trials of ``iterations`` = ⌊total / N⌋ updates of N new samples each."""
+
+    samples_per_iteration: int = option(
+        30, "new samples N per iteration (CMA-ES: its population)", at_least(2)
+    )
+    total_samples: int = option(6200, "budget of new samples: ⌊total / N⌋ iterations", at_least(1))
+
+    def check(self) -> None:
+        if self.total_samples < self.samples_per_iteration:
+            raise ValueError("--total-samples must be at least --samples-per-iteration")
+
+    @property
+    def iterations(self) -> int:
+        return self.total_samples // self.samples_per_iteration
 
 
 def by_method(trials: list[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:

@@ -1,17 +1,9 @@
 """Tetherball degeneration: block the side a learned policy winds, then choose another option or re-learn.
 
-Starts from the final optimisers of a tetherball run (``--learned DIR``: ``DIR/trials/{method}-{trial}.npz``
-of ``hireps reproduce fig8`` or ``hireps tetherball``), one trial each:
-
-1. *before*: every option mean is simulated once on the paper's scene (the task is deterministic); the
-   method's solution is its best option (REPS: its mean), and the side it winds is the one blocked;
-2. the scene changes: a plate beside the pole (`Scene.blocked`) makes that winding direction impossible;
-3. *after, no learning*: each option mean is simulated once on the changed scene and the best is kept (one
-   episode per option, ``selection_episodes``; the policy itself is unchanged);
-4. *recovery*: learning goes on on the changed scene (the reuse buffer emptied: its rewards belong to the
-   old scene); every ``--eval-every`` updates the option means are simulated again, and a trial has
-   recovered when one winds; ``samples_to_recover`` counts the new episodes until then (0 when selection
-   alone did it; None when the budget ran out).
+From the final optimisers of a tetherball run (``--learned DIR``: ``DIR/trials/{method}-{trial}.npz``), one
+trial each: the side its best option winds is blocked (`Scene.blocked`), the option means are simulated
+on the changed scene without learning, then learning goes on until one winds again (``samples_to_recover``:
+0 when selection alone did it, None when the budget ran out). The protocol: docs/experiments-versatility.md.
 """
 
 from __future__ import annotations

@@ -20,7 +20,7 @@ from .engine import Trial, streams
 from .methods import CONFIGS, MethodConfig
 from .plotting import curves_figure
 from .results import Table, stat
-from .spec import Trials, at_least, keep_option, methods_option, option, positive
+from .spec import Budget, Trials, keep_option, methods_option, option, positive
 
 __all__ = ["FOUND_WITHIN", "ViaPointRun", "best_mode_rewards"]
 
@@ -136,7 +136,7 @@ class ViaPointBase(Trials):
 
 
 @dataclass(frozen=True)
-class ViaPointRun(ViaPointBase):
+class ViaPointRun(Budget, ViaPointBase):
     """The main job: the versatile optimiser, REPS and CMA-ES on the via-point task.
 
     A 1-D point moved by a 10-basis DMP through via points at 0.25 s (±0.5), 0.5 s (0) and 0.75 s (∓0.2):
@@ -150,23 +150,15 @@ class ViaPointRun(ViaPointBase):
     command: ClassVar = "viapoint"
     runtime: ClassVar = "about 10 s"
 
-    samples_per_iteration: int = option(
-        30, "new samples N per iteration (CMA-ES: its population)", at_least(2)
-    )
-    total_samples: int = option(6200, "budget of new samples: ⌊total / N⌋ iterations", at_least(1))
     keep_samples: int | None = keep_option(200)
     methods: tuple[str, ...] = methods_option(("versatile", "reps", "cmaes"), CONFIGS)
     faithful: bool = option(False, "also run hireps (improved), hireps-faithful and reps-faithful")
-
-    def check(self) -> None:
-        if self.total_samples < self.samples_per_iteration:
-            raise ValueError("--total-samples must be at least --samples-per-iteration")
 
     def configs(self) -> list[MethodConfig]:
         extra = ("hireps", "hireps-faithful", "reps-faithful") if self.faithful else ()
         return [CONFIGS[n] for n in dict.fromkeys((*self.methods, *extra))]
 
     def describe(self) -> str:
-        n, it = self.samples_per_iteration, self.total_samples // self.samples_per_iteration
+        n, it = self.samples_per_iteration, self.iterations
         what = f"via-point task: {self.trials} trials, {it} iterations of N = {n} ({it * n} samples)"
         return f"{what}, {reuse(max(self.keep(m) for m in self.configs()))}"
