@@ -159,10 +159,8 @@ class _Files:
         if not isinstance(meta, dict) or (meta.get("format"), meta.get("version")) != (FORMAT, VERSION):
             raise ValueError(f"{self.npz}: not a {FORMAT} version {VERSION} file")
         if meta.get("job") != self.identity:
-            other = (
-                "(method, settings, trial or seed differ); start a fresh run (without --resume) or remove it"
-            )
-            raise ValueError(f"{self.npz}: the checkpoint of a different job {other}")
+            why = "method, settings, trial or seed differ; start a fresh run (without --resume) or remove it"
+            raise ValueError(f"{self.npz}: the checkpoint of a different job ({why})")
         n = meta.get("iteration")
         if not isinstance(n, int) or not 0 <= n <= iterations:
             raise ValueError(f"{self.npz}: {n!r} iterations done, the trial has {iterations}")
@@ -225,9 +223,8 @@ def run_trial(
             for c in columns:
                 records[c][:first] = arrays[f"record/{c}"]
             if "result" in meta:
-                return Outcome(
-                    name, k, records, {**meta["result"], **sub(arrays, "result/")}, warned, seconds
-                )
+                result = {**meta["result"], **sub(arrays, "result/")}
+                return Outcome(name, k, records, result, warned, seconds)
             opt = from_arrays(sub(arrays, "opt/"))
             if type(opt) is not type(trial.opt):
                 raise ValueError(

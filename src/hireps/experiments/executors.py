@@ -104,9 +104,8 @@ def process_pool(workers: int | None = None) -> Iterator[ProcessPoolExecutor]:
     """A `ProcessPoolExecutor` of ``workers`` processes (default: every core) whose workers ignore SIGINT
     and die with this process; shut down normally at the end of the block, stopped when it raises (the
     running trials end their iteration and checkpoint first)."""
-    pool = ProcessPoolExecutor(
-        workers or os.cpu_count() or 1, initializer=_worker_init, initargs=(os.getpid(),)
-    )
+    n = workers or os.cpu_count() or 1
+    pool = ProcessPoolExecutor(n, initializer=_worker_init, initargs=(os.getpid(),))
     try:
         yield pool
     except BaseException:
@@ -129,11 +128,8 @@ def stopping() -> Iterator[None]:
     the trial to stop (`stop_requested`), a second interrupts at once; a stop asked after the trial's last
     check raises `TrialStopped` at the end of the block. Elsewhere (a worker, another thread): nothing."""
     global _stop
-    previous = signal.getsignal(signal.SIGINT)
-    if (
-        threading.current_thread() is not threading.main_thread()
-        or previous is not signal.default_int_handler
-    ):
+    previous, main = signal.getsignal(signal.SIGINT), threading.current_thread() is threading.main_thread()
+    if not main or previous is not signal.default_int_handler:
         yield
         return
 
@@ -257,16 +253,11 @@ def dask_executor(
     with client:
         if not client.scheduler_info().get("workers"):
             warnings.warn(f"the Dask cluster at {address} has no workers yet", RuntimeWarning, stacklevel=3)
-        crowded = sorted(
-            w for w, r in client.run(worker_threads).items() if r["blas_threads"] not in (None, 1)
-        )
-        if crowded:
-            warnings.warn(
-                f"Dask workers {', '.join(crowded)} run BLAS on more than one thread; start them with "
-                "OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 to avoid oversubscribing their cores",
-                RuntimeWarning,
-                stacklevel=3,
-            )
+        threads = client.run(worker_threads).items()
+        if crowded := sorted(w for w, r in threads if r["blas_threads"] not in (None, 1)):
+            what = f"Dask workers {', '.join(crowded)} run BLAS on more than one thread; start them with "
+            what += "OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 to avoid oversubscribing their cores"
+            warnings.warn(what, RuntimeWarning, stacklevel=3)
         executor = client.get_executor()
 
         def stop_trials(futures: Iterable[Future[Any]]) -> None:

@@ -86,10 +86,8 @@ class Fig3(ViaPointBase):
     )  # fmt: skip
 
     def configs(self) -> list[MethodConfig]:
-        base = get_config(self.method)
-        sweep = [
-            base.with_params(name="kappa=none" if k is None else f"kappa={k:g}", kappa=k) for k in self.kappas
-        ]
+        base, named = get_config(self.method), {"none" if k is None else f"{k:g}": k for k in self.kappas}
+        sweep = [base.with_params(name=f"kappa={name}", kappa=k) for name, k in named.items()]
         return [*sweep, get_config(self.baseline).with_params(name="reps"), *(CONFIGS[n] for n in self.extra)]
 
     def n_iterations(self, method: MethodConfig) -> int:
@@ -167,10 +165,8 @@ def trajectories(means: NDArray[np.float64], priors: NDArray[np.float64], title:
         ax.plot([time] * len(values), values, "o", color="red", fillstyle="none", ms=9, label=via)
     ax.set(xlabel="time t [s]", ylabel="position x [unitless]", xlim=(task.times[0], task.times[-1]))
     key = "solid: option means (width ∝ prior)\ndashed: each mode's exact optimum"
-    handles, labels = ax.get_legend_handles_labels()
-    fig.legend(
-        handles, labels, fontsize="small", title=key, title_fontsize="small", loc="outside right center"
-    )
+    small: dict[str, Any] = {"fontsize": "small", "title_fontsize": "small"}
+    fig.legend(*ax.get_legend_handles_labels(), title=key, loc="outside right center", **small)
     return fig
 
 

@@ -59,10 +59,8 @@ def legend(fig: Figure, methods: Mapping[str, str], keys: list[Any], ncol: int =
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
-    handles: list[Any] = [
-        Line2D([], [], color=f"C{i % 10}", lw=2, label=f"{m} ({text})")
-        for i, (m, text) in enumerate(methods.items())
-    ]
+    each = enumerate(methods.items())
+    handles: list[Any] = [Line2D([], [], color=f"C{i % 10}", lw=2, label=f"{m} ({t})") for i, (m, t) in each]
     handles += [Line2D([], [], color="black", lw=1.6, label="median over trials")]
     handles += [Patch(color="black", alpha=0.2, label=f"{BAND[0]:g}–{BAND[1]:g}% of trials"), *keys]
     fig.legend(handles=handles, loc="outside lower center", ncol=min(len(handles), ncol), fontsize="small")

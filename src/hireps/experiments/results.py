@@ -143,9 +143,8 @@ def check_provenance(directory: Path, use: str, provenance: dict[str, Any], reme
     config = read_config(directory, use, remedy)
     changed = "; ".join(d for key, value in provenance.items() for d in _diff(config.get(key), value, key))
     if changed:
-        raise ValueError(
-            f"{use} {directory}: its trials ran with another model than this hireps's ({changed}); {remedy}"
-        )
+        other = f"its trials ran with another model than this hireps's ({changed})"
+        raise ValueError(f"{use} {directory}: {other}; {remedy}")
 
 
 def claim(out: Path, command: str, overwrite: bool, pictures: tuple[str, ...]) -> Callable[[], None]:
@@ -195,12 +194,8 @@ def write_data(out: Path, columns: dict[str, str], outcomes: Sequence[Outcome]) 
     with open(out / "trials.csv", "w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(names)
-        writer.writerows([[_csv_cell(r.get(k)) for k in names] for r in rows])
+        writer.writerows([[r.get(k) for k in names] for r in rows])  # floats exact (repr), None empty
     np.savez(out / "trials.npz", allow_pickle=False, **arrays)
-
-
-def _csv_cell(value: Any) -> Any:
-    return "" if value is None else repr(value) if isinstance(value, float) else value
 
 
 def _typed(text: str) -> Any:
@@ -217,9 +212,8 @@ def _typed(text: str) -> Any:
 def _need(out: Path, *names: str) -> None:
     missing = [n for n in names if not (out / n).is_file()]
     if missing:
-        raise ValueError(
-            f"{out} holds a run without {', '.join(missing)} (unfinished? continue it with --resume {out})"
-        )
+        unfinished = f"(unfinished? continue it with --resume {out})"
+        raise ValueError(f"{out} holds a run without {', '.join(missing)} {unfinished}")
 
 
 def read_data(out: Path) -> tuple[Records, list[dict[str, Any]]]:

@@ -66,11 +66,10 @@ def distinct(least: float) -> Check:
     """The check of a list of numbers (None allowed): none twice, each >= ``least``."""
 
     def check(values: tuple[Any, ...]) -> str | None:
-        twice = [v for v in values if values.count(v) > 1]
+        if twice := [v for v in values if values.count(v) > 1]:
+            return f"gives {twice[0]} twice"
         small = [v for v in values if v is not None and v < least]
-        return (
-            f"gives {twice[0]} twice" if twice else f"must be >= {least}, got {small[0]}" if small else None
-        )
+        return f"must be >= {least}, got {small[0]}" if small else None
 
     return check
 
@@ -224,9 +223,7 @@ class Experiment:
 class Trials(Experiment):
     """An experiment of independent seeded trials (every one but tetherball-degeneration)."""
 
-    seed: int = option(
-        0, "root seed: trial k of every method draws from SeedSequence(seed).spawn(trials)[k]", at_least(0)
-    )
+    seed: int = option(0, "root seed: trial k draws from SeedSequence(seed).spawn(trials)[k]", at_least(0))
     trials: int = option(10, "independent trials per method", at_least(1))
 
 
@@ -234,9 +231,7 @@ class Trials(Experiment):
 class Budget(Trials):
     """Trials of ``iterations`` = ⌊total / N⌋ updates of N new samples each."""
 
-    samples_per_iteration: int = option(
-        30, "new samples N per iteration (CMA-ES: its population)", at_least(2)
-    )
+    samples_per_iteration: int = option(30, "new samples N per iteration (CMA-ES: population)", at_least(2))
     total_samples: int = option(6200, "budget of new samples: ⌊total / N⌋ iterations", at_least(1))
 
     def check(self) -> None:

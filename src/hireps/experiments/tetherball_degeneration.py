@@ -110,9 +110,6 @@ class TetherballDegeneration(Experiment):
         saved = (Path(self.learned) / "trials").glob("*.npz")
         return sorted(p for p in saved if not p.name.endswith(".ckpt.npz"))
 
-    def _path(self, method: str, k: int) -> Path:
-        return Path(str(self.learned)) / "trials" / f"{method}-{k}.npz"
-
     @property
     def n_trials(self) -> int:
         return 1 + max(int(p.stem.rpartition("-")[2]) for p in self._saved())
@@ -136,7 +133,7 @@ class TetherballDegeneration(Experiment):
         return {"physics": physics_record()}
 
     def trial(self, method: MethodConfig, k: int, seed: np.random.SeedSequence, threads: int | None) -> Trial:
-        path = self._path(method.name, k)
+        path = Path(str(self.learned)) / "trials" / f"{method.name}-{k}.npz"
         if not path.is_file():
             why = f"no {path.name} (its methods have different numbers of trials)"
             raise ValueError(f"--learned {self.learned}: {why}")
