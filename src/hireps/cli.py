@@ -92,19 +92,20 @@ def _hint(hint: Any) -> type:
     return args[0] if args and typing.get_origin(hint) is not tuple else hint
 
 
-def _add(parser: argparse.ArgumentParser, cls: type[Any]) -> None:
-    """A flag for every field of the dataclass ``cls``, its help from the field's ``option``."""
+def _add(parser: argparse.ArgumentParser, cls: type[Any], explicit: bool) -> None:
+    """A flag for every field of the dataclass ``cls``, its help from the field's ``option`` (``explicit``:
+    without defaults, so that parsed flags hold only those given)."""
     hints = typing.get_type_hints(cls)
     for f in dataclasses.fields(cls):
-        m, kind, default = f.metadata, _hint(hints[f.name]), f.default
+        m, kind, default = f.metadata, _hint(hints[f.name]), argparse.SUPPRESS if explicit else f.default
         text = m["help"] + (f"; used by {' and '.join(m['used_by'])} only" if m.get("used_by") else "")
         if kind is bool:
-            parser.add_argument(flag(f.name), action="store_true", help=text)
+            parser.add_argument(flag(f.name), action="store_true", help=text, default=default)
             continue
-        shown = default
-        if isinstance(default, tuple):
-            shown = " ".join("none" if v is None else str(v) for v in default)
-        text += "" if default is None or "(default" in text else f" (default: {shown})"
+        shown = f.default
+        if isinstance(f.default, tuple):
+            shown = " ".join("none" if v is None else str(v) for v in f.default)
+        text += "" if f.default is None or "(default" in text else f" (default: {shown})"
         parse = m.get("parse") or (kind if kind in (int, float, str, Path) else str)
         parser.add_argument(flag(f.name), type=parse, default=default, help=text, **m["kw"])
 
@@ -119,7 +120,8 @@ def from_values(cls: type[Any], values: dict[str, Any]) -> Any:
     return cls(**kw)
 
 
-def _parser() -> argparse.ArgumentParser:
+def _parser(explicit: bool = False) -> argparse.ArgumentParser:
+    """The parser of ``hireps``; ``explicit``: one whose namespace holds only the options given."""
     from . import __version__
 
     what = "the via-point and tetherball experiments, their tables and figures"
@@ -136,8 +138,8 @@ def _parser() -> argparse.ArgumentParser:
             rep = sub.add_parser(group, help="the paper's figures and the versatility experiments")
             groups[group] = rep.add_subparsers(dest="figure", required=True, metavar="FIGURE")
         p = groups[group].add_parser(name, help=head, description=f"{head}.\n{rest}", formatter_class=raw)
-        _add(p, spec)
-        _add(p, RunFlags)
+        _add(p, spec, explicit)
+        _add(p, RunFlags, explicit)
     for name, what in (("show", "print a finished run's table again"), ("plot", "redraw a run's figures")):
         what += " from the files in DIR"
         p = sub.add_parser(name, help=what, description=f"{what}.")
@@ -148,19 +150,6 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _explicit(argv: Sequence[str]) -> dict[str, Any]:
-    """The options given on the command line (parsed again with every default suppressed)."""
-    parser = _parser()
-    stack = [parser]
-    while stack:
-        for action in stack.pop()._actions:
-            if isinstance(action, argparse._SubParsersAction):
-                stack.extend(action.choices.values())
-            elif action.dest != "help":
-                action.default = argparse.SUPPRESS
-    return vars(parser.parse_args(argv))
-
-
 def _resumed(cls: type[Experiment], directory: Path, argv: Sequence[str]) -> Any:
     """The experiment of the run in ``--resume DIR``; ValueError if it is another command's, or a flag
     given contradicts it."""
@@ -169,7 +158,7 @@ def _resumed(cls: type[Experiment], directory: Path, argv: Sequence[str]) -> Any
         raise ValueError(f"--resume {directory}: that run was {config.get('command')!r}, not {cls.command!r}")
     spec = from_values(cls, config["settings"])
     saved = _normal(spec)
-    for key, value in _explicit(argv).items():
+    for key, value in vars(_parser(explicit=True).parse_args(argv)).items():
         if key == "out" and Path(value).resolve() != directory.resolve():
             raise ValueError(f"--resume {directory} writes into {directory}; --out {value} conflicts")
         given = None if key in FREE else _normal(from_values(cls, {**saved, key: value}))[key]

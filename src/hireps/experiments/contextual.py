@@ -202,10 +202,8 @@ class Contextual(Budget):
         for ax in (ax_r, ax_o):
             ax.set_xlabel("context s [unitless]")
             ax.tick_params(labelbottom=True)
-        (h_r, l_r), (h_o, l_o) = ax_r.get_legend_handles_labels(), ax_o.get_legend_handles_labels()
-        handles, labels = h_r + h_o, l_r + l_o
-        keep = [j for j, label in enumerate(labels) if not label.endswith(" band")]
+        drawn = [(h, t) for ax in (ax_r, ax_o) for h, t in zip(*ax.get_legend_handles_labels(), strict=True)]
+        handles, labels = zip(*[(h, t) for h, t in drawn if not t.endswith(" band")], strict=True)
         where: Any = "outside lower center"
-        legend = [handles[j] for j in keep], [labels[j] for j in keep]
-        fig.legend(*legend, loc=where, ncol=5, fontsize="small", markerscale=3)
+        fig.legend(handles, labels, loc=where, ncol=5, fontsize="small", markerscale=3)
         return {"contextual": fig}

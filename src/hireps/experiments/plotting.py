@@ -145,14 +145,11 @@ def curves_figure(records: Mapping[str, Mapping[str, Array]], optima: Mapping[st
         ax.axhline(0.5, color="grey", linewidth=0.8, linestyle=":")
         ax.set_title(f"mode {mode}: trials holding an option mean in the mode")
         ax.set_ylabel("fraction of trials [0–1]", fontsize="small")
-        ax.set_gid(f"held {mode}")
-    gids = ("reward-final", "reward-all", "gap", None, None)
+    gids = ("reward-final", "reward-all", "gap", "held +-", "held -+")
     for gid, ax in zip(gids, (ax_final, ax_all, ax_gap, *ax_held.values()), strict=True):
-        ax.set_xlabel("samples [episodes]")
+        ax.set(xlabel="samples [episodes]", gid=gid)
         ax.tick_params(labelbottom=True)
         ax.title.set_fontsize("medium")
-        if gid:
-            ax.set_gid(gid)
     keys = [Line2D([], [], color="black", ls=":", lw=0.9, label=f"best mode's optimum {best:.2f}")]
     keys += [Line2D([], [], color="black", ls="-", label="mode +- (bottom panels)")]
     keys += [Line2D([], [], color="black", ls="--", label="mode -+ (bottom panels)")]

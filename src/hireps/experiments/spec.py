@@ -223,7 +223,9 @@ class Experiment:
 class Trials(Experiment):
     """An experiment of independent seeded trials (every one but tetherball-degeneration)."""
 
-    seed: int = option(0, "root seed: trial k draws from SeedSequence(seed).spawn(trials)[k]", at_least(0))
+    seed: int = option(
+        0, "root seed: trial k of every method draws from SeedSequence(seed).spawn(trials)[k]", at_least(0)
+    )
     trials: int = option(10, "independent trials per method", at_least(1))
 
 

@@ -124,9 +124,8 @@ class ViaPointBase(Trials):
                 best = c["best_option_reward"]
                 gap = "-" if best is None else f"{c['optimum'] - best:.3g}"
                 head = [mode, f"{c['optimum']:.2f}"] if k == 0 else ["", ""]
-                modes.append(
-                    [*head, m, f"{c['held']}/{n}", (c["best_option"], ".2f"), gap, f"{c['found']}/{n}"]
-                )
+                counts = [f"{c['held']}/{n}", (c["best_option"], ".2f"), gap, f"{c['found']}/{n}"]
+                modes.append([*head, m, *counts])
         columns = ["mode", "optimum", "method", "held", "best option reward", "gap", "found"]
         return [self.describe(), Table(titles, rows), "", Table(columns, modes, NOTE, left=3)]
 
