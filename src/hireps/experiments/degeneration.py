@@ -194,9 +194,8 @@ class Degeneration(Budget):
             gap = [opt_b[:, None] - sel[:, :k], opt_a[:, None] - after[:, None], opt_a[:, None] - sel[:, k:]]
             x = np.concatenate([np.arange(1, k + 1), [k], np.arange(k + 1, sel.shape[1] + 1)]) * float(n)
             width = 1.2 + 2.0 * (len(groups) - 1 - i) / max(len(groups) - 1, 1)  # equal medians stay visible
-            band(
-                ax_gap, x, np.maximum(np.concatenate(gap, axis=1), GAP_FLOOR), colour, method, linewidth=width
-            )
+            floored = np.maximum(np.concatenate(gap, axis=1), GAP_FLOOR)
+            band(ax_gap, x, floored, colour, method, linewidth=width)
             for offset, values, fill in ((-0.15, -before, "none"), (0.15, -after, colour)):
                 lo, mid, hi = median_band(values)
                 style = {"fmt": "o", "color": colour, "markerfacecolor": fill, "capsize": 3}
@@ -213,8 +212,7 @@ class Degeneration(Budget):
         ax_pts.set(ylabel="−reward of the selected option mean [unitless, log]")
         ax_pts.set_title("before (open) and right after (filled) the change", fontsize="medium")
         found = Line2D([], [], color="grey", ls=":", lw=0.8, label=f"gap {FOUND_WITHIN:g}: recovered")
-        floor = Patch(
-            color="none", label=f"gaps below {GAP_FLOOR:g} drawn at it; whiskers: {BAND[0]:g}–{BAND[1]:g}%"
-        )
+        whiskers = f"gaps below {GAP_FLOOR:g} drawn at it; whiskers: {BAND[0]:g}–{BAND[1]:g}%"
+        floor = Patch(color="none", label=whiskers)
         legend(fig, {m: f"{len(ts)} trials" for m, ts in groups.items()}, [found, floor])
         return {"degeneration": fig}
