@@ -162,11 +162,13 @@ class Contextual(Budget):
             f"within 5%; near the switch: |s − s*| ≤ {NEAR}; optimal mode: the fraction of the contexts "
             "whose chosen option is in the best mode (mean over trials)."
         )
-        n, it = self.samples_per_iteration, self.iterations
-        task = f"contextual via-point task (shift {self.shift}, s ~ U(-1, 1))"
-        head = f"{task}: {self.trials} trials, {it} iterations of N = {n} ({it * n} episodes)"
         columns = ["method", "contexts", "greedy E[R]", "gap to optimum", "≤ 5%", "optimal mode\nof contexts"]
-        return [head, Table(columns, rows, note, left=2)]
+        return [self.describe(), Table(columns, rows, note, left=2)]
+
+    def describe(self) -> str:
+        n, it = self.samples_per_iteration, self.iterations
+        task = f"contextual via-point task (shift {self.shift:g}, s ~ U(-1, 1))"
+        return f"{task}: {self.trials} trials, {it} iterations of N = {n} ({it * n} episodes)"
 
     def figure(self, records: Any, trials: list[dict[str, Any]]) -> dict[str, Any]:
         """Context on the x-axis: the greedy policies' −reward against the exact optimum's (top: median,
@@ -174,9 +176,7 @@ class Contextual(Budget):
         trial). Axes gids: ``rewards``, ``modes``."""
         task, grid, optimum, optimal_mode, _ = self._exact()
         x, groups = grid[:, 0], by_method(trials)
-        episodes = self.iterations * self.samples_per_iteration
-        what = f"(shift {self.shift:g}): the greedy policies after {episodes} episodes, {self.trials} trials"
-        fig = figure(f"hireps reproduce contextual — contextual via-point task {what} per method", (10, 7.4))
+        fig = figure(f"{self.title()}: the greedy policies at the end", (10, 7.4))
         ax_r, ax_o = fig.subplots(2, 1, sharex=True, height_ratios=[2, 1])
         n = max((len(ts) for ts in groups.values()), default=0)
         for i, (method, ts) in enumerate(groups.items()):

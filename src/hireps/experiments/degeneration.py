@@ -150,7 +150,7 @@ class Degeneration(Budget):
         return {"methods": out}
 
     def report(self, summary: dict[str, Any]) -> list[Any]:
-        n, rows = self.samples_per_iteration, []
+        rows = []
         for m, s in summary["methods"].items():
             trials, choice = s["trials"], f"{s['selection_episodes']['mean']:.1f}"
             rows.append([m, (s["before"], ".1f"), (s["after"], ".1f"), f"{s['feasible_after']}/{trials}"])
@@ -164,12 +164,14 @@ class Degeneration(Budget):
             "recovered trials. [a, b]: 95% bootstrap interval."
         )
         columns = ["method", "reward\nbefore", "reward after,\nno learning", "feasible", "retained", "select"]
-        head = (
-            f"degeneration: {self.trials} trials; learn {self.iterations * n} samples, then the via "
-            f"point at 0.25 s on the {self.blocked} side is removed; recover up to "
-            f"{self.recover_samples // n * n} samples"
-        )
-        return [head, Table([*columns, "recovered", "samples to\nrecover"], rows, note)]
+        return [self.describe(), Table([*columns, "recovered", "samples to\nrecover"], rows, note)]
+
+    def describe(self) -> str:
+        n = self.samples_per_iteration
+        side = "the side each trial used" if self.blocked == "used" else f"the {self.blocked} side"
+        what = f"the via point at 0.25 s on {side} removed after {self.iterations * n} samples"
+        recovery = f"then up to {self.recover_samples // n * n} samples of recovery"
+        return f"degeneration: {self.trials} trials per method; {what}, {recovery}"
 
     def figure(self, records: Any, trials: list[dict[str, Any]]) -> dict[str, Any]:
         """Left: the selected option mean's gap to the current task's exact optimum over samples (median,
@@ -179,10 +181,7 @@ class Degeneration(Budget):
         from matplotlib.patches import Patch
 
         n, k = self.samples_per_iteration, self.iterations
-        side = "the side each trial used" if self.blocked == "used" else f"the {self.blocked} side"
-        what = f"the via point at 0.25 s on {side} removed after {k * n} samples, then up to"
-        recovery = f"{self.recover_samples // n * n} samples of recovery; {self.trials} trials per method"
-        fig = figure(f"hireps reproduce degeneration — {what} {recovery}", (12, 5))
+        fig = figure(self.title(), (12, 5))
         ax_gap, ax_pts = fig.subplots(1, 2, width_ratios=[2, 1])
         groups = by_method(trials)
         for i, (method, ts) in enumerate(groups.items()):

@@ -140,7 +140,7 @@ class Fig5(Budget, ViaPointBase):
     def figure(self, records: Any, trials: list[dict[str, Any]]) -> dict[str, Any]:
         out = super().figure(records, trials)
         for t in trials:
-            title = f"hireps reproduce fig5 — {t['method']}, trial {t['trial']}: the option means at the end"
+            title = f"hireps {self.command} — {t['method']}, trial {t['trial']}: the option means at the end"
             out[f"trajectories_trial{t['trial']}"] = trajectories(t["final_means"], t["final_priors"], title)
         return out
 

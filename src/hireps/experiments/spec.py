@@ -198,6 +198,14 @@ class Experiment:
         keep = None if f is None else getattr(self, f.name)
         return 0 if not method.reuse or f is None else f.metadata["method_default"] if keep is None else keep
 
+    def describe(self) -> str:
+        """The run in one line: its report's head."""
+        raise NotImplementedError
+
+    def title(self) -> str:
+        """Its figures' title."""
+        return f"hireps {self.command} — {self.describe()}"
+
     def inputs(self) -> dict[str, Path]:
         """Directories the run reads (flag → path): refused as its --out, and checked for provenance."""
         return {}

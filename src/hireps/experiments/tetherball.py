@@ -232,12 +232,11 @@ class TetherballRun(Trials):
         table = Table([*columns, "episodes\nwinding", "best left", "best right"], rows, note)
         return [self.title(), table, *lines]
 
-    def title(self) -> str:
+    def describe(self) -> str:
         noise = f", reward noise σ = {self.reward_noise:g} m/s" if self.reward_noise else ""
         of = {"reproduce fig8": "Fig 8, ", "reproduce fig9": "Fig 9, "}.get(self.command, "")
         budget = f"{self.iterations} iterations of {self.samples_per_iteration} episodes{noise}"
-        what = f"{of}tetherball (simulated WAM): {self.trials} trial(s) per method"
-        return f"hireps {self.command} — {what}, {budget}"
+        return f"{of}tetherball (simulated WAM): {self.trials} trial(s) per method, {budget}"
 
     def figure(self, records: Any, trials: list[dict[str, Any]]) -> dict[str, Any]:
         """The learning curves (gids ``reward``, ``wound``, ``options``); the top view, the swings, the

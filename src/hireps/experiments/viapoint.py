@@ -85,9 +85,6 @@ class ViaPointBase(Trials):
     def n_iterations(self, method: MethodConfig) -> int:
         return int(self.total_samples) // self.batch(method)  # type: ignore[attr-defined]
 
-    def describe(self) -> str:
-        raise NotImplementedError
-
     def trial(self, method: MethodConfig, k: int, seed: np.random.SeedSequence, threads: int | None) -> Trial:
         task, iterations = ViaPoint(init_std=self.init_std), self.n_iterations(method)
         opt = self.build(method, task, streams(seed).optimiser, iterations)  # the task is deterministic
@@ -131,7 +128,7 @@ class ViaPointBase(Trials):
 
     def figure(self, records: Any, trials: list[dict[str, Any]]) -> dict[str, Any]:
         optima = {m: o.reward for m, o in ViaPoint().mode_optima().items()}
-        return {"curves": curves_figure(records, optima, f"hireps {self.command} — {self.describe()}")}
+        return {"curves": curves_figure(records, optima, self.title())}
 
 
 @dataclass(frozen=True)
