@@ -163,7 +163,7 @@ class Contextual(Budget):
             "whose chosen option is in the best mode (mean over trials)."
         )
         columns = ["method", "contexts", "greedy E[R]", "gap to optimum", "≤ 5%", "optimal mode\nof contexts"]
-        return [self.describe(), Table(columns, rows, note, left=2)]
+        return [Table(columns, rows, note, left=2)]
 
     def describe(self) -> str:
         n, it = self.samples_per_iteration, self.iterations

@@ -164,7 +164,7 @@ class Degeneration(Budget):
             "recovered trials. [a, b]: 95% bootstrap interval."
         )
         columns = ["method", "reward\nbefore", "reward after,\nno learning", "feasible", "retained", "select"]
-        return [self.describe(), Table([*columns, "recovered", "samples to\nrecover"], rows, note)]
+        return [Table([*columns, "recovered", "samples to\nrecover"], rows, note)]
 
     def describe(self) -> str:
         n = self.samples_per_iteration

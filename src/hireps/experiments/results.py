@@ -242,7 +242,7 @@ def read_data(out: Path) -> tuple[Records, list[dict[str, Any]]]:
 def show(out: Path, spec: Any) -> str:
     """The report of a finished run, from its ``summary.json``: tables, and lines wrapped at 100 columns."""
     _need(out, "summary.json")
-    items = spec.report(json.loads((out / "summary.json").read_text()))
+    items = [spec.describe(), *spec.report(json.loads((out / "summary.json").read_text()))]
     return "\n".join(format_table(x) if isinstance(x, Table) else textwrap.fill(x, WIDTH) for x in items)
 
 

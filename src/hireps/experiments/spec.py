@@ -199,7 +199,7 @@ class Experiment:
         return 0 if not method.reuse or f is None else f.metadata["method_default"] if keep is None else keep
 
     def describe(self) -> str:
-        """The run in one line: its report's head."""
+        """The run in one line: the head of its report (`report` gives the rest)."""
         raise NotImplementedError
 
     def title(self) -> str:
@@ -221,6 +221,7 @@ class Experiment:
         raise NotImplementedError
 
     def report(self, summary: dict[str, Any]) -> list[Any]:
+        """The tables (`results.Table`) and lines that `hireps show` prints under `describe`."""
         raise NotImplementedError
 
     def figure(self, records: Any, trials: list[dict[str, Any]]) -> dict[str, Any]:

@@ -230,7 +230,7 @@ class TetherballRun(Trials):
             "option mean."
         )
         table = Table([*columns, "episodes\nwinding", "best left", "best right"], rows, note)
-        return [self.title(), table, *lines]
+        return [table, *lines]
 
     def describe(self) -> str:
         noise = f", reward noise σ = {self.reward_noise:g} m/s" if self.reward_noise else ""

@@ -164,7 +164,7 @@ class TetherballDegeneration(Experiment):
         )
         columns = ["method", "trials", "reward\nbefore", "reward after,\nno learning", "winding\nafter"]
         columns += ["kept\n95%", "recovered", "samples to\nrecover"]
-        return [self.describe(), Table(columns, rows, note)]
+        return [Table(columns, rows, note)]
 
     def describe(self) -> str:
         return f"tetherball degeneration of {self.learned}: up to {self.iterations} recovery updates"

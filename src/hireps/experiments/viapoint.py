@@ -124,7 +124,7 @@ class ViaPointBase(Trials):
                 counts = [f"{c['held']}/{n}", (c["best_option"], ".2f"), gap, f"{c['found']}/{n}"]
                 modes.append([*head, m, *counts])
         columns = ["mode", "optimum", "method", "held", "best option reward", "gap", "found"]
-        return [self.describe(), Table(titles, rows), "", Table(columns, modes, NOTE, left=3)]
+        return [Table(titles, rows), "", Table(columns, modes, NOTE, left=3)]
 
     def figure(self, records: Any, trials: list[dict[str, Any]]) -> dict[str, Any]:
         optima = {m: o.reward for m, o in ViaPoint().mode_optima().items()}
