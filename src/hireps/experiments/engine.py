@@ -227,9 +227,8 @@ def run_trial(
                 return Outcome(name, k, records, result, warned, seconds)
             opt = from_arrays(sub(arrays, "opt/"))
             if type(opt) is not type(trial.opt):
-                raise ValueError(
-                    f"{files.npz}: holds a {type(opt).__name__}, not a {type(trial.opt).__name__}"
-                )
+                what = f"holds a {type(opt).__name__}, not a {type(trial.opt).__name__}"
+                raise ValueError(f"{files.npz}: {what}")
             trial.opt = opt
             trial.restore(meta["state"])
         if files:
@@ -256,8 +255,7 @@ def run_trial(
                     if stop or (now - last >= CHECKPOINT_SECONDS and i < trial.iterations - 1):
                         files.save(done, records, trial, meta_now())
                         last = now
-                line = trial.describe(i, row)
-                if progress and line:
+                if progress and (line := trial.describe(i, row)):
                     progress(line)
                 if stop:
                     raise TrialStopped

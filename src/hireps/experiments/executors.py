@@ -22,7 +22,7 @@ import warnings
 from collections.abc import Iterable, Iterator
 from concurrent.futures import Executor, Future, ProcessPoolExecutor
 from concurrent.futures import wait as wait_for
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from types import FrameType
 from typing import Any
 
@@ -72,10 +72,9 @@ def _worker_init(parent: int) -> None:
     signal.signal(_STOP_SIGNAL, _ask_stop)
     watched = False
     if sys.platform.startswith("linux"):
-        try:  # the kernel kills this process when the thread that forked it (the main process) ends
+        # the kernel kills this process when the thread that forked it (the main process) ends
+        with suppress(OSError, AttributeError):
             watched = ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL, 0, 0, 0) == 0
-        except (OSError, AttributeError):
-            pass
     if not watched:
         threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
     if os.getppid() != parent:  # the parent died before the watch began
@@ -113,10 +112,8 @@ def process_pool(workers: int | None = None) -> Iterator[ProcessPoolExecutor]:
         pool.shutdown(wait=False, cancel_futures=True)
         for p in processes:
             if p.is_alive() and p.pid is not None:
-                try:
+                with suppress(ProcessLookupError):
                     os.kill(p.pid, _STOP_SIGNAL)
-                except ProcessLookupError:
-                    pass
         _wait(processes)
         raise
     pool.shutdown()
@@ -261,12 +258,10 @@ def dask_executor(
         executor = client.get_executor()
 
         def stop_trials(futures: Iterable[Future[Any]]) -> None:
-            try:
+            with suppress(Exception):  # a local cluster that the terminal's Ctrl-C reached is closing already
                 client.run(_ask_stop)  # every running trial ends its iteration, checkpoints and raises
                 wait_for(list(futures))
                 client.run(_clear_stop)  # the cluster runs the next job as usual
-            except Exception:  # a local cluster that the terminal's Ctrl-C reached is closing already
-                pass
 
         executor.stop_trials = stop_trials
         yield executor
