@@ -176,7 +176,7 @@ class Contextual(Budget):
         trial). Axes gids: ``rewards``, ``modes``."""
         task, grid, optimum, optimal_mode, _ = self._exact()
         x, groups = grid[:, 0], by_method(trials)
-        fig = figure(f"{self.title()}: the greedy policies at the end", (10, 7.4))
+        fig = figure(f"{self.title()}; the greedy policies at the end", (10, 7.4))
         ax_r, ax_o = fig.subplots(2, 1, sharex=True, height_ratios=[2, 1])
         n = max((len(ts) for ts in groups.values()), default=0)
         for i, (method, ts) in enumerate(groups.items()):
