@@ -151,8 +151,7 @@ def curves_figure(records: Mapping[str, Mapping[str, Array]], optima: Mapping[st
         ax.tick_params(labelbottom=True)
         ax.title.set_fontsize("medium")
     keys = [Line2D([], [], color="black", ls=":", lw=0.9, label=f"best mode's optimum {best:.2f}")]
-    keys += [Line2D([], [], color="black", ls="-", label="mode +- (bottom panels)")]
-    keys += [Line2D([], [], color="black", ls="--", label="mode -+ (bottom panels)")]
+    keys += [Line2D([], [], color="black", ls=s, label=f"mode {m} (bottom panels)") for m, s in OPTIMAL_MODES]
     keys += [Line2D([], [], color="grey", ls=":", lw=0.8, label="gap 2.0 ('found') / half")]
     legend(fig, names, keys)
     return fig
