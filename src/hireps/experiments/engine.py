@@ -303,21 +303,19 @@ def run_trials(
     func = partial(
         run_trial, directory=directory, threads=None if local else 1, progress=lines if local else None
     )
-    bar = ProgressBar(len(jobs)) if progress else None
+    tick = ProgressBar(len(jobs)).update if progress else (lambda: None)
     results: dict[int, Outcome] = {}
     if local:
         for i, job in enumerate(jobs):
             results[i] = func(job)
-            if bar:
-                bar.update()
+            tick()
         return list(results.values())
     with process_pool(workers) if executor is None else nullcontext(executor) as pool:  # stopped on a raise
         futures = {pool.submit(func, job): i for i, job in enumerate(jobs)}
         try:
             for future in as_completed(futures):
                 results[futures[future]] = future.result()
-                if bar:
-                    bar.update()
+                tick()
         except BaseException:
             stop_trials = getattr(pool, "stop_trials", None)
             if stop_trials is None:
