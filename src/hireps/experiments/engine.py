@@ -1,23 +1,10 @@
-"""The one trial engine: the loop, the checkpoint, the records, the seeds, parallel trials.
+"""The one trial engine: the loop, the checkpoint, the records, the seeds, parallel trials (docs/formats.md).
 
-An experiment (`hireps.experiments.spec.Experiment`) builds a `Trial` (task, optimiser, generators); the
-engine owns the rest, the same for every experiment:
-
-* `run_trial` calls ``trial.step(i)`` for each iteration and keeps the row it returns (the experiment's
-  ``columns``), counts `hireps.ConstraintWarning` s, and at the end keeps ``trial.finish()``, the result:
-  JSON scalars and numpy arrays;
-* in a directory, the trial appends each row to ``{method}-{trial}.csv`` (flushed) and replaces its
-  checkpoint ``{method}-{trial}.ckpt.npz`` (temp file, fsync, rename) at most every `CHECKPOINT_SECONDS`,
-  after its last iteration and when asked to stop: the job's identity, the rows so far, the optimiser
-  (`hireps.io`), ``trial.state()`` and, once finished, the result (and, where the experiment keeps
-  them, the final optimiser alone in ``{method}-{trial}.npz``, `hireps.load`). A trial that finds its
-  own checkpoint continues from it to the numbers of an uninterrupted run; another job's checkpoint is
-  refused (ValueError naming the file);
-* **one seeding rule**: trial k of every method gets ``SeedSequence(seed).spawn(trials)[k]``, whose
-  children 0, 1 and 2 seed its optimiser, its noise and its task (`streams`): results depend on the seed
-  only, never on the workers, the executor or the order in which trials finish;
-* `run_trials` runs them in this process or on any `concurrent.futures.Executor` (a default process pool,
-  a Dask cluster), in the order of the jobs, with one progress bar.
+`run_trial` calls ``trial.step(i)`` for each iteration of a `Trial`, keeps the rows (the experiment's
+``columns``), counts `hireps.ConstraintWarning` s and ends with ``trial.finish()``; in a directory it appends
+the rows to ``{method}-{trial}.csv`` and checkpoints to ``{method}-{trial}.ckpt.npz``, from which a trial
+continues to the numbers of an uninterrupted run. **One seeding rule**: trial k of every method gets
+``SeedSequence(seed).spawn(trials)[k]``, whose children seed its optimiser, noise and task (`streams`).
 """
 
 from __future__ import annotations
@@ -43,21 +30,13 @@ except ImportError:  # not POSIX: no lock
 import numpy as np
 from numpy.typing import NDArray
 
+from .._format import prefixed, read_npz, sub, write_npz_atomic
 from ..hireps import ConstraintWarning
-from ..io import from_arrays, save, to_arrays, write_npz_atomic
+from ..io import from_arrays, save, to_arrays
 from .executors import TrialStopped, process_pool, stop_requested, stopping
 from .methods import MethodConfig
 
-__all__ = [
-    "CHECKPOINT_SECONDS",
-    "Job",
-    "Outcome",
-    "ProgressBar",
-    "Trial",
-    "run_trial",
-    "run_trials",
-    "streams",
-]
+__all__ = ["Job", "Outcome", "ProgressBar", "Trial", "run_trial", "run_trials", "streams"]
 
 Array = NDArray[np.float64]
 FORMAT, VERSION = "hireps-trial", 2
@@ -120,9 +99,8 @@ class Job:
         """What a checkpoint must match to belong to this job (JSON-normalised)."""
         m, s = self.method, self.seed
         identity = {"experiment": self.spec.command, "settings": dataclasses.asdict(self.spec)}
-        identity.update(
-            method=[m.name, m.kind, repr(m.params)], trial=self.trial, seed=[repr(s.entropy), s.spawn_key]
-        )
+        identity.update(method=[m.name, m.kind, repr(m.params)], trial=self.trial)
+        identity["seed"] = [repr(s.entropy), s.spawn_key]
         return dict(json.loads(json.dumps(identity, default=str)))
 
 
@@ -140,16 +118,9 @@ class Outcome:
 
 def csv_line(method: str, trial: int, i: int, records: Mapping[str, Any], columns: Mapping[str, str]) -> str:
     """Row ``i`` as the CSV files write it: exact (``repr``) floats, integers, ``nan``."""
-    values = [records[c][i] for c in columns]
-    cells = [
-        str(int(v)) if k == "int" and np.isfinite(v) else repr(float(v))
-        for v, k in zip(values, columns.values(), strict=False)
-    ]
+    values = zip((records[c][i] for c in columns), columns.values(), strict=True)
+    cells = [str(int(v)) if k == "int" and np.isfinite(v) else repr(float(v)) for v, k in values]
     return ",".join([method, str(trial), str(i + 1), *cells]) + "\n"
-
-
-def _sub(arrays: Mapping[str, NDArray[Any]], prefix: str) -> dict[str, NDArray[Any]]:
-    return {k[len(prefix) :]: v for k, v in arrays.items() if k.startswith(prefix)}
 
 
 def _lock(path: Path) -> TextIO:
@@ -180,8 +151,7 @@ class _Files:
         """(meta, arrays) of the trial's checkpoint, None without one; ValueError if it is another job's."""
         if not self.npz.exists():
             return None
-        with np.load(self.npz, allow_pickle=False) as data:
-            arrays = {k: data[k] for k in data.files}
+        arrays = read_npz(self.npz)
         try:
             meta = json.loads(str(arrays.pop("meta")[()]))
         except (KeyError, TypeError, ValueError) as exc:
@@ -189,10 +159,8 @@ class _Files:
         if not isinstance(meta, dict) or (meta.get("format"), meta.get("version")) != (FORMAT, VERSION):
             raise ValueError(f"{self.npz}: not a {FORMAT} version {VERSION} file")
         if meta.get("job") != self.identity:
-            other = (
-                "(method, settings, trial or seed differ); start a fresh run (without --resume) or remove it"
-            )
-            raise ValueError(f"{self.npz}: the checkpoint of a different job {other}")
+            why = "method, settings, trial or seed differ; start a fresh run (without --resume) or remove it"
+            raise ValueError(f"{self.npz}: the checkpoint of a different job ({why})")
         n = meta.get("iteration")
         if not isinstance(n, int) or not 0 <= n <= iterations:
             raise ValueError(f"{self.npz}: {n!r} iterations done, the trial has {iterations}")
@@ -214,15 +182,12 @@ class _Files:
         """Replace the checkpoint: ``done`` iterations, their records, the trial's state (and result)."""
         meta = {"format": FORMAT, "version": VERSION, "job": self.identity, "iteration": done, **meta}
         arrays = {f"record/{c}": records[c][:done] for c in self.columns}
-        arrays.update({f"opt/{k}": v for k, v in to_arrays(trial.opt).items()})
+        arrays.update(prefixed("opt/", to_arrays(trial.opt)))
         result = meta.pop("result", None)
         if result is not None:
-            meta["result"] = {
-                k: v.item() if isinstance(v, np.generic) else v
-                for k, v in result.items()
-                if not isinstance(v, np.ndarray)
-            }
-            arrays.update({f"result/{k}": v for k, v in result.items() if isinstance(v, np.ndarray)})
+            scalars = {k: v for k, v in result.items() if not isinstance(v, np.ndarray)}
+            meta["result"] = {k: v.item() if isinstance(v, np.generic) else v for k, v in scalars.items()}
+            arrays.update(prefixed("result/", {k: v for k, v in result.items() if isinstance(v, np.ndarray)}))
         arrays["meta"] = np.array(json.dumps({**meta, "state": trial.state()}))
         write_npz_atomic(self.npz, arrays)
         if result is not None and getattr(self.job.spec, "keep_optimisers", False):
@@ -258,14 +223,12 @@ def run_trial(
             for c in columns:
                 records[c][:first] = arrays[f"record/{c}"]
             if "result" in meta:
-                return Outcome(
-                    name, k, records, {**meta["result"], **_sub(arrays, "result/")}, warned, seconds
-                )
-            opt = from_arrays(_sub(arrays, "opt/"))
+                result = {**meta["result"], **sub(arrays, "result/")}
+                return Outcome(name, k, records, result, warned, seconds)
+            opt = from_arrays(sub(arrays, "opt/"))
             if type(opt) is not type(trial.opt):
-                raise ValueError(
-                    f"{files.npz}: holds a {type(opt).__name__}, not a {type(trial.opt).__name__}"
-                )
+                what = f"holds a {type(opt).__name__}, not a {type(trial.opt).__name__}"
+                raise ValueError(f"{files.npz}: {what}")
             trial.opt = opt
             trial.restore(meta["state"])
         if files:
@@ -292,8 +255,7 @@ def run_trial(
                     if stop or (now - last >= CHECKPOINT_SECONDS and i < trial.iterations - 1):
                         files.save(done, records, trial, meta_now())
                         last = now
-                line = trial.describe(i, row)
-                if progress and line:
+                if progress and (line := trial.describe(i, row)):
                     progress(line)
                 if stop:
                     raise TrialStopped
@@ -335,31 +297,31 @@ def run_trials(
     ``workers`` processes (default: every core); ordered by method, then trial. In ``directory`` every trial
     checkpoints and continues from its checkpoint (`run_trial`)."""
     methods = spec.plan() if methods is None else methods
-    seeds = np.random.SeedSequence(spec.seed_value).spawn(spec.n_trials)
+    seeds = np.random.SeedSequence(getattr(spec, "seed", 0)).spawn(spec.n_trials)
     jobs = [Job(spec, m, k, seeds[k]) for m in methods for k in range(spec.n_trials)]
     local = executor is None and workers == 1
     func = partial(
         run_trial, directory=directory, threads=None if local else 1, progress=lines if local else None
     )
-    bar = ProgressBar(len(jobs)) if progress else None
+    tick = ProgressBar(len(jobs)).update if progress else (lambda: None)
     results: dict[int, Outcome] = {}
     if local:
         for i, job in enumerate(jobs):
             results[i] = func(job)
-            if bar:
-                bar.update()
+            tick()
         return list(results.values())
     with process_pool(workers) if executor is None else nullcontext(executor) as pool:  # stopped on a raise
         futures = {pool.submit(func, job): i for i, job in enumerate(jobs)}
         try:
             for future in as_completed(futures):
                 results[futures[future]] = future.result()
-                if bar:
-                    bar.update()
+                tick()
         except BaseException:
-            for f in futures if getattr(pool, "stop_trials", None) is None else ():
-                f.cancel()
-            if hasattr(pool, "stop_trials"):  # a Dask executor: its running trials checkpoint first
-                pool.stop_trials(futures)
+            stop_trials = getattr(pool, "stop_trials", None)
+            if stop_trials is None:
+                for f in futures:
+                    f.cancel()
+            else:  # a Dask executor: its running trials checkpoint first
+                stop_trials(futures)
             raise
     return [results[i] for i in range(len(jobs))]
