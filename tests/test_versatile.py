@@ -337,6 +337,23 @@ def test_the_budget_plans_the_restarts():
 # ------------------------------------------------------------------------------------------------------
 
 
+def test_the_last_two_batches_of_a_budget_hold_no_probes():
+    # Chord points between basins are often far worse than either end (the via-point task: thousands below
+    # the modes); at the end of a budget a test could save nothing, so none is asked there. This seed once
+    # tested a solution archived in the second-to-last batch: the last batch's mean reward was -103.
+    from hireps.tasks import ViaPoint
+
+    task = ViaPoint()
+    rng = np.random.default_rng(np.random.SeedSequence(0).spawn(1)[0].spawn(3)[0])
+    opt = VersatileHiREPS(10, task.init_mean, task.init_cov, budget=20_000, rng=rng)
+    probes = []
+    for _ in range(100):
+        a = opt.ask(200)
+        probes.append(int(opt.last_probes_.sum()))
+        opt.tell(a, task.evaluate(a))
+    assert sum(probes) > 0 and probes[-2:] == [0, 0]
+
+
 def test_get_params_are_the_constructor_arguments_and_rebuild_the_optimiser():
     args = dict(
         action_dim=2,

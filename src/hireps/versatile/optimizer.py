@@ -875,13 +875,16 @@ class VersatileHiREPS:
 
     def _maybe_merge(self) -> None:
         """A round of duplicate tests: every newly archived solution, and — every ``merge_every``
-        generations' worth of samples — every live option, against its nearest other option (not when the
-        budget ends within two generations of every live option: a merge then saves nothing and its probes
-        would be among the last evaluations)."""
+        generations' worth of samples — every live option, against its nearest other option. None when the
+        budget ends within two generations of every live option or two batches of the size told last: a
+        merge then saves nothing, and its probes (chord points between basins, often far worse than either)
+        would be among the last evaluations; solutions archived then stay unchecked until a later round."""
         live = [o for o in self._options if o.live]
+        if self.budget is not None:
+            batch = self.history_[-1].n_told if self.history_ else 0
+            if self.budget - self.n_evaluations_ < 2 * max(self._lam * len(live), batch):
+                return
         due = bool(live) and self._since_merge >= self.merge_every * self._lam * len(live)
-        if due and self.budget is not None:
-            due = self.budget - self.n_evaluations_ >= 2 * self._lam * len(live)
         if len(self._options) < 2 or not (due or self._unchecked):
             self._unchecked = []
             return
