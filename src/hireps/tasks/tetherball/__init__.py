@@ -19,14 +19,20 @@ from .model import Scene, scene_xml
 from .task import FAILURE_REWARD, Episodes, Tetherball, winding
 
 
+# Scene fields added after run directories began recording the scene, with the value those runs simulated: a
+# field at that value is left out of the record, so that runs written before it existed still resume.
+_LATER_FIELDS: dict[str, object] = {"fuse_static": False, "actuators": "servos"}
+
+
 def physics_record() -> dict[str, Any]:
     """The model this hireps simulates, as a run's ``config.json`` records it: every field of the default
-    `Scene`, the SHA-256 of its MJCF (the robot's masses, gains and torque limits are in it) and MuJoCo's
-    version; JSON-normalised (tuples as lists)."""
+    `Scene` (but the `_LATER_FIELDS` at their original value), the SHA-256 of its MJCF (the robot's masses,
+    gains and torque limits are in it) and MuJoCo's version; JSON-normalised (tuples as lists)."""
     import mujoco
 
     scene = Scene()
-    record = {"scene": asdict(scene), "mjcf_sha256": hashlib.sha256(scene_xml(scene).encode()).hexdigest()}
+    fields = {k: v for k, v in asdict(scene).items() if not (k in _LATER_FIELDS and v == _LATER_FIELDS[k])}
+    record = {"scene": fields, "mjcf_sha256": hashlib.sha256(scene_xml(scene).encode()).hexdigest()}
     return dict(json.loads(json.dumps({**record, "mujoco": mujoco.__version__})))
 
 

@@ -9,6 +9,12 @@ is fixed to the flange. Each joint is driven by a position servo and a velocity 
 gains (the reference position and velocity are the 14 controls) and the arm is gravity-compensated, as
 the real WAM's controller is. Joints have reflected motor inertia (``armature``) of a plausible size.
 
+The same physics in fewer pieces (`Scene.fuse_static`, `Scene.actuators`; off by default, so the shipped
+MJCF is unchanged): MuJoCo's compiler can merge the jointless DH frame bodies into their links, and one
+affine PD actuator per joint can replace the servo pair (`actuator_controls` maps the 14 servo references to
+its 7 controls). Either changes only the rounding of the same equations (``docs/tetherball.md``, "A cheaper
+model").
+
 Ball: a free sphere on an elastic string, a two-point spatial tendon from a pivot site on the ceiling to
 the ball with ``springlength="0 L"`` (it pulls only when stretched beyond its rest length L: a string
 does not push) plus stiffness and damping. The pivot lies between the robot and the pole, so the ball
@@ -25,7 +31,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
     "DH",
@@ -35,6 +41,7 @@ __all__ = [
     "LINK_MASSES",
     "TORQUE_LIMITS",
     "Scene",
+    "actuator_controls",
     "dh_forward",
     "scene_xml",
 ]
@@ -69,6 +76,8 @@ ARMATURE: NDArray[np.float64] = np.array([0.1, 0.1, 0.05, 0.05, 0.005, 0.005, 0.
 
 # Scene.integrator -> MuJoCo's keyword in the MJCF (which spells two of them in capitals)
 _MJCF_INTEGRATORS = {"implicitfast": "implicitfast", "implicit": "implicit", "euler": "Euler", "rk4": "RK4"}
+ACTUATORS = ("servos", "pd")
+"""`Scene.actuators`: a position and a velocity servo per joint (14 actuators), or one affine PD actuator."""
 
 
 @dataclass(frozen=True)
@@ -108,6 +117,16 @@ class Scene:
         ``actuatorfrcrange``; on by default). Off, the servos are as strong as their gains ask (a 1 rad
         error on joint 1 asks 900 N m), and learning found hits that move the paddle at 10–17 m/s, which no
         WAM reaches and where the paddle contact is least converged (``docs/tetherball.md``, "Convergence").
+    fuse_static : bool
+        Let MuJoCo's compiler merge the jointless bodies (the base and the DH frames 1–6) into their parents
+        (``<compiler fusestatic>``): 17 bodies become 10, the same kinematics and inertia in fewer
+        transforms per step. The flange's frame, which carries the paddle, stays a body of its own: it is
+        not gravity-compensated, its link is. Off by default.
+    actuators : {"servos", "pd"}
+        ``"servos"`` (default): a position servo (gain `KP`, control range the joint limits) and a velocity
+        servo (gain `KD`) per joint, the 14 controls being the reference positions and velocities. ``"pd"``:
+        one affine actuator per joint, force = u − KP q − KD q̇ with u = KP clip(q_ref) + KD q̇_ref
+        (`actuator_controls`), the servo pair's summed torque; ``torque_limited`` clips it alike.
     blocked : {0, 1, -1}
         A degenerate scene (issue 8's experiment): +1 puts a vertical plate (`OBSTACLE_LENGTH` long,
         floor to ceiling) on the pole's −y side, which a ball going anticlockwise (``left``, +1) meets
@@ -120,6 +139,8 @@ class Scene:
             raise ValueError(f"blocked must be -1, 0 or 1, got {self.blocked!r}")
         if self.integrator not in _MJCF_INTEGRATORS:
             raise ValueError(f"integrator must be implicitfast, implicit, euler or rk4: {self.integrator!r}")
+        if self.actuators not in ACTUATORS:
+            raise ValueError(f"actuators must be 'servos' or 'pd', got {self.actuators!r}")
 
     base_height: float = 0.6
     pivot: tuple[float, float, float] = (0.8, 0.0, 2.2)
@@ -138,6 +159,8 @@ class Scene:
     integrator: str = "implicitfast"
     blocked: int = 0
     torque_limited: bool = True
+    fuse_static: bool = False
+    actuators: str = "servos"
 
     @property
     def ball_rest(self) -> NDArray[np.float64]:
@@ -193,10 +216,19 @@ def scene_xml(scene: Scene | None = None) -> str:
     )
     for i in reversed(range(7)):
         inner = _link_xml(i, " " * (6 + 4 * i), inner, s.torque_limited)
-    actuators = "".join(
-        f'    <position name="p{i + 1}" joint="j{i + 1}" kp="{KP[i]:g}" ctrlrange="{lo:.17g} {hi:.17g}"/>\n'
-        for i, (lo, hi) in enumerate(JOINT_LIMITS)
-    ) + "".join(f'    <velocity name="v{i + 1}" joint="j{i + 1}" kv="{KD[i]:g}"/>\n' for i in range(7))
+    if s.actuators == "pd":
+        # force = gain·u + bias₀ + bias₁·q + bias₂·q̇ = u − KP q − KD q̇; u unlimited (autolimits: no range)
+        actuators = "".join(
+            f'    <general name="pd{i + 1}" joint="j{i + 1}" gainprm="1" biastype="affine" '
+            f'biasprm="0 {-KP[i]:g} {-KD[i]:g}"/>\n'
+            for i in range(7)
+        )
+    else:
+        actuators = "".join(
+            f'    <position name="p{i + 1}" joint="j{i + 1}" kp="{KP[i]:g}" ctrlrange="{lo:.17g} {hi:.17g}"/>\n'
+            for i, (lo, hi) in enumerate(JOINT_LIMITS)
+        ) + "".join(f'    <velocity name="v{i + 1}" joint="j{i + 1}" kv="{KD[i]:g}"/>\n' for i in range(7))
+    fuse = ' fusestatic="true"' if s.fuse_static else ""
     obstacle, obstacle_pair = "", ""
     if s.blocked:
         half = OBSTACLE_LENGTH / 2
@@ -208,7 +240,7 @@ def scene_xml(scene: Scene | None = None) -> str:
         )
         obstacle_pair = f'    <pair geom1="ball" geom2="obstacle" solref="{s.contact_timeconst:g} 0.5"/>\n'
     return f"""<mujoco model="hireps-tetherball">
-  <compiler angle="radian" autolimits="true"/>
+  <compiler angle="radian" autolimits="true"{fuse}/>
   <option timestep="{s.timestep:g}" integrator="{_MJCF_INTEGRATORS[s.integrator]}" gravity="0 0 -9.81"/>
   <default>
     <geom contype="0" conaffinity="0" condim="3" friction="0.4 0.005 0.0001"/>
@@ -251,6 +283,21 @@ damping="{s.string_damping:g}" width="0.004" rgba="0.9 0.9 0.9 1">
 {actuators}  </actuator>
 </mujoco>
 """
+
+
+def actuator_controls(scene: Scene, controls: ArrayLike) -> NDArray[np.float64]:
+    """The model's controls (…, nu) for servo references (…, 14): reference positions, then velocities.
+
+    The servo pair's model (``actuators="servos"``) takes them as they are; the PD actuator takes
+    u = KP clip(q_ref, JOINT_LIMITS) + KD q̇_ref per joint (…, 7), the clip being the position servo's
+    control range.
+    """
+    c = np.asarray(controls, dtype=float)
+    if c.shape[-1] != 14:
+        raise ValueError(f"controls must end in 14 servo references, got shape {c.shape}")
+    if scene.actuators == "servos":
+        return c
+    return KP * np.clip(c[..., :7], JOINT_LIMITS[:, 0], JOINT_LIMITS[:, 1]) + KD * c[..., 7:]
 
 
 def dh_forward(q: NDArray[np.float64], base_height: float = 0.6) -> NDArray[np.float64]:

@@ -4,8 +4,9 @@ Rendering needs an OpenGL backend; without a display MuJoCo can use EGL (Mesa's 
 ``MUJOCO_GL=egl``, which `hireps.tasks.tetherball` selects when there is no display and no choice was made.
 Where no backend can be made, `renderer_or_reason` says why.
 
-The episode is stepped with ``mj_step`` on the controls of `Tetherball.controls`, from the task's initial
-state: the trajectory `Tetherball.simulate` computes.
+The episode is stepped with ``mj_step`` on the controls of `Tetherball.controls` (mapped to the model's
+actuators by `actuator_controls`), from the task's initial state: the trajectory `Tetherball.simulate`
+computes.
 """
 
 from __future__ import annotations
@@ -15,6 +16,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
+
+from .model import actuator_controls
 
 if TYPE_CHECKING:
     from .task import Tetherball
@@ -51,7 +54,7 @@ def episode_frames(task: Tetherball, action: Array, times: Sequence[float], rend
     data = mujoco.MjData(model)
     mujoco.mj_setState(model, data, task.initial_state, getattr(mujoco.mjtState, _STATE_KIND))
     mujoco.mj_forward(model, data)
-    controls = task.controls(np.asarray(action, dtype=float)[None])[0]
+    controls = actuator_controls(task.scene, task.controls(np.asarray(action, dtype=float)[None])[0])
     wanted = sorted({min(task.episode_steps, max(0, round(t / task.dt))) for t in times})
     camera = mujoco.MjvCamera()
     camera.lookat[:] = CAMERA["lookat"]

@@ -41,6 +41,7 @@ states are the ones `simulate` judges).
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from dataclasses import dataclass
 
@@ -57,7 +58,7 @@ from .demonstration import (
     load_demonstration,
     synthesise,
 )
-from .model import JOINT_LIMITS, Scene, scene_xml
+from .model import JOINT_LIMITS, Scene, actuator_controls, scene_xml
 
 __all__ = [
     "ACTION_PENALTY",
@@ -212,7 +213,9 @@ class Tetherball:
         (seed 1): 4.0% of episodes wind with the default (8 left, 24 right; with unlimited servos 5.8%); on
         the 2 ms model before the convergence study, 5%, and 2.6% with 0.1 rad on every joint.
     demonstration : Demonstration, optional
-        Default: the stored one for the default scene, a freshly synthesised one for any other scene.
+        Default: the stored one for the default scene (whatever its `Scene.fuse_static` and
+        `Scene.actuators`, which leave the kinematics as they are), a freshly synthesised one for any other
+        scene.
 
     Attributes
     ----------
@@ -241,7 +244,8 @@ class Tetherball:
     ) -> None:
         self.scene = Scene() if scene is None else scene
         if demonstration is None:
-            demonstration = load_demonstration() if self.scene == Scene() else synthesise(self.scene)
+            form = dataclasses.replace(self.scene, fuse_static=False, actuators="servos")
+            demonstration = load_demonstration() if form == Scene() else synthesise(self.scene)
         self.demonstration = demonstration
         self.model = mujoco.MjModel.from_xml_string(scene_xml(self.scene))
         self.dt = float(self.model.opt.timestep)
@@ -302,7 +306,8 @@ class Tetherball:
         return clipped, np.abs(a - clipped).sum(axis=1)
 
     def controls(self, actions: ArrayLike) -> Array:
-        """The servo controls (n, episode_steps, 14): reference position and velocity per step."""
+        """The servo references (n, episode_steps, 14): reference position and velocity per step (whatever
+        `Scene.actuators`: `rollout` maps them to the model's controls)."""
         clipped, _ = self.clip(actions)
         ref = self.movement.reference(clipped, self.dt, self.episode_duration)
         n = clipped.shape[0]
@@ -312,7 +317,8 @@ class Tetherball:
         return ctrl
 
     def _chunk(self, state: Array, controls: Array) -> Array:
-        """``mujoco.rollout`` of one chunk from full physics states (m, nstate): states (m, steps, nstate)."""
+        """``mujoco.rollout`` of one chunk from full physics states (m, nstate) and the model's controls
+        (m, steps, nu): states (m, steps, nstate)."""
         out, _ = mj_rollout.rollout(
             self.model,
             self._datas,
@@ -323,8 +329,10 @@ class Tetherball:
         return np.asarray(out)
 
     def _run(self, controls: Array, stop: bool) -> tuple[_Judge, Array | None]:
-        """Simulate, judging every chunk; ``stop``: decided episodes stop, else all states are returned."""
+        """Simulate servo references (n, steps, 14), judging every chunk; ``stop``: decided episodes stop,
+        else all states are returned."""
         n, steps = controls.shape[:2]
+        ctrl = actuator_controls(self.scene, controls)
         qpos0, qvel0 = 1 + self._ball_qpos, 1 + self.model.nq + self._ball_qvel
         start = np.broadcast_to(self._initial_state[qpos0 : qpos0 + 2], (n, 2))
         judge = _Judge(np.ascontiguousarray(start), self.scene.pole_xy)
@@ -342,7 +350,7 @@ class Tetherball:
             for k0 in range(0, steps, chunk):
                 if rows.size == 0:
                     break
-                out = self._chunk(state[rows], controls[rows, k0 : k0 + chunk])
+                out = self._chunk(state[rows], ctrl[rows, k0 : k0 + chunk])
                 if states is not None:
                     states[:, k0 : k0 + chunk] = out
                 path, vel = out[..., qpos0 : qpos0 + 3], out[..., qvel0 : qvel0 + 3]
@@ -362,8 +370,8 @@ class Tetherball:
         return judge, states
 
     def rollout(self, controls: Array) -> Array:
-        """Raw simulation of control arrays (n, episode_steps, 14), every episode to its end, in the chunks
-        that `simulate` uses: full physics states (n, episode_steps, nstate)."""
+        """Raw simulation of servo references (n, episode_steps, 14) (`controls`), every episode to its end,
+        in the chunks that `simulate` uses: full physics states (n, episode_steps, nstate)."""
         states = self._run(np.asarray(controls, dtype=float), stop=False)[1]
         assert states is not None
         return states
@@ -406,8 +414,6 @@ class Tetherball:
     def reference(self) -> Tetherball:
         """The same scene simulated at the converged reference step (`REFERENCE_TIMESTEP`, implicitfast):
         to check that a learned solution winds in the physics, not only in this task's integration."""
-        import dataclasses
-
         return Tetherball(
             dataclasses.replace(self.scene, timestep=REFERENCE_TIMESTEP),
             self.episode_duration,
