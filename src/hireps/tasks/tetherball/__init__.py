@@ -18,7 +18,6 @@ from .demonstration import Demonstration, load_demonstration, synthesise
 from .model import Scene, scene_xml
 from .task import FAILURE_REWARD, Episodes, Tetherball, winding
 
-
 # Scene fields added after run directories began recording the scene, with the value those runs simulated: a
 # field at that value is left out of the record, so that runs written before it existed still resume.
 _LATER_FIELDS: dict[str, object] = {"fuse_static": False, "actuators": "servos"}

@@ -224,9 +224,9 @@ def scene_xml(scene: Scene | None = None) -> str:
             for i in range(7)
         )
     else:
+        position = '    <position name="p{}" joint="j{}" kp="{:g}" ctrlrange="{:.17g} {:.17g}"/>\n'
         actuators = "".join(
-            f'    <position name="p{i + 1}" joint="j{i + 1}" kp="{KP[i]:g}" ctrlrange="{lo:.17g} {hi:.17g}"/>\n'
-            for i, (lo, hi) in enumerate(JOINT_LIMITS)
+            position.format(i + 1, i + 1, KP[i], lo, hi) for i, (lo, hi) in enumerate(JOINT_LIMITS)
         ) + "".join(f'    <velocity name="v{i + 1}" joint="j{i + 1}" kv="{KD[i]:g}"/>\n' for i in range(7))
     fuse = ' fusestatic="true"' if s.fuse_static else ""
     obstacle, obstacle_pair = "", ""
