@@ -12,7 +12,19 @@ part by more than 1 cm: a paddle contact, a pole contact, the string going taut 
     python benchmarks/tetherball_convergence.py --models default,unlimited   # which model variants
 
 Model variants (``MODELS``) change the physics itself (contact softness, string damping, solver), so each
-has its own reference.
+has its own reference; ``merged`` does not (the exact merge of `Scene.fuse_static` and the PD actuator).
+
+**Own verdicts** (``--own-verdicts``): each candidate, ``model@integrator:ms``, is judged on its own set of
+``--actions`` draws of the same pool, the first half that *it* winds and the first half that it does not, so
+that a candidate's false windings are sampled as often as its true ones. One reference, the default
+physics at the converged step, serves every candidate (and ``--learned`` means); per candidate: verdict
+agreement with a 95% Wilson interval, its false and missed windings, the mean winding-speed error on the
+episodes both wind with a 95% interval, agreement with today's model, and for learned option means the
+share of those it winds that wind the same way at the reference. ``--cache DIR`` keeps every simulated
+episode (an ``.npz`` per configuration, keyed by the action), so a second run simulates only what is new:
+
+    python benchmarks/tetherball_convergence.py --own-verdicts --seed 23 --actions 300 --cache /tmp/tb \
+        --candidates default@implicitfast:0.5,merged@implicitfast:0.5,merged@euler:0.5,merged@rk4:2
 """
 
 from __future__ import annotations
@@ -29,7 +41,7 @@ from numpy.typing import NDArray
 
 import hireps
 from hireps.tasks.tetherball import Scene, Tetherball
-from hireps.tasks.tetherball.task import Episodes
+from hireps.tasks.tetherball.task import REFERENCE_TIMESTEP, Episodes
 
 Array = NDArray[np.float64]
 
@@ -37,8 +49,12 @@ Array = NDArray[np.float64]
 # the study that chose the contacts (docs/tetherball.md, "Convergence") ran with servos as strong as their
 # gains: the default until 2026-12-18, now Scene(torque_limited=False)
 _UNLIMITED = {"torque_limited": False}
-MODELS: dict[str, tuple[dict[str, float], dict[str, float]]] = {
+MODELS: dict[str, tuple[dict[str, object], dict[str, float]]] = {
     "default": ({}, {}),  # contacts 30 ms, string 3000 N/m and 2 N s/m, servos within the WAM's TORQUE_LIMITS
+    "merged": (
+        {"fuse_static": True, "actuators": "pd"},
+        {},
+    ),  # the default's physics in fewer bodies and actuators
     "unlimited": (_UNLIMITED, {}),
     "contacts-10ms": ({"contact_timeconst": 0.01, **_UNLIMITED}, {}),  # the model before the study
     "contacts-20ms": ({"contact_timeconst": 0.02, **_UNLIMITED}, {}),
@@ -54,6 +70,12 @@ CANDIDATES = [
     *[("implicitfast", dt) for dt in (0.00025, 0.0005, 0.001, 0.002)],
     *[(i, dt) for i in ("rk4", "euler") for dt in (0.0005, 0.001, 0.002)],
 ]
+OWN_CANDIDATES = (
+    "default@implicitfast:0.5,merged@implicitfast:0.5,merged@euler:0.5,merged@rk4:2,merged@rk4:2.5"
+)
+SAME_PHYSICS = ("default", "merged")
+"""The models whose episodes the default physics' reference judges (`--own-verdicts`)."""
+_FIELDS = ("reward", "wound", "direction", "speed", "max_angle", "diverged", "penalty")
 
 
 def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -150,23 +172,249 @@ def pick_actions(
     what = (
         f"{len(actions)} draws of the initial distribution (seed {seed}; {wound.size} wind in {stratify!r})"
     )
-    if learned is not None:
-        means = []
-        for path in sorted((learned / "trials").glob("*.npz")):
-            if path.name.endswith(".ckpt.npz"):
-                continue
-            means.append(np.asarray(hireps.load(path).policy_.means_))  # type: ignore[union-attr]
-        if means:
-            learned_means = np.concatenate(means)
-            actions = np.vstack([actions, learned_means])
-            what += f" + {len(learned_means)} option means learned in {learned}"
+    if learned is not None and len(learned_means(learned)):
+        learned_actions = learned_means(learned)
+        actions = np.vstack([actions, learned_actions])
+        what += f" + {len(learned_actions)} option means learned in {learned}"
     return actions, what
+
+
+def learned_means(directory: Path) -> Array:
+    """The option means of every optimiser saved in a run directory's ``trials`` (n, 29); empty if none."""
+    means = []
+    for path in sorted((directory / "trials").glob("*.npz")):
+        if path.name.endswith(".ckpt.npz"):
+            continue
+        means.append(np.asarray(hireps.load(path).policy_.means_))  # type: ignore[union-attr]
+    return np.concatenate(means) if means else np.empty((0, 29))
+
+
+class EpisodeCache:
+    """Episodes of one configuration, keyed by the action's exact bytes: simulates only actions it has not
+    seen, and with a ``path`` keeps them in an ``.npz`` (no pickle) for the next run."""
+
+    def __init__(self, task: Tetherball, path: Path | None) -> None:
+        self.task, self.path = task, path
+        self.actions = np.empty((0, task.action_dim))
+        self.fields: dict[str, np.ndarray] = {}
+        if path is not None and path.exists():
+            with np.load(path, allow_pickle=False) as f:
+                self.actions = f["actions"].copy()
+                self.fields = {name: f[name].copy() for name in _FIELDS}
+        self._index = {row.tobytes(): i for i, row in enumerate(self.actions)}
+        self.cpu_s = self.wall_s = 0.0  # spent simulating in this run
+        self.simulated = 0
+
+    def has(self, action: Array) -> bool:
+        return action.tobytes() in self._index
+
+    def simulate(self, actions: Array) -> Episodes:
+        """`Tetherball.simulate` of ``actions`` (n, 29), without ball paths."""
+        new = [i for i, row in enumerate(actions) if row.tobytes() not in self._index]
+        fresh = np.unique(actions[new], axis=0) if new else actions[:0]
+        if len(fresh):
+            wall, cpu = time.perf_counter(), time.process_time()
+            ep = self.task.simulate(fresh)
+            self.wall_s += time.perf_counter() - wall
+            self.cpu_s += time.process_time() - cpu
+            self.simulated += len(fresh)
+            for row in fresh:
+                self._index[row.tobytes()] = len(self._index)
+            self.actions = np.vstack([self.actions, fresh])
+            for name in _FIELDS:
+                value, old = getattr(ep, name), self.fields.get(name)
+                self.fields[name] = value if old is None else np.concatenate([old, value])
+            if self.path is not None:
+                tmp = self.path.with_suffix(".tmp.npz")
+                np.savez(tmp, actions=self.actions, **self.fields)
+                tmp.replace(self.path)
+        rows = np.array([self._index[row.tobytes()] for row in actions], dtype=int)
+        return Episodes(*(self.fields[name][rows] for name in _FIELDS))  # type: ignore[arg-type]
+
+
+def parse_candidate(text: str, default_model: str = "default") -> tuple[str, str, float]:
+    """``[model@]integrator:ms`` -> (model, integrator, step [s])."""
+    model, _, rest = text.rpartition("@")
+    integrator, _, ms = rest.partition(":")
+    model = model or default_model
+    if model not in MODELS:
+        raise ValueError(f"unknown model {model!r} in {text!r}")
+    return model, integrator, float(ms) / 1e3
+
+
+def label(model: str, integrator: str, dt: float) -> str:
+    return f"{model}@{integrator}:{dt * 1e3:g}"
+
+
+def own_set(cache: EpisodeCache, pool: Array, n: int, batch: int = 500) -> NDArray[np.int_]:
+    """Indices into ``pool`` of the first n // 2 draws this configuration winds and the first n − n // 2 it
+    does not, in pool order (screened in batches, stopping once enough wind)."""
+    verdicts: list[NDArray[np.bool_]] = []
+    while sum(int(w.sum()) for w in verdicts) < n // 2 and batch * len(verdicts) < len(pool):
+        k = batch * len(verdicts)
+        verdicts.append(cache.simulate(pool[k : k + batch]).wound)
+    wound = np.concatenate(verdicts)
+    chosen = np.concatenate([np.flatnonzero(wound)[: n // 2], np.flatnonzero(~wound)[: n - n // 2]])
+    if np.sum(wound) < n // 2:
+        raise SystemExit(f"{cache.task.scene}: only {int(np.sum(wound))} of {len(pool)} draws wind")
+    return np.sort(chosen)
+
+
+def share(k: int, n: int) -> str:
+    """``k/n = p% [lo, hi]`` with the 95% Wilson interval."""
+    if n == 0:
+        return "–"
+    lo, hi = wilson(k, n)
+    return f"{k}/{n} = {k / n:.1%} [{lo:.1%}, {hi:.1%}]"
+
+
+def mean_interval(x: Array) -> str:
+    """Mean with a normal 95% interval (x, shape (n,))."""
+    if len(x) < 2:
+        return "–"
+    half = 1.96 * float(np.std(x, ddof=1)) / np.sqrt(len(x))
+    return f"{np.mean(x):.3f} [{np.mean(x) - half:.3f}, {np.mean(x) + half:.3f}] (n={len(x)})"
+
+
+def own_verdicts(args: argparse.Namespace) -> None:
+    """The ``--own-verdicts`` study (module docstring)."""
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+    chosen = [parse_candidate(c) for c in (args.candidates or OWN_CANDIDATES).split(",")]
+    if any(model not in SAME_PHYSICS for model, _, _ in chosen):
+        raise SystemExit(f"--own-verdicts compares models of the default physics only: {SAME_PHYSICS}")
+    demo = Tetherball().demonstration
+    base = Tetherball(threads=args.threads, demonstration=demo)
+    rng = np.random.default_rng(args.seed)
+    pool = rng.multivariate_normal(base.init_mean, base.init_cov, size=40 * args.actions)
+    if args.cache is not None:
+        args.cache.mkdir(parents=True, exist_ok=True)
+
+    def cache(model: str, integrator: str, dt: float) -> EpisodeCache:
+        path = (
+            None if args.cache is None else args.cache / f"seed{args.seed}-{label(model, integrator, dt)}.npz"
+        )
+        return EpisodeCache(make_task(model, integrator, dt, demo, args.threads), path)
+
+    runs = {c: cache(*c) for c in chosen}
+    today_key = ("default", "implicitfast", Tetherball().dt)
+    today = runs.get(today_key) or cache(*today_key)
+    sets = {c: own_set(runs[c], pool, args.actions) for c in chosen}
+    union = np.unique(np.concatenate(list(sets.values())))
+    learned = learned_means(args.learned) if args.learned is not None else np.empty((0, 29))
+    judged = np.vstack([pool[union], learned])
+    half = args.actions // 2
+    print(
+        f"seed {args.seed}: a pool of {len(pool)} draws of the initial distribution; each candidate's own "
+        f"set: the first {half} it winds and the first {args.actions - half} it does not; {len(union)} "
+        "distinct draws in all"
+        + (f"; + {len(learned)} option means of {args.learned}" if len(learned) else "")
+    )
+    # Reference: the default physics from --reference-from, halved until two successive steps agree on
+    # >= --converged of the verdicts on every judged action.
+    dt = (args.reference_from or 2 * REFERENCE_TIMESTEP * 1e3) / 1e3
+    previous: Episodes | None = None
+    references: list[tuple[float, EpisodeCache]] = []
+    while True:
+        ref_cache = cache("default", args.reference, dt)
+        references.append((dt, ref_cache))
+        ref = ref_cache.simulate(judged)
+        if previous is not None:
+            same = verdict(ref) == verdict(previous)
+            agree = share(int(same.sum()), len(same))
+            print(f"reference {args.reference} {dt * 2e3:g} ms vs {dt * 1e3:g} ms: {agree}")
+            if same.mean() >= args.converged or dt < 3e-5:
+                break
+        previous, dt = ref, dt / 2
+    ref_dt = dt
+    at = {row.tobytes(): i for i, row in enumerate(judged)}
+
+    def reference_of(actions: Array) -> Episodes:
+        rows = np.array([at[row.tobytes()] for row in actions])
+        return Episodes(*(getattr(ref, name)[rows] for name in _FIELDS))  # type: ignore[arg-type]
+
+    print(f"reference: {args.reference} {ref_dt * 1e3:g} ms (default model)\n")
+    header = [
+        "candidate",
+        "verdict agrees with the reference",
+        "false / missed windings",
+        "|Δspeed| [m/s], both wind",
+        "Δspeed",
+        "agrees with today",
+        "learned: same way at the reference",
+    ]
+    rows_out = []
+    for c in chosen:
+        actions = pool[sets[c]]
+        ep, r = runs[c].simulate(actions), reference_of(actions)
+        same = verdict(ep) == verdict(r)
+        false_wind = int(np.sum(ep.wound & (verdict(ep) != verdict(r))))
+        missed = int(np.sum(~ep.wound & r.wound))
+        both = ep.wound & r.wound & (ep.direction == r.direction)
+        d_speed = ep.speed[both] - r.speed[both]
+        with_today = verdict(today.simulate(actions)) == verdict(ep)
+        learned_text = "–"
+        if len(learned):
+            el, rl = runs[c].simulate(learned), reference_of(learned)
+            winds = el.wound
+            kept = int(np.sum(winds & (verdict(el) == verdict(rl))))
+            learned_text = share(kept, int(winds.sum()))
+        rows_out.append(
+            [
+                label(*c),
+                share(int(same.sum()), len(same)),
+                f"{false_wind} / {missed}",
+                mean_interval(np.abs(d_speed)),
+                f"{np.mean(d_speed):+.3f}" if len(d_speed) else "–",
+                share(int(with_today.sum()), len(with_today)),
+                learned_text,
+            ]
+        )
+    for row in [header, *rows_out]:
+        print(" | ".join(row))
+    for model, integrator, cdt in chosen:
+        if model == "merged" and ("default", integrator, cdt) in runs:
+            exact_line(runs[(model, integrator, cdt)], runs[("default", integrator, cdt)], integrator, cdt)
+    print("\nsimulated in this run (not found in the cache):")
+    for name, run in [
+        *((label(*c), runs[c]) for c in chosen),
+        *((f"reference {d * 1e3:g} ms", r) for d, r in references),
+    ]:
+        print(f"  {name}: {run.simulated} episodes, CPU {run.cpu_s:.0f} s, wall {run.wall_s:.0f} s")
+    if args.why:
+        for c in chosen:
+            actions = pool[sets[c]]
+            flipped = actions[verdict(runs[c].simulate(actions)) != verdict(reference_of(actions))]
+            reasons = Counter(flip_reasons(runs[c].task, ref_cache.task, flipped))
+            print(f"{label(*c)} flips: " + ", ".join(f"{k} {v}" for k, v in reasons.most_common()))
+    print(f"whole run: wall {time.perf_counter() - wall0:.0f} s, CPU {time.process_time() - cpu0:.0f} s")
+
+
+def exact_line(merged: EpisodeCache, today: EpisodeCache, integrator: str, dt: float) -> None:
+    """The merged model against today's on every action both simulated (their screened pools)."""
+    common = [row for row in merged.actions if today.has(row)]
+    a, b = merged.simulate(np.array(common)), today.simulate(np.array(common))
+    gap = max(float(np.max(np.abs(getattr(a, name) - getattr(b, name)))) for name in ("reward", "speed"))
+    same = int(np.sum(verdict(a) == verdict(b)))
+    print(
+        f"\nexact merge ({integrator} {dt * 1e3:g} ms) against today's model on the {len(common)} draws both "
+        f"simulated: verdicts {same}/{len(common)} the same, max |Δreward|, |Δspeed| = {gap:.1e}"
+    )
+
+
+def flip_reasons(task: Tetherball, ref_task: Tetherball, actions: Array, group: int = 8) -> list[str]:
+    """`why` of each action, simulated again with ball paths, a few at a time (the reference's are long)."""
+    labels: list[str] = []
+    for k in range(0, len(actions), group):
+        part = actions[k : k + group]
+        ep, ref = task.simulate(part, keep_paths=True), ref_task.simulate(part, keep_paths=True)
+        labels += why(task, ep, ref, ref_task.dt, part)
+    return labels
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--actions", type=int, default=300)
-    parser.add_argument("--seed", type=int, default=3)
+    parser.add_argument("--seed", type=int, default=3, help="of the pool of draws")
     parser.add_argument("--learned", type=Path, default=None, help="also the option means of this run")
     parser.add_argument("--models", default="default", help=f"comma-separated, of {', '.join(MODELS)}")
     parser.add_argument("--reference", default="implicitfast", help="integrator of the references")
@@ -175,7 +423,8 @@ def main() -> None:
         "--reference-from",
         type=float,
         default=None,
-        help="first reference step [ms] (default: half the finest candidate's)",
+        help="first reference step [ms] (default: half the finest candidate's; with --own-verdicts twice "
+        f"Tetherball.reference()'s, {2 * REFERENCE_TIMESTEP * 1e3:g} ms)",
     )
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument(
@@ -185,6 +434,12 @@ def main() -> None:
     )
     parser.add_argument("--why", action="store_true", help="classify the flipped verdicts (slower)")
     parser.add_argument(
+        "--own-verdicts",
+        action="store_true",
+        help="judge each candidate (model@integrator:ms) on a set stratified by its own verdicts",
+    )
+    parser.add_argument("--cache", type=Path, default=None, help="with --own-verdicts: keep episodes here")
+    parser.add_argument(
         "--candidates",
         default=None,
         help="integrator:ms pairs, e.g. implicitfast:0.5,rk4:1 (default: all for 'default', "
@@ -192,6 +447,9 @@ def main() -> None:
     )
     args = parser.parse_args()
 
+    if args.own_verdicts:
+        own_verdicts(args)
+        return
     if args.stratify not in MODELS:
         parser.error(f"--stratify: unknown model {args.stratify!r}")
     actions, what = pick_actions(args.actions, args.seed, args.learned, args.threads, args.stratify)
