@@ -122,3 +122,30 @@ def test_unknown_actuators_are_refused() -> None:
         Scene(actuators="PD")
     with pytest.raises(ValueError, match="14 servo references"):
         actuator_controls(Scene(actuators="pd"), np.zeros((3, 7)))
+
+
+class _RecordingRenderer:
+    """Stands in for `mujoco.Renderer`: keeps the arm's joint angles of every frame."""
+
+    def __init__(self) -> None:
+        self.frames: list[np.ndarray] = []
+
+    def update_scene(self, data: mujoco.MjData, camera: object) -> None:
+        self.frames.append(data.qpos[:7].copy())
+
+    def render(self) -> np.ndarray:
+        return np.zeros((2, 2, 3), dtype=np.uint8)
+
+
+def test_the_renderer_steps_the_merged_model_through_the_same_episode() -> None:
+    from hireps.tasks.tetherball.render import episode_frames
+
+    demo = load_demonstration()
+    action = np.array(FIXTURES["right"]["action"])
+    poses = []
+    for scene in (Scene(), merged(Scene())):
+        renderer = _RecordingRenderer()
+        episode_frames(Tetherball(scene, threads=1, demonstration=demo), action, [0.2, 0.6], renderer)
+        poses.append(np.array(renderer.frames))
+    assert poses[0].shape == (2, 7) and np.ptp(poses[0], axis=0).max() > 0.01  # the arm moved between frames
+    np.testing.assert_allclose(poses[1], poses[0], rtol=0, atol=TOLERANCE)
