@@ -1,6 +1,7 @@
-"""The exact merge of the tetherball model (`Scene.fuse_static`, ``Scene.actuators="pd"``): the same physics
-as the shipped model in fewer bodies and actuators, to rounding; off by default, so the shipped model and
-the physics record that run directories hold are as they were."""
+"""The exact merge of the tetherball model (`Scene.fuse_static`, ``Scene.actuators="pd"``, and
+`Scene.explicit_weights`): the same physics as the shipped model in fewer bodies, actuators and force
+computations, to rounding; off by default, so the shipped model and the physics record that run directories
+hold are as they were."""
 
 from __future__ import annotations
 
@@ -25,8 +26,8 @@ FIXTURES = json.loads((Path(__file__).parent / "data" / "tetherball_fixtures.jso
 TOLERANCE = 1e-9  # the merge changes only the order of floating-point operations
 
 
-def merged(scene: Scene, fuse: bool = True) -> Scene:
-    return dataclasses.replace(scene, fuse_static=fuse, actuators="pd")
+def merged(scene: Scene, fuse: bool = True, weights: bool = False) -> Scene:
+    return dataclasses.replace(scene, fuse_static=fuse, actuators="pd", explicit_weights=weights)
 
 
 def _actions(task: Tetherball, n_random: int, seed: int) -> np.ndarray:
@@ -41,7 +42,7 @@ def test_the_shipped_model_and_its_record_are_unchanged() -> None:
     model = mujoco.MjModel.from_xml_string(scene_xml(Scene()))
     assert (model.nbody, model.nu) == (17, 14)
     assert "fusestatic" not in scene_xml(Scene()) and "<general" not in scene_xml(Scene())
-    assert not {"fuse_static", "actuators"} & set(physics_record()["scene"])
+    assert not {"fuse_static", "actuators", "explicit_weights"} & set(physics_record()["scene"])
 
 
 def test_merged_model_keeps_the_kinematics_in_fewer_bodies() -> None:
@@ -90,14 +91,50 @@ def test_pd_actuator_applies_the_servo_pairs_clipped_torque() -> None:
     assert beyond.any(), "and its reference leaves the joint range, so the position clip is compared"
 
 
-@pytest.mark.parametrize(("integrator", "timestep"), [("implicitfast", 0.0005), ("rk4", 0.002)])
-def test_exact_merge_gives_todays_episodes(integrator: str, timestep: float) -> None:
+def test_explicit_weights_apply_the_same_forces() -> None:
+    """Without a gravity field, the paddle's and the ball's weights as two constant forces and the torque
+    limits on the PD actuators: at random states and controls, torque limits acting, the accelerations are
+    the merged model's to rounding; the paddle's body stays apart from link 7 (its contact softness)."""
+    weighted = mujoco.MjModel.from_xml_string(scene_xml(merged(Scene())))
+    lean = mujoco.MjModel.from_xml_string(scene_xml(merged(Scene(), weights=True)))
+    assert (lean.nbody, lean.nu) == (10, 9) and not lean.opt.gravity.any()
+    np.testing.assert_array_equal(lean.body_invweight0, weighted.body_invweight0)
+    assert not lean.jnt_actfrclimited.any() and lean.actuator_forcelimited[:7].all()
+    rng = np.random.default_rng(3)
+    d_w, d_l = mujoco.MjData(weighted), mujoco.MjData(lean)
+    clipped = np.zeros(7, dtype=bool)
+    for _ in range(100):
+        qpos = np.concatenate([rng.uniform(JOINT_LIMITS[:, 0], JOINT_LIMITS[:, 1]), [0.8, 0, 0.9]])
+        quat = rng.normal(size=4)
+        u = rng.normal(size=7) * 10 * TORQUE_LIMITS
+        for model, data, ctrl in ((weighted, d_w, u), (lean, d_l, np.r_[u, 0.0, 0.0])):
+            data.qpos[:] = np.concatenate([qpos, quat / np.linalg.norm(quat)])
+            data.qvel[:] = rng.normal(size=model.nv) if data is d_w else d_w.qvel
+            data.ctrl[:] = ctrl
+            mujoco.mj_forward(model, data)
+        clipped |= np.abs(d_w.qfrc_actuator[:7]) >= TORQUE_LIMITS - 1e-12
+        np.testing.assert_allclose(d_l.qacc, d_w.qacc, rtol=0, atol=1e-9)
+    assert clipped.all(), "every joint's torque limit acted"
+    u = actuator_controls(merged(Scene(), weights=True), np.zeros((5, 14)))
+    assert u.shape == (5, 9) and not u[:, 7:].any()
+
+
+@pytest.mark.parametrize(
+    ("integrator", "timestep", "weights"),
+    [
+        ("implicitfast", 0.0005, False),
+        ("rk4", 0.002, False),
+        ("implicitfast", 0.0005, True),
+        ("rk4", 0.002, True),
+    ],
+)
+def test_exact_merge_gives_todays_episodes(integrator: str, timestep: float, weights: bool) -> None:
     """The merged model simulates today's episodes: the same verdicts, rewards and states to rounding, from
     the same 14 servo references (the caller's interface is unchanged)."""
     demo = load_demonstration()
     scene = Scene(integrator=integrator, timestep=timestep)
     today = Tetherball(scene, threads=2, demonstration=demo)
-    fewer = Tetherball(merged(scene), threads=2, demonstration=demo)
+    fewer = Tetherball(merged(scene, weights=weights), threads=2, demonstration=demo)
     actions = _actions(today, 6, seed=17)
     a, b = today.simulate(actions), fewer.simulate(actions)
     assert a.wound.any() and not a.wound.all()
@@ -112,14 +149,18 @@ def test_exact_merge_gives_todays_episodes(integrator: str, timestep: float) -> 
 
 
 def test_the_model_form_keeps_the_stored_demonstration() -> None:
-    """Fusing and the PD actuator leave the kinematics alone, so the stored demonstration is the default's."""
+    """Fusing, the PD actuator and the explicit weights leave the kinematics alone, so the stored
+    demonstration is the default's."""
     stored = load_demonstration().params
-    np.testing.assert_array_equal(Tetherball(merged(Scene()), threads=1).demonstration.params, stored)
+    for scene in (merged(Scene()), merged(Scene(), weights=True)):
+        np.testing.assert_array_equal(Tetherball(scene, threads=1).demonstration.params, stored)
 
 
 def test_unknown_actuators_are_refused() -> None:
     with pytest.raises(ValueError, match="actuators"):
         Scene(actuators="PD")
+    with pytest.raises(ValueError, match="explicit_weights"):
+        Scene(explicit_weights=True)
     with pytest.raises(ValueError, match="14 servo references"):
         actuator_controls(Scene(actuators="pd"), np.zeros((3, 7)))
 
@@ -143,9 +184,10 @@ def test_the_renderer_steps_the_merged_model_through_the_same_episode() -> None:
     demo = load_demonstration()
     action = np.array(FIXTURES["right"]["action"])
     poses = []
-    for scene in (Scene(), merged(Scene())):
+    for scene in (Scene(), merged(Scene()), merged(Scene(), weights=True)):
         renderer = _RecordingRenderer()
         episode_frames(Tetherball(scene, threads=1, demonstration=demo), action, [0.2, 0.6], renderer)
         poses.append(np.array(renderer.frames))
     assert poses[0].shape == (2, 7) and np.ptp(poses[0], axis=0).max() > 0.01  # the arm moved between frames
-    np.testing.assert_allclose(poses[1], poses[0], rtol=0, atol=TOLERANCE)
+    for pose in poses[1:]:
+        np.testing.assert_allclose(pose, poses[0], rtol=0, atol=TOLERANCE)

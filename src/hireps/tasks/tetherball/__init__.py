@@ -20,7 +20,7 @@ from .task import FAILURE_REWARD, Episodes, Tetherball, winding
 
 # Scene fields added after run directories began recording the scene, with the value those runs simulated: a
 # field at that value is left out of the record, so that runs written before it existed still resume.
-_LATER_FIELDS: dict[str, object] = {"fuse_static": False, "actuators": "servos"}
+_LATER_FIELDS: dict[str, object] = {"fuse_static": False, "actuators": "servos", "explicit_weights": False}
 
 
 def physics_record() -> dict[str, Any]:

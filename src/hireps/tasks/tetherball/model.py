@@ -13,7 +13,8 @@ The same physics in fewer pieces (`Scene.fuse_static`, `Scene.actuators`; off by
 MJCF is unchanged): MuJoCo's compiler can merge the jointless DH frame bodies into their links, and one
 affine PD actuator per joint can replace the servo pair (`actuator_controls` maps the 14 servo references to
 its 7 controls). Either changes only the rounding of the same equations (``docs/tetherball.md``, "A cheaper
-model").
+model"). With the PD actuator, `Scene.explicit_weights` also drops the links' gravity and its compensation,
+which cancel, and applies the weights that remain (the paddle's and the ball's) as two constant forces.
 
 Ball: a free sphere on an elastic string, a two-point spatial tendon from a pivot site on the ceiling to
 the ball with ``springlength="0 L"`` (it pulls only when stretched beyond its rest length L: a string
@@ -77,6 +78,9 @@ ARMATURE: NDArray[np.float64] = np.array([0.1, 0.1, 0.05, 0.05, 0.005, 0.005, 0.
 # Scene.integrator -> MuJoCo's keyword in the MJCF (which spells two of them in capitals)
 _MJCF_INTEGRATORS = {"implicitfast": "implicitfast", "implicit": "implicit", "euler": "Euler", "rk4": "RK4"}
 ACTUATORS = ("servos", "pd")
+GRAVITY = 9.81
+"""[m/s²], along −z."""
+_HANDLE_MASS, _DISC_MASS = 0.05, 0.1  # the paddle's handle and disc [kg]
 """`Scene.actuators`: a position and a velocity servo per joint (14 actuators), or one affine PD actuator."""
 
 
@@ -127,6 +131,15 @@ class Scene:
         servo (gain `KD`) per joint, the 14 controls being the reference positions and velocities. ``"pd"``:
         one affine actuator per joint, force = u − KP q − KD q̇ with u = KP clip(q_ref) + KD q̇_ref
         (`actuator_controls`), the servo pair's summed torque; ``torque_limited`` clips it alike.
+    explicit_weights : bool
+        With ``actuators="pd"`` only: no gravity field, so that neither the links' weights nor their
+        compensation, which cancel, are computed (7 Jacobians per evaluation); the weights that do act, the
+        paddle's (its body is not compensated) and the ball's, are two constant-force actuators at their
+        centres of mass (`actuator_controls` gives them control 0), and the torque limits are the PD
+        actuators' ``forcerange`` (the same clip: one actuator per joint). The same forces to rounding,
+        11% fewer instructions per step. The compensated links keep ``gravcomp``, which keeps the
+        paddle's body apart under `fuse_static`: merged into link 7, its contact softness would change
+        (MuJoCo scales it by the body's compiled inverse weight). Off by default.
     blocked : {0, 1, -1}
         A degenerate scene (issue 8's experiment): +1 puts a vertical plate (`OBSTACLE_LENGTH` long,
         floor to ceiling) on the pole's −y side, which a ball going anticlockwise (``left``, +1) meets
@@ -141,6 +154,8 @@ class Scene:
             raise ValueError(f"integrator must be implicitfast, implicit, euler or rk4: {self.integrator!r}")
         if self.actuators not in ACTUATORS:
             raise ValueError(f"actuators must be 'servos' or 'pd', got {self.actuators!r}")
+        if self.explicit_weights and self.actuators != "pd":
+            raise ValueError("explicit_weights needs actuators='pd' (its torque limits are per actuator)")
 
     base_height: float = 0.6
     pivot: tuple[float, float, float] = (0.8, 0.0, 2.2)
@@ -161,12 +176,13 @@ class Scene:
     torque_limited: bool = True
     fuse_static: bool = False
     actuators: str = "servos"
+    explicit_weights: bool = False
 
     @property
     def ball_rest(self) -> NDArray[np.float64]:
         """Where the ball hangs at rest: L plus the string's static stretch m g / k below the pivot."""
         px, py, pz = self.pivot
-        sag = self.string_length + self.ball_mass * 9.81 / self.string_stiffness
+        sag = self.string_length + self.ball_mass * GRAVITY / self.string_stiffness
         return np.array([px, py, pz - sag])
 
 
@@ -208,27 +224,47 @@ def scene_xml(scene: Scene | None = None) -> str:
     inner = (
         f'{depth}<site name="flange" size="0.01"/>\n'
         f'{depth}<geom type="capsule" fromto="0 0 0 0 0 {s.paddle_offset - s.paddle_radius:g}" size="0.015" '
-        f'mass="0.05" rgba="0.55 0.35 0.2 1"/>\n'
+        f'mass="{_HANDLE_MASS:g}" rgba="0.55 0.35 0.2 1"/>\n'
         f'{depth}<geom name="paddle" type="cylinder" pos="0 0 {s.paddle_offset:g}" '
         f'euler="0 {np.pi / 2:.17g} 0" '
-        f'size="{s.paddle_radius:g} 0.008" mass="0.1" rgba="0.8 0.1 0.1 1"/>\n'
+        f'size="{s.paddle_radius:g} 0.008" mass="{_DISC_MASS:g}" rgba="0.8 0.1 0.1 1"/>\n'
         f'{depth}<site name="paddle_centre" pos="0 0 {s.paddle_offset:g}" size="0.01"/>\n'
     )
+    if s.explicit_weights:
+        handle = s.paddle_offset - s.paddle_radius  # the handle's centre is half way
+        com = (_HANDLE_MASS * handle / 2 + _DISC_MASS * s.paddle_offset) / (_HANDLE_MASS + _DISC_MASS)
+        inner += f'{depth}<site name="paddle_com" pos="0 0 {com:.17g}" size="0.005"/>\n'
     for i in reversed(range(7)):
-        inner = _link_xml(i, " " * (6 + 4 * i), inner, s.torque_limited)
+        inner = _link_xml(i, " " * (6 + 4 * i), inner, s.torque_limited and not s.explicit_weights)
+    gravity = "0 0 0" if s.explicit_weights else f"0 0 {-GRAVITY:g}"
     if s.actuators == "pd":
         # force = gain·u + bias₀ + bias₁·q + bias₂·q̇ = u − KP q − KD q̇; u unlimited (autolimits: no range)
+        limits = [""] * 7
+        if s.explicit_weights and s.torque_limited:
+            limits = [f' forcerange="{-t:g} {t:g}"' for t in TORQUE_LIMITS]
         actuators = "".join(
             f'    <general name="pd{i + 1}" joint="j{i + 1}" gainprm="1" biastype="affine" '
-            f'biasprm="0 {-KP[i]:g} {-KD[i]:g}"/>\n'
+            f'biasprm="0 {-KP[i]:g} {-KD[i]:g}"{limits[i]}/>\n'
             for i in range(7)
         )
+        if s.explicit_weights:
+            # constant forces, −m g along the world's z: at the paddle body's centre of mass (a site there,
+            # the force in the frame of a world site), and on the ball's free joint (its translation is in
+            # world coordinates, its body origin its centre)
+            paddle = (_HANDLE_MASS + _DISC_MASS) * GRAVITY
+            actuators += (
+                '    <general name="paddle_weight" site="paddle_com" refsite="origin" gear="0 0 1 0 0 0" '
+                f'gainprm="0" biastype="affine" biasprm="{-paddle:.17g} 0 0"/>\n'
+                '    <general name="ball_weight" joint="ball" gear="0 0 1 0 0 0" gainprm="0" '
+                f'biastype="affine" biasprm="{-s.ball_mass * GRAVITY:.17g} 0 0"/>\n'
+            )
     else:
         position = '    <position name="p{}" joint="j{}" kp="{:g}" ctrlrange="{:.17g} {:.17g}"/>\n'
         actuators = "".join(
             position.format(i + 1, i + 1, KP[i], lo, hi) for i, (lo, hi) in enumerate(JOINT_LIMITS)
         ) + "".join(f'    <velocity name="v{i + 1}" joint="j{i + 1}" kv="{KD[i]:g}"/>\n' for i in range(7))
     fuse = ' fusestatic="true"' if s.fuse_static else ""
+    origin = '    <site name="origin" size="0.005"/>\n' if s.explicit_weights else ""
     obstacle, obstacle_pair = "", ""
     if s.blocked:
         half = OBSTACLE_LENGTH / 2
@@ -241,7 +277,7 @@ def scene_xml(scene: Scene | None = None) -> str:
         obstacle_pair = f'    <pair geom1="ball" geom2="obstacle" solref="{s.contact_timeconst:g} 0.5"/>\n'
     return f"""<mujoco model="hireps-tetherball">
   <compiler angle="radian" autolimits="true"{fuse}/>
-  <option timestep="{s.timestep:g}" integrator="{_MJCF_INTEGRATORS[s.integrator]}" gravity="0 0 -9.81"/>
+  <option timestep="{s.timestep:g}" integrator="{_MJCF_INTEGRATORS[s.integrator]}" gravity="{gravity}"/>
   <default>
     <geom contype="0" conaffinity="0" condim="3" friction="0.4 0.005 0.0001"/>
   </default>
@@ -256,7 +292,7 @@ rgba="0.3 0.3 0.3 1"/>
     <geom name="ceiling" type="plane" pos="{px:g} {py:g} {pz:g}" quat="0 1 0 0" size="3 3 0.1" \
 rgba="0.9 0.9 0.9 0.3"/>
     <site name="pivot" pos="{px:g} {py:g} {pz:g}" size="0.02"/>
-{obstacle}
+{origin}{obstacle}
     <body name="base" pos="0 0 {s.base_height + BASE_TO_SHOULDER:g}">
 {inner}    </body>
     <body name="ball" pos="{bx:.17g} {by:.17g} {bz:.17g}">
@@ -290,14 +326,17 @@ def actuator_controls(scene: Scene, controls: ArrayLike) -> NDArray[np.float64]:
 
     The servo pair's model (``actuators="servos"``) takes them as they are; the PD actuator takes
     u = KP clip(q_ref, JOINT_LIMITS) + KD q̇_ref per joint (…, 7), the clip being the position servo's
-    control range.
+    control range; `Scene.explicit_weights` adds two zeros (…, 9), the weights' controls.
     """
     c = np.asarray(controls, dtype=float)
     if c.shape[-1] != 14:
         raise ValueError(f"controls must end in 14 servo references, got shape {c.shape}")
     if scene.actuators == "servos":
         return c
-    return KP * np.clip(c[..., :7], JOINT_LIMITS[:, 0], JOINT_LIMITS[:, 1]) + KD * c[..., 7:]
+    u = KP * np.clip(c[..., :7], JOINT_LIMITS[:, 0], JOINT_LIMITS[:, 1]) + KD * c[..., 7:]
+    if scene.explicit_weights:
+        u = np.concatenate([u, np.zeros((*u.shape[:-1], 2))], axis=-1)
+    return u
 
 
 def dh_forward(q: NDArray[np.float64], base_height: float = 0.6) -> NDArray[np.float64]:

@@ -213,9 +213,9 @@ class Tetherball:
         (seed 1): 4.0% of episodes wind with the default (8 left, 24 right; with unlimited servos 5.8%); on
         the 2 ms model before the convergence study, 5%, and 2.6% with 0.1 rad on every joint.
     demonstration : Demonstration, optional
-        Default: the stored one for the default scene (whatever its `Scene.fuse_static` and
-        `Scene.actuators`, which leave the kinematics as they are), a freshly synthesised one for any other
-        scene.
+        Default: the stored one for the default scene (whatever its `Scene.fuse_static`,
+        `Scene.actuators` and `Scene.explicit_weights`, which leave the kinematics as they are), a freshly
+        synthesised one for any other scene.
 
     Attributes
     ----------
@@ -244,7 +244,9 @@ class Tetherball:
     ) -> None:
         self.scene = Scene() if scene is None else scene
         if demonstration is None:
-            form = dataclasses.replace(self.scene, fuse_static=False, actuators="servos")
+            form = dataclasses.replace(
+                self.scene, fuse_static=False, actuators="servos", explicit_weights=False
+            )
             demonstration = load_demonstration() if form == Scene() else synthesise(self.scene)
         self.demonstration = demonstration
         self.model = mujoco.MjModel.from_xml_string(scene_xml(self.scene))
