@@ -12,7 +12,8 @@ part by more than 1 cm: a paddle contact, a pole contact, the string going taut 
     python benchmarks/tetherball_convergence.py --models default,unlimited   # which model variants
 
 Model variants (``MODELS``) change the physics itself (contact softness, string damping, solver), so each
-has its own reference; ``merged`` does not (the exact merge of `Scene.fuse_static` and the PD actuator).
+has its own reference; ``merged`` does not (the exact merge of `Scene.fuse_static` and the PD actuator),
+nor ``lean`` (merged, and `Scene.explicit_weights`: only the weights that are not compensated computed).
 
 **Own verdicts** (``--own-verdicts``): each candidate, ``model@integrator:ms``, is judged on its own set of
 ``--actions`` draws of the same pool, the first half that *it* winds and the first half that it does not, so
@@ -55,6 +56,10 @@ MODELS: dict[str, tuple[dict[str, object], dict[str, float]]] = {
         {"fuse_static": True, "actuators": "pd"},
         {},
     ),  # the default's physics in fewer bodies and actuators
+    "lean": (
+        {"fuse_static": True, "actuators": "pd", "explicit_weights": True},
+        {},
+    ),  # merged, and only the weights that are not compensated computed
     "unlimited": (_UNLIMITED, {}),
     "contacts-10ms": ({"contact_timeconst": 0.01, **_UNLIMITED}, {}),  # the model before the study
     "contacts-20ms": ({"contact_timeconst": 0.02, **_UNLIMITED}, {}),
@@ -73,7 +78,7 @@ CANDIDATES = [
 OWN_CANDIDATES = (
     "default@implicitfast:0.5,merged@implicitfast:0.5,merged@euler:0.5,merged@rk4:2,merged@rk4:2.5"
 )
-SAME_PHYSICS = ("default", "merged")
+SAME_PHYSICS = ("default", "merged", "lean")
 """The models whose episodes the default physics' reference judges (`--own-verdicts`)."""
 _FIELDS = ("reward", "wound", "direction", "speed", "max_angle", "diverged", "penalty")
 
@@ -372,8 +377,10 @@ def own_verdicts(args: argparse.Namespace) -> None:
     for row in [header, *rows_out]:
         print(" | ".join(row))
     for model, integrator, cdt in chosen:
-        if model == "merged" and ("default", integrator, cdt) in runs:
-            exact_line(runs[(model, integrator, cdt)], runs[("default", integrator, cdt)], integrator, cdt)
+        if model in ("merged", "lean") and ("default", integrator, cdt) in runs:
+            exact_line(
+                runs[(model, integrator, cdt)], runs[("default", integrator, cdt)], model, integrator, cdt
+            )
     print("\nsimulated in this run (not found in the cache):")
     for name, run in [
         *((label(*c), runs[c]) for c in chosen),
@@ -389,14 +396,15 @@ def own_verdicts(args: argparse.Namespace) -> None:
     print(f"whole run: wall {time.perf_counter() - wall0:.0f} s, CPU {time.process_time() - cpu0:.0f} s")
 
 
-def exact_line(merged: EpisodeCache, today: EpisodeCache, integrator: str, dt: float) -> None:
-    """The merged model against today's on every action both simulated (their screened pools)."""
+def exact_line(merged: EpisodeCache, today: EpisodeCache, model: str, integrator: str, dt: float) -> None:
+    """An exact reformulation (``merged``, ``lean``) against today's model on every action both simulated
+    (their screened pools)."""
     common = [row for row in merged.actions if today.has(row)]
     a, b = merged.simulate(np.array(common)), today.simulate(np.array(common))
     gap = max(float(np.max(np.abs(getattr(a, name) - getattr(b, name)))) for name in ("reward", "speed"))
     same = int(np.sum(verdict(a) == verdict(b)))
     print(
-        f"\nexact merge ({integrator} {dt * 1e3:g} ms) against today's model on the {len(common)} draws both "
+        f"\n{model} ({integrator} {dt * 1e3:g} ms) against today's model on the {len(common)} draws both "
         f"simulated: verdicts {same}/{len(common)} the same, max |Δreward|, |Δspeed| = {gap:.1e}"
     )
 

@@ -13,7 +13,11 @@ threads) is the steadier measure on a shared machine, wall time is what a user w
    each in turn: 10,000 episodes (200 iterations), or ``--iterations`` extrapolated to 200.
 
     python benchmarks/tetherball_speed.py [--iterations 40] \\
-        [--candidates default@implicitfast:0.5,merged@implicitfast:0.5,merged@rk4:2]
+        [--candidates default@implicitfast:0.5,merged@implicitfast:0.5,merged@rk4:2] [--save DIR]
+
+``--save DIR`` writes each candidate's optimiser at the end of its trial to ``DIR/<candidate>/trials/``, a
+run directory's layout, so that ``benchmarks/tetherball_convergence.py --own-verdicts --learned
+DIR/<candidate>`` judges the solutions it learned at the converged reference.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from __future__ import annotations
 import argparse
 import os
 import time
+from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # the HiREPS update on one thread; MuJoCo has its own
 
@@ -28,6 +33,7 @@ import numpy as np
 from mujoco import rollout as mj_rollout
 from numpy.typing import NDArray
 
+import hireps
 from hireps import HiREPS
 from hireps.tasks.tetherball import Tetherball
 from hireps.tasks.tetherball.model import actuator_controls
@@ -83,6 +89,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=7)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--seed", type=int, default=0, help="of the throughput batch")
+    parser.add_argument("--save", type=Path, default=None, help="write each trial's optimiser under DIR")
     args = parser.parse_args()
 
     wall0, cpu0 = time.perf_counter(), time.process_time()
@@ -140,6 +147,10 @@ def main() -> None:
                 opt.tell(a, ep.reward)
             rewards[name].append(ep.reward)
             wound[name].append(float(np.mean(ep.wound)))
+    if args.save is not None:
+        for name, opt in optimisers.items():
+            (args.save / name / "trials").mkdir(parents=True, exist_ok=True)
+            hireps.save(opt, args.save / name / "trials" / "trial0.npz")
     scale = EPISODES / (PER_ITERATION * args.iterations)
     how = "measured" if scale == 1 else f"{args.iterations} iterations × {scale:g}"
     print(
