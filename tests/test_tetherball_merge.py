@@ -191,3 +191,13 @@ def test_the_renderer_steps_the_merged_model_through_the_same_episode() -> None:
     assert poses[0].shape == (2, 7) and np.ptp(poses[0], axis=0).max() > 0.01  # the arm moved between frames
     for pose in poses[1:]:
         np.testing.assert_allclose(pose, poses[0], rtol=0, atol=TOLERANCE)
+
+
+def test_the_reference_of_a_cheaper_model_is_the_implicitfast_reference_of_its_physics() -> None:
+    """A task on RK4 at 2.5 ms is judged at the same converged reference as today's (implicitfast at
+    `REFERENCE_TIMESTEP`), in its own model form."""
+    from hireps.tasks.tetherball.task import REFERENCE_TIMESTEP
+
+    fast = merged(Scene(integrator="rk4", timestep=0.0025), weights=True)
+    reference = Tetherball(fast, threads=1, demonstration=load_demonstration()).reference().scene
+    assert reference == dataclasses.replace(fast, integrator="implicitfast", timestep=REFERENCE_TIMESTEP)

@@ -414,10 +414,11 @@ class Tetherball:
         return self.simulate(actions).reward
 
     def reference(self) -> Tetherball:
-        """The same scene simulated at the converged reference step (`REFERENCE_TIMESTEP`, implicitfast):
-        to check that a learned solution winds in the physics, not only in this task's integration."""
+        """The same scene simulated at the converged reference step (`REFERENCE_TIMESTEP`, implicitfast,
+        whatever this task's integrator): to check that a learned solution winds in the physics, not only in
+        this task's integration."""
         return Tetherball(
-            dataclasses.replace(self.scene, timestep=REFERENCE_TIMESTEP),
+            dataclasses.replace(self.scene, timestep=REFERENCE_TIMESTEP, integrator="implicitfast"),
             self.episode_duration,
             self.threads,
             demonstration=self.demonstration,
