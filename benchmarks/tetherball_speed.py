@@ -89,6 +89,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=7)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--seed", type=int, default=0, help="of the throughput batch")
+    parser.add_argument("--trial-seed", type=int, default=1, help="of the HiREPS trials")
     parser.add_argument("--save", type=Path, default=None, help="write each trial's optimiser under DIR")
     args = parser.parse_args()
 
@@ -128,7 +129,7 @@ def main() -> None:
             init_mean=task.init_mean,
             init_cov=task.init_cov,
             keep_samples=400,
-            rng=np.random.default_rng(1),
+            rng=np.random.default_rng(args.trial_seed),
         )
         for name, task in tasks.items()
     }
@@ -155,7 +156,7 @@ def main() -> None:
     how = "measured" if scale == 1 else f"{args.iterations} iterations × {scale:g}"
     print(
         f"\none {EPISODES:,}-episode HiREPS trial per candidate (30 options, {PER_ITERATION} per iteration, "
-        f"seed 1, {args.threads} threads, one iteration of each in turn), {how}:"
+        f"seed {args.trial_seed}, {args.threads} threads, one iteration of each in turn), {how}:"
     )
     print(
         f"{'candidate':<26}{'wall [s]':>10}{'CPU [s]':>10}{'sim CPU [s]':>13}{'update CPU':>12}"
