@@ -1,10 +1,11 @@
 """Tetherball throughput and the cost of a learning trial: today's model and candidate models, side by side.
 
 Candidates are ``model@integrator:ms`` as in ``benchmarks/tetherball_convergence.py`` (``default``: today's
-model; ``merged``: the same physics in fewer bodies and actuators, `Scene.fuse_static` and the PD actuator);
-the first is the baseline every ratio divides by. Everything runs in one process, interleaved, so that the
-load of the machine falls on every candidate alike; CPU time (``time.process_time``, all of MuJoCo's
-threads) is the steadier measure on a shared machine, wall time is what a user waits.
+model; ``merged``: the same physics in fewer bodies and actuators, `Scene.fuse_static` and the PD actuator;
+``lean``: merged, and `Scene.explicit_weights`); the first is the baseline every ratio divides by.
+Everything runs in one process, interleaved, so that the load of the machine falls on every candidate
+alike; CPU time (``time.process_time``, all of MuJoCo's threads) is the steadier measure on a shared
+machine, wall time is what a user waits.
 
 1. Throughput: `Tetherball.evaluate` (clipping, the chained hitting-DMP references, the simulation, the
    winding reward) and raw ``mujoco.rollout`` of the same controls, on batches of one iteration's episodes
@@ -40,7 +41,7 @@ from hireps.tasks.tetherball.model import actuator_controls
 from tetherball_convergence import label, make_task, parse_candidate, verdict
 
 Array = NDArray[np.float64]
-CANDIDATES = "default@implicitfast:0.5,merged@implicitfast:0.5,merged@euler:0.5,merged@rk4:2,merged@rk4:2.5"
+CANDIDATES = "default@implicitfast:0.5,merged@implicitfast:0.5,lean@implicitfast:0.5,lean@rk4:2,lean@rk4:2.5"
 EPISODES = 10_000
 PER_ITERATION = 50
 
