@@ -78,10 +78,10 @@ ARMATURE: NDArray[np.float64] = np.array([0.1, 0.1, 0.05, 0.05, 0.005, 0.005, 0.
 # Scene.integrator -> MuJoCo's keyword in the MJCF (which spells two of them in capitals)
 _MJCF_INTEGRATORS = {"implicitfast": "implicitfast", "implicit": "implicit", "euler": "Euler", "rk4": "RK4"}
 ACTUATORS = ("servos", "pd")
+"""`Scene.actuators`: a position and a velocity servo per joint (14 actuators), or one affine PD actuator."""
 GRAVITY = 9.81
 """[m/s²], along −z."""
 _HANDLE_MASS, _DISC_MASS = 0.05, 0.1  # the paddle's handle and disc [kg]
-"""`Scene.actuators`: a position and a velocity servo per joint (14 actuators), or one affine PD actuator."""
 
 
 @dataclass(frozen=True)
