@@ -121,7 +121,7 @@ class CMAState:
 def generation(
     state: CMAState, x: Array, rewards: Array, p: CMAParams, max_std: float, min_std: float = 0.0
 ) -> None:
-    """One active CMA-ES generation on the λ samples ``x`` (λ, d) with ``rewards`` (λ,), in place.
+    """One active CMA-ES generation on the λ = ``p.lam`` samples ``x`` (λ, d) with ``rewards`` (λ,), in place.
 
     ``max_std`` caps :math:`\\sigma\\sqrt{\\lambda_{max}(C)}` (an option never grows broader than that);
     ``min_std`` is its floor (σ would otherwise shrink to underflow on a kink, e.g. an optimum on a bound).

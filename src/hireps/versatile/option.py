@@ -1,10 +1,10 @@
 r"""An option: one Gaussian search :math:`\mathcal N(m_o(s), \sigma_o^2 C_o)` with its own CMA-ES state, its
 value model, its trace and the samples it is still collecting for its next generation.
 
-An option learns only from its own samples: once it holds λ of them, one active CMA-ES generation runs
-(`hireps._cma.generation`; with contexts, `contextual_generation`). Its value V_o is the mean reward of its
-last generation; its *best* is the best row it has evaluated (its seed included), which is what it reports as
-its solution on a deterministic task.
+An option learns only from its own samples: once it holds λ of them, one active CMA-ES generation runs on
+all it holds (`hireps._cma.generation`; with contexts, `contextual_generation`). Its value V_o is the mean
+reward of its last generation; its *best* is the best row it has evaluated (its seed included), which is what
+it reports as its solution on a deterministic task.
 """
 
 from __future__ import annotations
@@ -296,7 +296,7 @@ def contextual_generation(
     min_std: float,
     contexts: Contexts,
 ) -> None:
-    """One contextual CMA-ES generation of option ``o`` on its λ samples (x, s, f).
+    """One contextual CMA-ES generation of option ``o`` on its samples (x, s, f), at least λ.
 
     The contextual form of active CMA-ES (after Abdolmaleki et al., IJCAI 2017): samples are ranked by their
     *advantage* f − V(s) over a value model V(s) = ψ(s)ᵀβ fitted to this generation by least squares
