@@ -1,4 +1,4 @@
-"""The CEC 2013 niching suite (F1–F20): VersatileHiREPS beside restarted CMA-ES (IPOP) and NMMSO.
+"""The CEC 2013 niching suite (F1–F20): VersatileHiREPS beside restarted CMA-ES (plain and IPOP) and NMMSO.
 
 Every method gets the same one call on every function — the box and the competition's budget, nothing else:
 
@@ -8,6 +8,7 @@ Every method gets the same one call on every function — the box and the compet
 * ``ipop``: pycma restarted from uniform random points in the box with the population doubling at every
   restart (IPOP; pycma's default stopping rules, its bound handling, σ₀ = a quarter of the width), every
   restart's best point a solution, until the budget is spent.
+* ``restarts``: the same with pycma's default population at every restart (many small independent runs).
 * ``nmmso``: `pynmmso` 1.0.1 (Fieldsend's NMMSO) with its defaults, every swarm's mode a solution. Its code
   draws from Python's and numpy's *global* generators; each run seeds them in its own worker process (the
   only global seeding in hireps, confined to this third-party baseline). Its 1.0.1 calls ``random.sample``
@@ -49,7 +50,8 @@ import numpy as np
 ACCURACIES = (1e-1, 1e-2, 1e-3, 1e-4, 1e-5)
 BUDGETS = {**dict.fromkeys((1, 2, 3, 4, 5), 50_000), **dict.fromkeys((6, 7, 10, 11, 12, 13), 200_000)}
 BUDGETS.update(dict.fromkeys((8, 9, 14, 15, 16, 17, 18, 19, 20), 400_000))
-METHODS = ("versatile", "ipop", "nmmso")
+METHODS = ("versatile", "ipop", "restarts", "nmmso")
+BASELINES = ("ipop", "restarts", "nmmso")
 REPORT_TOL = 1e-7
 
 
@@ -84,7 +86,8 @@ def run_versatile(f: int, seed: np.random.SeedSequence, budget: int) -> tuple[np
     return opt.solutions_, opt.n_evaluations_
 
 
-def run_ipop(f: int, seed: np.random.SeedSequence, budget: int) -> tuple[np.ndarray, int]:
+def run_ipop(f: int, seed: np.random.SeedSequence, budget: int, growth: int = 2) -> tuple[np.ndarray, int]:
+    """Restarted CMA-ES from random points; the population is multiplied by ``growth`` at every restart."""
     import cma
 
     p = problem(f)
@@ -115,8 +118,12 @@ def run_ipop(f: int, seed: np.random.SeedSequence, budget: int) -> tuple[np.ndar
         used += es.countevals
         if es.result.xbest is not None:
             solutions.append(np.asarray(es.result.xbest, dtype=float))
-        popsize *= 2
+        popsize *= growth
     return np.array(solutions).reshape(-1, d), used
+
+
+def run_restarts(f: int, seed: np.random.SeedSequence, budget: int) -> tuple[np.ndarray, int]:
+    return run_ipop(f, seed, budget, growth=1)
 
 
 def _nmmso_sample(population: Any, k: int) -> list[Any]:
@@ -159,7 +166,7 @@ class _RandomShim:
         return _nmmso_sample if name == "sample" else getattr(random, name)
 
 
-RUNNERS = {"versatile": run_versatile, "ipop": run_ipop, "nmmso": run_nmmso}
+RUNNERS = {"versatile": run_versatile, "ipop": run_ipop, "restarts": run_restarts, "nmmso": run_nmmso}
 
 
 # ------------------------------------------------------------------------------------------------------
@@ -258,15 +265,17 @@ def tables(runs: list[Run]) -> float:
                 f"{evals:>8.0f} {cpu:>8.1f}"
             )
     print("\nMeans over the functions above and the accuracies 1e-1 … 1e-5")
-    print(f"{'method':<10} {'mean PR':>8} {'mean F1':>8}  functions at least the better of ipop and nmmso")
+    baselines = [b for b in BASELINES if b in methods]
+    print(
+        f"{'method':<10} {'mean PR':>8} {'mean F1':>8}  functions at least the best of {', '.join(baselines)}"
+    )
     for m in methods:
         level = ""
-        if m == "versatile" and {"ipop", "nmmso"} & set(methods):
+        if m == "versatile" and baselines:
             ok = [
                 f
                 for f in functions
-                if per_f.get((m, f), -1)
-                >= max(per_f.get((b, f), -1) for b in ("ipop", "nmmso") if b in methods) - 1e-12
+                if per_f.get((m, f), -1) >= max(per_f.get((b, f), -1) for b in baselines) - 1e-12
             ]
             behind = ", ".join(f"F{f}" for f in functions if f not in ok) or "none"
             level = f"{len(ok)} of {len(functions)} (behind on: {behind})"
