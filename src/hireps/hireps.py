@@ -16,6 +16,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import _format
+from ._arrays import as_rng as _as_rng
+from ._arrays import covariance as _covariance
+from ._arrays import finite as _finite
+from ._arrays import told_rows
 from ._dual import Diagnostics, diagnostics, expected_entropy, solve_dual
 from ._numerics import exp_nonpositive
 from .distributions import (
@@ -100,60 +104,6 @@ def context_features(contexts: Array, kind: Features) -> Array:
         return contexts
     i, j = np.triu_indices(contexts.shape[1])
     return np.hstack([contexts, contexts[:, i] * contexts[:, j]])
-
-
-def _as_rng(rng: int | np.random.Generator | np.random.SeedSequence | None) -> np.random.Generator:
-    if isinstance(rng, np.random.Generator):
-        return rng
-    return np.random.default_rng(rng)
-
-
-def _finite(name: str, x: ArrayLike, shape: tuple[int, ...]) -> Array:
-    arr = np.array(x, dtype=float)  # a copy: the caller's array is never touched
-    if arr.shape != shape:
-        raise ValueError(f"{name} must have shape {shape}, got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} contains NaN or inf")
-    return arr
-
-
-def told_rows(asked: Array, actions: ArrayLike, rewards: ArrayLike) -> tuple[Array, Array, list[int]]:
-    """(actions, rewards, their rows in ``asked``) of a ``tell``: the told actions must be distinct rows of
-    the last ask (any subset, any order), finite, with one finite reward each; ``ValueError`` otherwise."""
-    a = np.array(actions, dtype=float)
-    if a.ndim != 2 or a.shape[1] != asked.shape[1]:
-        raise ValueError(f"actions must have shape (n, {asked.shape[1]}), got {a.shape}")
-    r = _finite("rewards", rewards, (len(a),))
-    if not np.all(np.isfinite(a)):
-        raise ValueError("actions contain NaN or inf")
-    if a.shape == asked.shape and np.array_equal(a, asked):
-        rows = list(range(len(a)))  # the common case: everything told back in the asked order
-    else:
-        index = {row.tobytes(): i for i, row in enumerate(asked)}
-        rows = [index.get(row.tobytes(), -1) for row in a]
-    if -1 in rows:
-        raise ValueError(
-            f"{rows.count(-1)} told action(s) were never asked (or were asked before the last update)"
-        )
-    if len(set(rows)) != len(rows):
-        raise ValueError("the same asked action was told twice")
-    return a, r, rows
-
-
-def _covariance(init_cov: ArrayLike | None, d: int) -> Array:
-    if init_cov is None:
-        return np.eye(d)
-    cov = np.array(init_cov, dtype=float)
-    if cov.ndim == 0:
-        cov = cov * np.eye(d)
-    elif cov.ndim == 1:
-        cov = np.diag(cov)
-    cov = _finite("init_cov", cov, (d, d))
-    if not np.allclose(cov, cov.T, rtol=1e-10, atol=1e-12 * np.abs(cov).max()):
-        raise ValueError("init_cov must be symmetric")
-    if np.linalg.eigvalsh(cov).min() <= 0:
-        raise ValueError("init_cov must be positive definite")
-    return cov
 
 
 class HiREPS:
