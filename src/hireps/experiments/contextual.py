@@ -94,7 +94,7 @@ class Contextual(Budget):
     """
 
     command: ClassVar = "reproduce contextual"
-    runtime: ClassVar = "about 40 s"
+    runtime: ClassVar = "about 12 s"
     columns: ClassVar = {"samples": "int", "mean_reward": "float", "greedy_reward": "float"}
     catalogue: ClassVar = CONFIGS
     pictures = ("contextual",)

@@ -105,7 +105,7 @@ class Degeneration(Budget):
     """
 
     command: ClassVar = "reproduce degeneration"
-    runtime: ClassVar = "about 1 min"
+    runtime: ClassVar = "about 20 s"
     columns: ClassVar = {"selected_reward": "float", "mean_reward": "float", "n_options": "int"}
     catalogue: ClassVar = CONFIGS
     pictures = ("degeneration",)

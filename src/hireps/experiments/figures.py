@@ -71,7 +71,7 @@ class Fig3(ViaPointBase):
     """
 
     command: ClassVar = "reproduce fig3"
-    runtime: ClassVar = "about 40 s"
+    runtime: ClassVar = "about 25 s"
 
     samples_per_iteration: int = option(200, "new samples per iteration", at_least(2))
     iterations: int = option(100, "updates per trial", at_least(1))
