@@ -194,7 +194,7 @@ class Fig9(TetherballRun):
     """
 
     command: ClassVar = "reproduce fig9"
-    runtime: ClassVar = "about 10 min"
+    runtime: ClassVar = "about 5 min"
     catalogue: ClassVar = {**TETHERBALL, "hireps": TETHERBALL["hireps"].with_params(n_options=15)}
 
     keep_samples: int | None = keep_option(120, "episodes")
