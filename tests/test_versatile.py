@@ -332,6 +332,47 @@ def test_the_budget_plans_the_restarts():
     assert np.all(distances(opt.solutions_, SQUARE) < 1e-3)
 
 
+
+def test_a_clustering_takes_at_most_half_of_what_a_budget_has_left():
+    # A rugged, noisy 20-D reward (valleys along almost every chord) and a small budget told 15 at a time,
+    # as on the robot (fig9: 1,500 episodes): every candidate fails test after test against its nearest
+    # better points. Uncapped, the clustering asked probes to the end of the budget and no option ever
+    # searched; capped, its tests take at most half of what was left when it began.
+    d, n, budget = 20, 15, 1500
+    noise = np.random.default_rng(2)
+
+    def f(x):
+        return np.cos(3 * np.pi * x).sum(axis=1) + 0.1 * noise.standard_normal(len(x))
+
+    opt = VersatileHiREPS(d, budget=budget, rng=1)
+    started, searching = None, 0
+    while opt.n_evaluations_ < budget:
+        a = opt.ask(n)
+        opt.tell(a, f(a))
+        if opt.phase_ == "seed" and started is None:
+            started = opt.n_evaluations_ - n
+        searching += opt.phase_ == "search"
+    noise_repeats = 5
+    assert started is not None and opt.n_probes_ <= (budget - started) // 2 + noise_repeats
+    assert searching >= 30 and len(opt.solutions_) == opt.n_options
+
+
+def test_a_capped_clustering_lets_tested_candidates_stand_apart_and_joins_untested_ones():
+    from hireps.versatile.discovery import ClusterStage
+
+    # four candidates on a line in a valley-everywhere reward; each test has 3 interior points
+    x = np.array([[0.0], [1.0], [2.0], [3.0]])
+    f = np.array([4.0, 3.0, 2.0, 1.0])
+    stage = ClusterStage.build(
+        np.zeros((0, 1)), np.zeros(0), [], x, f, x.copy(), 1.0, False, False, neighbours=3, max_probes=7
+    )
+    # the first round fits two tests (candidates 1 and 2; candidate 0 has no better point)
+    assert [(i, k) for i, k, _ in stage.edges] == [(1, 0), (2, 1)] and stage.spent == 7
+    stage.probes.values[np.isnan(stage.probes.values)] = -10.0  # deep valleys: both tests fail
+    assert stage.advance(0.0)  # the cap is reached: the clustering is over
+    assert stage.link == [-1, -1, -1, 2]  # 1 and 2 apart (tested), 3 joined its nearest better (untested)
+    assert [s.value for s in stage.seeds(0.15, 1)] == [4.0, 3.0, 2.0]
+
 # ------------------------------------------------------------------------------------------------------
 # Parameters, state and bad input
 # ------------------------------------------------------------------------------------------------------

@@ -59,6 +59,11 @@ class ClusterStage:
     basin again (a solution archived before it converged does not block a better point of its basin).
     ``z`` are all points in whitened coordinates, ``edge`` the typical distance between neighbouring
     candidates there.
+
+    ``max_probes`` (None: no limit) caps the probes of the tests, the noise repeats aside: a round that
+    would pass it tests only its best candidates, up to the cap, and the clustering ends there. A candidate
+    that every test so far put apart from its neighbours then starts a basin; one never tested joins its
+    nearest better point (HillVallEA's untested join), so that no evidence-free candidate becomes an option.
     """
 
     probes: Probes
@@ -72,6 +77,8 @@ class ClusterStage:
     link: list[int] = field(default_factory=list)
     edges: list[tuple[int, int, Edge]] = field(default_factory=list)
     noise_pairs: list[tuple[int, int]] = field(default_factory=list)
+    max_probes: int | None = None
+    spent: int = 0
 
     @classmethod
     def build(
@@ -86,6 +93,7 @@ class ClusterStage:
         fresh: bool,
         estimate_noise: bool,
         neighbours: int = 3,
+        max_probes: int | None = None,
     ) -> ClusterStage:
         """The stage and its first round of tests; ``z``: whitened (held, candidates), in that order."""
         d = cand_x.shape[1]
@@ -93,7 +101,7 @@ class ClusterStage:
         h = len(held_x)
         probes.known(held_x.reshape(h, d), held_f)
         probes.known(cand_x, cand_f)
-        stage = cls(probes, h, list(held_refs), z, float(edge), fresh)
+        stage = cls(probes, h, list(held_refs), z, float(edge), fresh, max_probes=max_probes)
         n = len(cand_x)
         for i in range(n):
             j = h + i
@@ -140,6 +148,9 @@ class ClusterStage:
         for i in range(n):
             if self.link[i] >= 0 or len(self.failed[i]) >= len(self.neighbours[i]):
                 continue
+            if self.max_probes is not None and self.spent >= self.max_probes:
+                self._close(i)
+                continue
             apart = {self._root(k) for k in self.failed[i]}
             candidates = [
                 k for k in self.neighbours[i] if k not in self.failed[i] and self._root(k) not in apart
@@ -149,10 +160,24 @@ class ClusterStage:
                 continue
             k = candidates[0]
             dist = float(np.linalg.norm(self.z[h + i] - self.z[k]))
+            m = interior_points(dist, self.edge)
+            cost = m + 2 * self.fresh
+            if self.max_probes is not None and self.spent + cost > self.max_probes:
+                self.spent = self.max_probes  # the cap is reached: the remaining candidates close
+                self._close(i)
+                continue
             refs = (None, self.held_refs[k] if (self.fresh and k < h) else None)
-            edge = Edge.between(self.probes, h + i, k, interior_points(dist, self.edge), self.fresh, refs)
-            self.edges.append((i, k, edge))
+            self.edges.append((i, k, Edge.between(self.probes, h + i, k, m, self.fresh, refs)))
+            self.spent += cost
         return bool(self.edges)
+
+    def _close(self, i: int) -> None:
+        """End candidate i's tests at the probe cap: apart (a basin of its own) if it was tested, otherwise
+        joined to its nearest better point."""
+        if self.failed[i]:
+            self.failed[i] = list(self.neighbours[i])
+        elif self.neighbours[i]:
+            self.link[i] = self.neighbours[i][0]
 
     def noise(self) -> float:
         """σ̂ from the repeated candidates: the root mean square of their differences over √2 (NaN if none)."""
@@ -201,6 +226,8 @@ class ClusterStage:
             "link": self.link,
             "edges": [[i, k, e.to_list()] for i, k, e in self.edges],
             "noise_pairs": [list(p) for p in self.noise_pairs],
+            "max_probes": self.max_probes,
+            "spent": self.spent,
         }
         return meta, {**arrays, prefix + "z": self.z}
 
@@ -219,6 +246,8 @@ class ClusterStage:
             [int(k) for k in meta["link"]],
             [(int(i), int(k), Edge.from_list(e)) for i, k, e in meta["edges"]],
             [(int(a), int(b)) for a, b in meta["noise_pairs"]],
+            None if meta.get("max_probes") is None else int(meta["max_probes"]),
+            int(meta.get("spent", 0)),
         )
 
 

@@ -43,6 +43,7 @@ _TOL_F = 1e-10  # converged: a generation's reward spread below this fraction of
 _TOL_X = 1e-13  # converged: the largest standard deviation below this fraction of the initial one
 _FLOOR = 1e-14  # smallest standard deviation of an option, as a fraction of the initial one
 _TOL_BEST = 1e-3  # an option this close to the best score (a fraction of the reward scale) is in contention
+_CLUSTER_SHARE = 2  # a clustering's tests take at most 1/this of the evaluations a budget has left
 _PATIENCE = 5  # generations an option may stay out of contention before it is archived as it is
 
 
@@ -852,6 +853,7 @@ class VersatileHiREPS:
             fresh=bool(self.context_dim),
             estimate_noise=bool(np.isnan(self.noise_)),
             neighbours=min(self.action_dim + 1, MAX_NEIGHBOURS),
+            max_probes=None if self.budget is None else (self.budget - self.n_evaluations_) // _CLUSTER_SHARE,
         )
         if self._stage.probes.done():  # nothing to test (e.g. every candidate joined without a test)
             self._advance_clustering()
