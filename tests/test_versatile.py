@@ -332,7 +332,6 @@ def test_the_budget_plans_the_restarts():
     assert np.all(distances(opt.solutions_, SQUARE) < 1e-3)
 
 
-
 def test_a_clustering_takes_at_most_half_of_what_a_budget_has_left():
     # A rugged, noisy 20-D reward (valleys along almost every chord) and a small budget told 15 at a time,
     # as on the robot (fig9: 1,500 episodes): every candidate fails test after test against its nearest
@@ -372,6 +371,7 @@ def test_a_capped_clustering_lets_tested_candidates_stand_apart_and_joins_untest
     assert stage.advance(0.0)  # the cap is reached: the clustering is over
     assert stage.link == [-1, -1, -1, 2]  # 1 and 2 apart (tested), 3 joined its nearest better (untested)
     assert [s.value for s in stage.seeds(0.15, 1)] == [4.0, 3.0, 2.0]
+
 
 # ------------------------------------------------------------------------------------------------------
 # Parameters, state and bad input
