@@ -60,18 +60,14 @@ def greedy_actions(opt: HiREPS | VersatileHiREPS, contexts: Array) -> tuple[Arra
 
 
 class ContextualTrial(Trial):
+    saved = ("contexts",)
+
     def __init__(self, spec: Contextual, task: ContextualViaPoint, opt: Any, rng: np.random.Generator):
-        self.task, self.opt, self.rng, self.grid = task, opt, rng, task.context_grid(spec.grid)
+        self.task, self.opt, self.contexts, self.grid = task, opt, rng, task.context_grid(spec.grid)
         self.n, self.iterations = spec.samples_per_iteration, spec.iterations
 
-    def state(self) -> dict[str, Any]:
-        return {"contexts": self.rng.bit_generator.state}
-
-    def restore(self, state: dict[str, Any]) -> None:
-        self.rng.bit_generator.state = state["contexts"]
-
     def step(self, i: int) -> dict[str, float]:
-        contexts = self.task.sample_contexts(self.n, self.rng)  # the task's own generator
+        contexts = self.task.sample_contexts(self.n, self.contexts)  # the task's own generator
         actions = self.opt.ask(contexts=contexts)
         rewards = self.task.evaluate(actions, contexts)
         self.opt.tell(actions, rewards, contexts=contexts)

@@ -44,6 +44,8 @@ def select_option(task: ViaPoint, means: np.ndarray) -> tuple[int, float, int]:
 
 
 class DegenerationTrial(Trial):
+    saved = ("change",)
+
     def __init__(self, spec: Degeneration, opt: Any, n: int, n_learn: int, n_recover: int):
         self.spec, self.opt, self.n, self.n_learn = spec, opt, n, n_learn
         self.iterations, self.original = n_learn + n_recover, ViaPoint(init_std=spec.init_std)
@@ -82,11 +84,8 @@ class DegenerationTrial(Trial):
                 change["samples_to_recover"] = (i + 1 - self.n_learn) * self.n
         return {"selected_reward": selected, "mean_reward": rewards.mean(), "n_options": len(means)}
 
-    def state(self) -> dict[str, Any]:
-        return {"change": self.change}
-
     def restore(self, state: dict[str, Any]) -> None:
-        self.change = state["change"]
+        super().restore(state)
         if self.change is not None:
             self._blocked(self.change["blocked"])
 

@@ -47,12 +47,14 @@ _clock = time.monotonic  # the clock of the checkpoints (tests replace it)
 
 class Trial:
     """One running trial: ``iterations``, the optimiser ``opt`` (saved whole, CMA-ES by replay), ``step``
-    and ``finish``; what else its future depends on (a generator, a phase) in ``state``/``restore``;
-    ``done`` ends it early; ``describe`` gives in-process runs a progress line."""
+    and ``finish``; the attributes named in ``saved`` are what else its future depends on (a generator, by
+    its state; a phase), kept by ``state`` and ``restore``; ``done`` ends it early; ``describe`` gives
+    in-process runs a progress line."""
 
     iterations: int
     opt: Any
     done = False
+    saved: tuple[str, ...] = ()
 
     def step(self, i: int) -> Mapping[str, float]:
         raise NotImplementedError
@@ -61,10 +63,16 @@ class Trial:
         raise NotImplementedError
 
     def state(self) -> dict[str, Any]:
-        return {}
+        state = {name: getattr(self, name) for name in self.saved}
+        rngs = {k: v.bit_generator.state for k, v in state.items() if isinstance(v, np.random.Generator)}
+        return {**state, **rngs}
 
     def restore(self, state: dict[str, Any]) -> None:
-        pass
+        for name, value in state.items():
+            if isinstance(now := getattr(self, name), np.random.Generator):
+                now.bit_generator.state = value
+            else:
+                setattr(self, name, value)
 
     def describe(self, i: int, row: Mapping[str, float]) -> str | None:
         return None

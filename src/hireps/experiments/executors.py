@@ -22,9 +22,10 @@ import warnings
 from collections.abc import Iterable, Iterator
 from concurrent.futures import Executor, Future, ProcessPoolExecutor
 from concurrent.futures import wait as wait_for
-from contextlib import contextmanager, suppress
+from contextlib import AbstractContextManager, contextmanager, nullcontext, suppress
 from types import FrameType
 from typing import Any
+from unittest.mock import patch
 
 __all__ = ["EXECUTORS", "THREAD_ENV", "TrialStopped", "dask_executor", "local_cluster", "open_executor"]
 
@@ -54,10 +55,6 @@ def stop_requested() -> bool:
 def _ask_stop(signum: int = 0, frame: FrameType | None = None, value: bool = True) -> None:
     global _stop
     _stop = value
-
-
-def _clear_stop() -> None:
-    _ask_stop(value=False)
 
 
 def _watch_parent(parent: int) -> None:
@@ -172,21 +169,12 @@ def local_cluster(n_workers: int | None = None) -> Iterator[Any]:
     ``pre-spawn-environ``, so it is set in this process while they start); closed on exit."""
     from distributed import LocalCluster
 
-    saved = {name: os.environ.get(name) for name in THREAD_ENV}
-    os.environ.update(THREAD_ENV)
-    try:
-        n, kw = n_workers or os.cpu_count() or 1, {"dashboard": False, "dashboard_address": "127.0.0.1:0"}
-        with LocalCluster(
-            n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None,
-            scheduler_kwargs=kw,
-        ) as cluster:  # fmt: skip
-            yield cluster
-    finally:
-        for name, value in saved.items():
-            if value is None:
-                os.environ.pop(name, None)
-            else:
-                os.environ[name] = value
+    n, kw = n_workers or os.cpu_count() or 1, {"dashboard": False, "dashboard_address": "127.0.0.1:0"}
+    with patch.dict(os.environ, THREAD_ENV), LocalCluster(
+        n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None,
+        scheduler_kwargs=kw,
+    ) as cluster:  # fmt: skip
+        yield cluster
 
 
 def _probe(address: str, timeout: float) -> None:
@@ -261,28 +249,25 @@ def dask_executor(
             with suppress(Exception):  # a local cluster that the terminal's Ctrl-C reached is closing already
                 client.run(_ask_stop)  # every running trial ends its iteration, checkpoints and raises
                 wait_for(list(futures))
-                client.run(_clear_stop)  # the cluster runs the next job as usual
+                client.run(_ask_stop, value=False)  # the cluster runs the next job as usual
 
         executor.stop_trials = stop_trials
         yield executor
 
 
-@contextmanager
 def open_executor(
     kind: str = "local", address: str | None = None, workers: int | None = None
-) -> Iterator[Executor | None]:
+) -> AbstractContextManager[Executor | None]:
     """The executor of ``--executor KIND [--address ADDR] [--workers N]``: None for ``local`` (the engine
     makes its own pool, or runs in this process for one worker), else `dask_executor`."""
     if kind not in EXECUTORS:
         raise ValueError(f"unknown executor {kind!r}; choose one of {', '.join(EXECUTORS)}")
-    if kind == "local" and address is not None:
-        raise ValueError("--address needs --executor dask")
     if kind == "local":
-        yield None
-        return
+        if address is not None:
+            raise ValueError("--address needs --executor dask")
+        return nullcontext()
     try:
         import distributed  # noqa: F401
     except ImportError:
         raise ValueError("--executor dask needs Dask: pip install 'hireps[dask]'") from None
-    with dask_executor(address, workers) as executor:
-        yield executor
+    return dask_executor(address, workers)

@@ -43,6 +43,8 @@ HIREPS_ONLY = ("hireps",)
 
 
 class TetherballTrial(Trial):
+    saved = ("diverged", "noise")
+
     def __init__(self, spec: TetherballRun, method: MethodConfig, k: int, seed: Any, threads: int | None):
         rng, self.task = streams(seed), Tetherball(episode_duration=spec.episode_duration, threads=threads)
         self.opt = spec.build(method, self.task, rng.optimiser, spec.iterations)
@@ -70,12 +72,6 @@ class TetherballTrial(Trial):
         head = f"{self.name} trial {self.k}: iteration {i + 1}/{self.iterations}"
         wound = f"wound {r['wound']}/{n} (left {r['left']}, right {r['right']})"
         return f"{head}, reward {row['mean_reward']:.2f}, {wound}, options {r['n_options']}{lr}"
-
-    def state(self) -> dict[str, Any]:
-        return {"diverged": self.diverged, "noise": self.noise.bit_generator.state}
-
-    def restore(self, state: dict[str, Any]) -> None:
-        self.diverged, self.noise.bit_generator.state = int(state["diverged"]), state["noise"]
 
     def finish(self) -> dict[str, Any]:
         means, priors = means_and_priors(self.opt)

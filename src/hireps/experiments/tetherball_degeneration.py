@@ -33,7 +33,9 @@ KINDS: dict[type, Any] = {REPS: "reps", HiREPS: "hireps", VersatileHiREPS: "vers
 class TetherballDegenerationTrial(Trial):
     """Steps 1–3 of the module docstring when built, step 4 one update per iteration."""
 
-    def __init__(self, spec: TetherballDegeneration, opt: Any, name: str, k: int, threads: int | None):
+    saved = ("samples_to_recover",)
+
+    def __init__(self, spec: TetherballDegeneration, opt: Any, threads: int | None):
         self.spec, self.opt, self.iterations = spec, opt, spec.iterations
         demo, means = load_demonstration(), np.array(opt.policy_.means_)
         before = Tetherball(demonstration=demo, threads=threads).simulate(means)
@@ -47,13 +49,13 @@ class TetherballDegenerationTrial(Trial):
         self.row["reward_before"] = float(before.reward[best])
         self.row.update(reward_after=float(after.reward[chosen]), wound_after=bool(after.wound[chosen]))
         self.row.update(direction_after=int(after.direction[chosen]), selection_episodes=len(means))
-        self.row["samples_to_recover"] = 0 if after.wound.any() else None
-        if self.row["samples_to_recover"] is None and isinstance(opt, HiREPS):
+        self.samples_to_recover: int | None = 0 if after.wound.any() else None
+        if self.samples_to_recover is None and isinstance(opt, HiREPS):
             opt.buffer_ = SampleBuffer(opt.keep_samples)  # reused rewards belong to the old scene
 
     @property
     def done(self) -> bool:  # type: ignore[override]
-        return self.row["samples_to_recover"] is not None  # recovered: no more iterations
+        return self.samples_to_recover is not None  # recovered: no more iterations
 
     def step(self, i: int) -> dict[str, float]:
         n = self.spec.samples_per_iteration
@@ -64,17 +66,11 @@ class TetherballDegenerationTrial(Trial):
             wound = self.changed.simulate(np.array(self.opt.policy_.means_)).wound
             row["winding_options"] = int(wound.sum())
             if wound.any():
-                self.row["samples_to_recover"] = (i + 1) * n
+                self.samples_to_recover = (i + 1) * n
         return row
 
-    def state(self) -> dict[str, Any]:
-        return {"samples_to_recover": self.row["samples_to_recover"]}
-
-    def restore(self, state: dict[str, Any]) -> None:
-        self.row["samples_to_recover"] = state["samples_to_recover"]
-
     def finish(self) -> dict[str, Any]:
-        return dict(self.row)
+        return {**self.row, "samples_to_recover": self.samples_to_recover}
 
 
 @dataclass(frozen=True)
@@ -137,7 +133,7 @@ class TetherballDegeneration(Experiment):
         if not path.is_file():
             why = f"no {path.name} (its methods have different numbers of trials)"
             raise ValueError(f"--learned {self.learned}: {why}")
-        return TetherballDegenerationTrial(self, load(path), method.name, k, threads)
+        return TetherballDegenerationTrial(self, load(path), threads)
 
     def summarise(self, records: Any, trials: list[dict[str, Any]]) -> dict[str, Any]:
         summary = {}
