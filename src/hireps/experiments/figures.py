@@ -52,6 +52,9 @@ class Fig2(ViaPointBase):
     def keep(self, method: MethodConfig) -> int:
         return self._runs()[method.name][1]
 
+    def n_iterations(self, method: MethodConfig) -> int:
+        return self.total_samples // self.batch(method)
+
     def describe(self) -> str:
         with_is = f"with (+IS: reuse of the last {self.keep_samples}) and without reuse"
         return f"Fig 2, N new samples per iteration {with_is}: {self.trials} trials"
@@ -82,16 +85,13 @@ class Fig3(ViaPointBase):
     baseline: str = option("reps-faithful", "REPS configuration", one_of(CONFIGS))
     extra: tuple[str, ...] = option(
         ("versatile",), "comma-separated configurations run beside ('' for none)",
-        lambda v: v and methods_among(CONFIGS)(v), parse=names,
+        methods_among(CONFIGS, empty=True), parse=names,
     )  # fmt: skip
 
     def configs(self) -> list[MethodConfig]:
         base, named = get_config(self.method), {"none" if k is None else f"{k:g}": k for k in self.kappas}
         sweep = [base.with_params(name=f"kappa={name}", kappa=k) for name, k in named.items()]
         return [*sweep, get_config(self.baseline).with_params(name="reps"), *(CONFIGS[n] for n in self.extra)]
-
-    def n_iterations(self, method: MethodConfig) -> int:
-        return self.iterations
 
     def describe(self) -> str:
         n = self.samples_per_iteration

@@ -1,12 +1,8 @@
-"""An experiment is one frozen dataclass whose fields are its command's flags.
-
-A field is declared once, with `option`: its default, its ``--help`` text, its check and, for a setting
-that only some optimisers use, their kinds (``used_by``) and the constructor keyword it sets (``param``).
-The checks run when the dataclass is built (a ValueError naming the flag, before anything touches the
-disk); `Experiment.plan` refuses a setting that no chosen method uses. The class docstring is the command's
-``--help``, ``dataclasses.asdict`` of it ``config.json``'s ``settings``. An experiment then says what
-differs: ``trial``, ``summarise``, ``report`` and ``figure``; `engine` and `results` do the rest.
-"""
+"""An experiment: one frozen dataclass whose fields, each declared once with `option`, are its command's
+flags (docs/experiments.md). Its checks run when it is built (a ValueError naming the flag, before anything
+touches the disk); its docstring is the command's ``--help``, ``dataclasses.asdict`` of it ``config.json``'s
+``settings``. It says what differs — ``trial``, ``summarise``, ``report``, ``figure`` — and `engine` and
+`results` do the rest."""
 
 from __future__ import annotations
 
@@ -74,13 +70,13 @@ def distinct(least: float) -> Check:
     return check
 
 
-def methods_among(known: Iterable[str]) -> Check:
-    """The check of a ``--methods`` list: at least one, each known, none empty or twice."""
+def methods_among(known: Iterable[str], empty: bool = False) -> Check:
+    """The check of a ``--methods`` list: each known, none empty or twice, at least one (unless ``empty``)."""
     known = list(known)
 
     def check(names: tuple[str, ...]) -> str | None:
         unknown, twice = [n for n in names if n not in known], [n for n in names if names.count(n) > 1]
-        if not names:
+        if not names and not empty:
             return f"gives no method; choose among {', '.join(known)}"
         if "" in names:
             return "holds an empty method name"
@@ -194,16 +190,16 @@ class Experiment:
 
     def keep(self, method: MethodConfig) -> int:
         """Samples ``method`` reuses with importance weights: ``--keep-samples`` or the command's default."""
-        f = next((f for f in dataclasses.fields(self) if f.name == "keep_samples"), None)
-        keep = None if f is None else getattr(self, f.name)
-        return 0 if not method.reuse or f is None else f.metadata["method_default"] if keep is None else keep
+        f = self.__dataclass_fields__.get("keep_samples")
+        if f is None or not method.reuse:
+            return 0
+        return f.metadata["method_default"] if getattr(self, f.name) is None else getattr(self, f.name)
 
     def describe(self) -> str:
-        """The run in one line: the head of its report (`report` gives the rest)."""
+        """The run in one line: the head of its report and (in `title`) of its figures' titles."""
         raise NotImplementedError
 
     def title(self) -> str:
-        """Its figures' title."""
         return f"hireps {self.command} — {self.describe()}"
 
     def inputs(self) -> dict[str, Path]:
@@ -215,13 +211,16 @@ class Experiment:
         return {}
 
     def trial(self, method: MethodConfig, k: int, seed: np.random.SeedSequence, threads: int | None) -> Any:
+        """Trial ``k`` of ``method`` (an `engine.Trial`), from ``seed``, its simulations on ``threads``."""
         raise NotImplementedError
 
     def summarise(self, records: Any, trials: list[dict[str, Any]]) -> dict[str, Any]:
+        """``summary.json`` from the run's files; `report` the tables (`results.Table`) and lines that
+        `hireps show` prints under `describe`; `figure` the figures by name (a callable: a picture of its
+        own kind, e.g. a GIF, that writes itself)."""
         raise NotImplementedError
 
     def report(self, summary: dict[str, Any]) -> list[Any]:
-        """The tables (`results.Table`) and lines that `hireps show` prints under `describe`."""
         raise NotImplementedError
 
     def figure(self, records: Any, trials: list[dict[str, Any]]) -> dict[str, Any]:

@@ -83,7 +83,7 @@ class ViaPointBase(Trials):
     init_std: float = option(500.0, "initial std of every DMP weight", positive)
 
     def n_iterations(self, method: MethodConfig) -> int:
-        return int(self.total_samples) // self.batch(method)  # type: ignore[attr-defined]
+        return int(self.iterations)  # type: ignore[attr-defined]
 
     def trial(self, method: MethodConfig, k: int, seed: np.random.SeedSequence, threads: int | None) -> Trial:
         task, iterations = ViaPoint(init_std=self.init_std), self.n_iterations(method)
