@@ -231,12 +231,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             results.check_provenance(directory, use, spec.provenance(), again)
         if flags.resume is not None:
             results.check_provenance(out, "--resume", spec.provenance(), "start it afresh with --overwrite")
-        fresh = flags.resume is None  # a fresh run claims the directory; a resumed one holds it already
-        remove = results.claim(out, cls.command, flags.overwrite, PICTURES) if fresh else (lambda: None)
-        out.mkdir(parents=True, exist_ok=True)  # writable? before minutes of work, not after
-        (out / ".hireps-write-test").write_text("")
-        (out / ".hireps-write-test").unlink()
-        remove()
+        results.claim(out, cls.command, flags.overwrite, PICTURES, fresh=flags.resume is None)
         results.run(spec, methods, dataclasses.replace(flags, out=out))
     except (ValueError, OSError) as error:
         print(f"hireps: error: {error}", file=sys.stderr)

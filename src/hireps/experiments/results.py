@@ -17,7 +17,7 @@ import re
 import sys
 import textwrap
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -147,17 +147,14 @@ def check_provenance(directory: Path, use: str, provenance: dict[str, Any], reme
         raise ValueError(f"{use} {directory}: {other}; {remedy}")
 
 
-def claim(out: Path, command: str, overwrite: bool, pictures: tuple[str, ...]) -> Callable[[], None]:
-    """Refuse (ValueError) an ``out`` that holds a run, unless ``overwrite``; returns what removes the old
-    run's files then: only those hireps writes, figures of a name in ``pictures`` (called once the directory
-    is known to be writable)."""
-    if not out.is_dir():
-        return lambda: None
-    data = [out / n for n in (*DATA, *LEGACY) if (out / n).is_file()]
-    if (out / "trials").is_dir():
-        data += sorted(p for p in (out / "trials").iterdir() if p.suffix in (".npz", ".csv", ".tmp", ".lock"))
-    drawn = [p for p in out.iterdir() if p.suffix[1:] in (*FORMATS, "gif") and p.stem.startswith(pictures)]
-    files = data + drawn + list(out.glob("*.json.tmp"))
+def claim(out: Path, command: str, overwrite: bool, pictures: tuple[str, ...], fresh: bool = True) -> None:
+    """Make ``out`` a run's directory: refused (ValueError) if it holds a run, unless ``overwrite`` (or the
+    run is resumed, not ``fresh``); checked to be writable (before minutes of work, not after); then a
+    fresh run removes the old run's files: only those hireps writes, figures of a name in ``pictures``."""
+    data: list[Path] = []
+    if fresh and out.is_dir():
+        data = [out / n for n in (*DATA, *LEGACY) if (out / n).is_file()]
+        data += sorted(p for p in out.glob("trials/*") if p.suffix in (".npz", ".csv", ".tmp", ".lock"))
     if data and not overwrite:
         try:
             previous = read_config(out, "--out").get("command")
@@ -167,12 +164,12 @@ def claim(out: Path, command: str, overwrite: bool, pictures: tuple[str, ...]) -
         advice = f"continue it with --resume {out}, or pass --overwrite" if previous == command else advice
         what = f"a {previous} run" if isinstance(previous, str) else "the results of an earlier run"
         raise ValueError(f"{out} holds {what}: {advice}")
-
-    def remove() -> None:
-        for path in files:
-            path.unlink(missing_ok=True)
-
-    return remove
+    out.mkdir(parents=True, exist_ok=True)
+    (out / ".hireps-write-test").write_text("")
+    (out / ".hireps-write-test").unlink()
+    drawn = [p for p in out.iterdir() if p.suffix[1:] in (*FORMATS, "gif") and p.stem.startswith(pictures)]
+    for path in [*data, *drawn, *out.glob("*.json.tmp")] if fresh else []:
+        path.unlink(missing_ok=True)
 
 
 def write_data(out: Path, columns: dict[str, str], outcomes: Sequence[Outcome]) -> None:
