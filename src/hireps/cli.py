@@ -178,12 +178,10 @@ def _hint_line(argv: Sequence[str], out: Path | None) -> str:
     replaces."""
     if out is None or not (out / "config.json").is_file():
         return "interrupted before the run started (nothing to resume)"
-    kept, skip = [], False
-    for a in argv:
-        if skip:
-            skip = False
-        elif a in ("--out", "--resume"):
-            skip = True
+    args, kept = iter(argv), []
+    for a in args:
+        if a in ("--out", "--resume"):
+            next(args, None)  # and its DIR
         elif a != "--overwrite" and not a.startswith(("--out=", "--resume=")):
             kept.append(a)
     return f"interrupted — continue with: hireps {shlex.join([*kept, '--resume', str(out)])}"
