@@ -95,10 +95,14 @@ def _hint(hint: Any) -> type:
 def _add(parser: argparse.ArgumentParser, cls: type[Any], explicit: bool) -> None:
     """A flag for every field of the dataclass ``cls``, its help from the field's ``option`` (``explicit``:
     without defaults, so that parsed flags hold only those given)."""
-    hints = typing.get_type_hints(cls)
+    hints, catalogue = typing.get_type_hints(cls), getattr(cls, "catalogue", {})
     for f in dataclasses.fields(cls):
         m, kind, default = f.metadata, _hint(hints[f.name]), argparse.SUPPRESS if explicit else f.default
-        text = m["help"] + (f"; used by {' and '.join(m['used_by'])} only" if m.get("used_by") else "")
+        text = m["help"]
+        if m.get("param"):  # an optimiser's hyper-parameter: its default is the one of the catalogue
+            found = {dict(c.params).get(m["param"]) for c in catalogue.values() if c.kind in m["used_by"]}
+            text += f" (default: {found.pop():g})" if len(found) == 1 and None not in found else ""
+        text += f"; used by {' and '.join(m['used_by'])} only" if m.get("used_by") else ""
         if kind is bool:
             parser.add_argument(flag(f.name), action="store_true", help=text, default=default)
             continue

@@ -14,7 +14,7 @@ from .methods import CONFIGS, MethodConfig, get_config
 from .plotting import MODE_COLOURS, figure
 from .spec import Budget, at_least, defaults, distinct, keep_option, methods_among, names, one_of, option
 from .tetherball import CONFIGS as TETHERBALL
-from .tetherball import HIREPS_ONLY, TetherballRun
+from .tetherball import TetherballRun
 from .viapoint import ViaPointBase, reuse
 
 __all__ = ["Fig2", "Fig3", "Fig5", "Fig8", "Fig9"]
@@ -198,6 +198,3 @@ class Fig9(TetherballRun):
     catalogue: ClassVar = {**TETHERBALL, "hireps": TETHERBALL["hireps"].with_params(n_options=15)}
 
     keep_samples: int | None = keep_option(120, "episodes")
-    options: int | None = option(
-        None, "initial HiREPS options (default: 15)", at_least(1), used_by=HIREPS_ONLY, param="n_options"
-    )

@@ -145,12 +145,12 @@ class TetherballRun(Trials):
     samples_per_iteration: int = option(50, "new episodes per update", at_least(2))
     keep_samples: int | None = keep_option(400, "episodes")
     options: int | None = option(
-        None, "initial HiREPS options (default: 30)", at_least(1), used_by=HIREPS_ONLY, param="n_options"
+        None, "initial HiREPS options", at_least(1), used_by=HIREPS_ONLY, param="n_options"
     )
     min_options: int | None = option(
-        None, "fewest HiREPS options (default: 5)", at_least(1), used_by=HIREPS_ONLY, param="min_options"
+        None, "fewest HiREPS options", at_least(1), used_by=HIREPS_ONLY, param="min_options"
     )
-    epsilon: float | None = option(None, "KL bound ε (default: 1)", positive, used_by=REUSE, param="epsilon")
+    epsilon: float | None = option(None, "KL bound ε", positive, used_by=REUSE, param="epsilon")
     cov_shrinkage: float | None = option(
         None, "pseudo-samples of the previous covariance in each weighted-ML fit (default: 0, the paper's)",
         non_negative, used_by=REUSE, param="cov_shrinkage",
