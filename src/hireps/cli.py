@@ -95,10 +95,14 @@ def _hint(hint: Any) -> type:
 def _add(parser: argparse.ArgumentParser, cls: type[Any], explicit: bool) -> None:
     """A flag for every field of the dataclass ``cls``, its help from the field's ``option`` (``explicit``:
     without defaults, so that parsed flags hold only those given)."""
-    hints = typing.get_type_hints(cls)
+    hints, catalogue = typing.get_type_hints(cls), getattr(cls, "catalogue", {})
     for f in dataclasses.fields(cls):
         m, kind, default = f.metadata, _hint(hints[f.name]), argparse.SUPPRESS if explicit else f.default
-        text = m["help"] + (f"; used by {' and '.join(m['used_by'])} only" if m.get("used_by") else "")
+        text = m["help"]
+        if m.get("param"):  # an optimiser's hyper-parameter: its default is the one of the catalogue
+            found = {dict(c.params).get(m["param"]) for c in catalogue.values() if c.kind in m["used_by"]}
+            text += f" (default: {found.pop():g})" if len(found) == 1 and None not in found else ""
+        text += f"; used by {' and '.join(m['used_by'])} only" if m.get("used_by") else ""
         if kind is bool:
             parser.add_argument(flag(f.name), action="store_true", help=text, default=default)
             continue
@@ -178,12 +182,10 @@ def _hint_line(argv: Sequence[str], out: Path | None) -> str:
     replaces."""
     if out is None or not (out / "config.json").is_file():
         return "interrupted before the run started (nothing to resume)"
-    kept, skip = [], False
-    for a in argv:
-        if skip:
-            skip = False
-        elif a in ("--out", "--resume"):
-            skip = True
+    args, kept = iter(argv), []
+    for a in args:
+        if a in ("--out", "--resume"):
+            next(args, None)  # and its DIR
         elif a != "--overwrite" and not a.startswith(("--out=", "--resume=")):
             kept.append(a)
     return f"interrupted — continue with: hireps {shlex.join([*kept, '--resume', str(out)])}"
@@ -231,12 +233,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             results.check_provenance(directory, use, spec.provenance(), again)
         if flags.resume is not None:
             results.check_provenance(out, "--resume", spec.provenance(), "start it afresh with --overwrite")
-        fresh = flags.resume is None  # a fresh run claims the directory; a resumed one holds it already
-        remove = results.claim(out, cls.command, flags.overwrite, PICTURES) if fresh else (lambda: None)
-        out.mkdir(parents=True, exist_ok=True)  # writable? before minutes of work, not after
-        (out / ".hireps-write-test").write_text("")
-        (out / ".hireps-write-test").unlink()
-        remove()
+        results.claim(out, cls.command, flags.overwrite, PICTURES, fresh=flags.resume is None)
         results.run(spec, methods, dataclasses.replace(flags, out=out))
     except (ValueError, OSError) as error:
         print(f"hireps: error: {error}", file=sys.stderr)

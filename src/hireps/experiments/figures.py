@@ -14,7 +14,7 @@ from .methods import CONFIGS, MethodConfig, get_config
 from .plotting import MODE_COLOURS, figure
 from .spec import Budget, at_least, defaults, distinct, keep_option, methods_among, names, one_of, option
 from .tetherball import CONFIGS as TETHERBALL
-from .tetherball import HIREPS_ONLY, TetherballRun
+from .tetherball import TetherballRun
 from .viapoint import ViaPointBase, reuse
 
 __all__ = ["Fig2", "Fig3", "Fig5", "Fig8", "Fig9"]
@@ -52,6 +52,9 @@ class Fig2(ViaPointBase):
     def keep(self, method: MethodConfig) -> int:
         return self._runs()[method.name][1]
 
+    def n_iterations(self, method: MethodConfig) -> int:
+        return self.total_samples // self.batch(method)
+
     def describe(self) -> str:
         with_is = f"with (+IS: reuse of the last {self.keep_samples}) and without reuse"
         return f"Fig 2, N new samples per iteration {with_is}: {self.trials} trials"
@@ -82,16 +85,13 @@ class Fig3(ViaPointBase):
     baseline: str = option("reps-faithful", "REPS configuration", one_of(CONFIGS))
     extra: tuple[str, ...] = option(
         ("versatile",), "comma-separated configurations run beside ('' for none)",
-        lambda v: v and methods_among(CONFIGS)(v), parse=names,
+        methods_among(CONFIGS, empty=True), parse=names,
     )  # fmt: skip
 
     def configs(self) -> list[MethodConfig]:
         base, named = get_config(self.method), {"none" if k is None else f"{k:g}": k for k in self.kappas}
         sweep = [base.with_params(name=f"kappa={name}", kappa=k) for name, k in named.items()]
         return [*sweep, get_config(self.baseline).with_params(name="reps"), *(CONFIGS[n] for n in self.extra)]
-
-    def n_iterations(self, method: MethodConfig) -> int:
-        return self.iterations
 
     def describe(self) -> str:
         n = self.samples_per_iteration
@@ -198,6 +198,3 @@ class Fig9(TetherballRun):
     catalogue: ClassVar = {**TETHERBALL, "hireps": TETHERBALL["hireps"].with_params(n_options=15)}
 
     keep_samples: int | None = keep_option(120, "episodes")
-    options: int | None = option(
-        None, "initial HiREPS options (default: 15)", at_least(1), used_by=HIREPS_ONLY, param="n_options"
-    )

@@ -43,6 +43,8 @@ HIREPS_ONLY = ("hireps",)
 
 
 class TetherballTrial(Trial):
+    saved = ("diverged", "noise")
+
     def __init__(self, spec: TetherballRun, method: MethodConfig, k: int, seed: Any, threads: int | None):
         rng, self.task = streams(seed), Tetherball(episode_duration=spec.episode_duration, threads=threads)
         self.opt = spec.build(method, self.task, rng.optimiser, spec.iterations)
@@ -70,12 +72,6 @@ class TetherballTrial(Trial):
         head = f"{self.name} trial {self.k}: iteration {i + 1}/{self.iterations}"
         wound = f"wound {r['wound']}/{n} (left {r['left']}, right {r['right']})"
         return f"{head}, reward {row['mean_reward']:.2f}, {wound}, options {r['n_options']}{lr}"
-
-    def state(self) -> dict[str, Any]:
-        return {"diverged": self.diverged, "noise": self.noise.bit_generator.state}
-
-    def restore(self, state: dict[str, Any]) -> None:
-        self.diverged, self.noise.bit_generator.state = int(state["diverged"]), state["noise"]
 
     def finish(self) -> dict[str, Any]:
         means, priors = means_and_priors(self.opt)
@@ -149,12 +145,12 @@ class TetherballRun(Trials):
     samples_per_iteration: int = option(50, "new episodes per update", at_least(2))
     keep_samples: int | None = keep_option(400, "episodes")
     options: int | None = option(
-        None, "initial HiREPS options (default: 30)", at_least(1), used_by=HIREPS_ONLY, param="n_options"
+        None, "initial HiREPS options", at_least(1), used_by=HIREPS_ONLY, param="n_options"
     )
     min_options: int | None = option(
-        None, "fewest HiREPS options (default: 5)", at_least(1), used_by=HIREPS_ONLY, param="min_options"
+        None, "fewest HiREPS options", at_least(1), used_by=HIREPS_ONLY, param="min_options"
     )
-    epsilon: float | None = option(None, "KL bound ε (default: 1)", positive, used_by=REUSE, param="epsilon")
+    epsilon: float | None = option(None, "KL bound ε", positive, used_by=REUSE, param="epsilon")
     cov_shrinkage: float | None = option(
         None, "pseudo-samples of the previous covariance in each weighted-ML fit (default: 0, the paper's)",
         non_negative, used_by=REUSE, param="cov_shrinkage",
