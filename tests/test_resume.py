@@ -39,24 +39,27 @@ def _same(a, b):
 
 
 @pytest.mark.parametrize("name", ["hireps", "reps", "versatile", "cmaes"])
-def test_checkpointing_changes_nothing_and_resumes_exactly(name, tmp_path):
+def test_checkpointing_changes_nothing_and_resumes_exactly(name, tmp_path, monkeypatch):
     job = _job(name, _spec(200), 1, np.random.SeedSequence(3).spawn(2)[1])
     plain = run_trial(job)
     _same(plain, run_trial(job, tmp_path / "a"))  # checkpointing on vs off
 
-    # An interrupted trial: keep the checkpoint of iteration 4 and a CSV with one row too many, as a
-    # kill between the CSV row and the checkpoint of iteration 5 would leave them.
-    half = Job(_spec(80), job.method, job.trial, job.seed)
-    run_trial(half, tmp_path / "b")
+    # An interrupted trial of the same job (its optimiser told the same budget): stopped after iteration 5
+    # with its checkpoint, then a CSV with one row too many, as a kill between the CSV row and the
+    # checkpoint of iteration 6 would leave them.
+    calls = []
+
+    def stop_after_five():  # asked once before the trial starts, then after every iteration
+        calls.append(1)
+        return len(calls) == 6
+
+    monkeypatch.setattr(engine, "stop_requested", stop_after_five)
+    with pytest.raises(TrialStopped):
+        run_trial(job, tmp_path / "b")
+    monkeypatch.undo()
     npz, csv = checkpoint_paths(tmp_path / "b", name, 1)
     with np.load(npz) as data:
-        arrays = {k: data[k] for k in data.files}
-    meta = json.loads(str(arrays["meta"][()]))
-    meta["job"]["settings"] = dict(meta["job"]["settings"], total_samples=200)  # pretend: the 200 run
-    del meta["result"]  # and unfinished
-    arrays = {k: v for k, v in arrays.items() if not k.startswith("result/")}
-    arrays["meta"] = np.array(json.dumps(meta))
-    np.savez(npz, allow_pickle=False, **arrays)
+        assert json.loads(str(data["meta"][()]))["iteration"] == 5 and "result" not in data["meta"][()]
     with open(csv, "a") as f:
         f.write("half-written row\n")
     resumed = run_trial(job, tmp_path / "b")

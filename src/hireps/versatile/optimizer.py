@@ -853,7 +853,9 @@ class VersatileHiREPS:
             fresh=bool(self.context_dim),
             estimate_noise=bool(np.isnan(self.noise_)),
             neighbours=min(self.action_dim + 1, MAX_NEIGHBOURS),
-            max_probes=None if self.budget is None else (self.budget - self.n_evaluations_) // _CLUSTER_SHARE,
+            max_probes=None
+            if self.budget is None
+            else max(0, self.budget - self.n_evaluations_) // _CLUSTER_SHARE,
         )
         if self._stage.probes.done():  # nothing to test (e.g. every candidate joined without a test)
             self._advance_clustering()
