@@ -356,6 +356,24 @@ def test_a_clustering_takes_at_most_half_of_what_a_budget_has_left():
     assert searching >= 30 and len(opt.solutions_) == opt.n_options
 
 
+def test_at_the_end_of_a_budget_options_that_cannot_catch_up_get_the_low_share():
+    # The via-point task at the paper's 6,180 samples: at the end two options lie 9 below the best. Their
+    # recent improvement extrapolated over 50 generations reached the best (three equal shares); over the
+    # generations the budget still pays for (5 each) it does not, so the best option draws the most.
+    from hireps.tasks import ViaPoint
+
+    task = ViaPoint()
+    opt = VersatileHiREPS(10, task.init_mean, task.init_cov, budget=6180, rng=0)
+    for _ in range(206):
+        a = opt.ask(30)
+        info = opt.tell(a, task.evaluate(a))
+    values, shares = np.array(info.values), np.array(info.shares)
+    best = int(np.argmax(values))
+    behind = values < values[best] - 5
+    assert behind.sum() == 2
+    np.testing.assert_allclose(shares[behind], opt.low_share * shares[best])
+
+
 def test_a_capped_clustering_lets_tested_candidates_stand_apart_and_joins_untested_ones():
     from hireps.versatile.discovery import ClusterStage
 

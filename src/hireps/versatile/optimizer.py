@@ -191,7 +191,8 @@ class VersatileHiREPS:
     merge_every : float
         A deletion round among live options starts after every ``merge_every`` × λ × (live options) samples.
     horizon : float
-        Generations over which an option's recent rate of improvement is extrapolated.
+        Generations over which an option's recent rate of improvement is extrapolated (with a budget, at
+        most the generations each live option can still have at an equal share of what is left).
     epsilon_gating : float
         Bound on KL(p'‖p) of each gating update.
     context_dim : int
@@ -489,7 +490,7 @@ class VersatileHiREPS:
         """Shares of the live options per context, (n, k_live)."""
         values = self._values_at(live, s) if self.context_dim else np.array([[o.value for o in live]])
         spreads = np.array([o.spread for o in live])
-        gains = np.array([self.horizon * o.improvement() for o in live])
+        gains = np.array([self._horizon() * o.improvement() for o in live])
         gains = np.where(np.isnan(gains), np.inf, gains)  # horizon 0 times an unknown (inf) rate
         return allocation.shares(values, spreads, gains, self._optimism, self.low_share)
 
@@ -726,6 +727,16 @@ class VersatileHiREPS:
             self._start_seeds()
         return archived
 
+    def _horizon(self) -> float:
+        """Generations over which an option's recent improvement is extrapolated: ``horizon``, and with a
+        budget no more than the generations each live option can still have at an equal share of what is
+        left (an option cannot gain what the budget will not pay for)."""
+        if self.budget is None:
+            return self.horizon
+        live = max(1, sum(o.live for o in self._options))
+        left = max(0, self.budget - self.n_evaluations_) / (self._lam * live)
+        return min(self.horizon, left)
+
     def _behind(self, o: Option) -> bool:
         """Whether the option cannot become the best: its score, plus what it may still gain (its recent
         improvement over ``horizon`` generations and ``optimism`` reward spreads), stays below the best
@@ -737,7 +748,7 @@ class VersatileHiREPS:
         if self.context_dim:
             return False
         best = max(self._score(x) for x in self._options)
-        reach = self._score(o) + self.horizon * o.improvement() + self._optimism * o.spread
+        reach = self._score(o) + self._horizon() * o.improvement() + self._optimism * o.spread
         return bool(reach < best - _TOL_BEST * self._reward_scale())
 
     def _done(self, o: Option, tol: float) -> str:
