@@ -698,3 +698,56 @@ def test_contextual_probes_of_one_test_share_neighbouring_contexts():
     assert len(groups) > 1
     for ranks in groups.values():  # each group on consecutive context ranks
         assert max(ranks) - min(ranks) == len(ranks) - 1
+
+
+def _two_contextual_modes(rng):
+    """A 10-D two-mode contextual quadratic: mode m's optimum o_m + g_m s moves with s (offsets at least
+    2.5 apart in [-2, 2]^10, gains ~ N(0, 0.25 I)); mode A is better below s = 0.2, mode B above."""
+    while True:
+        offsets = rng.uniform(-2, 2, (2, 10))
+        if np.linalg.norm(offsets[0] - offsets[1]) >= 2.5:
+            break
+    gains = 0.5 * rng.standard_normal((2, 10))
+
+    def reward(x, s):
+        u = s[:, 0]
+        heights = np.stack([2 * (0.2 - u), 2 * (u - 0.2)], axis=1)
+        optima = offsets[None] + gains[None] * u[:, None, None]
+        return np.max(heights - np.sum((x[:, None] - optima) ** 2, axis=2), axis=1)
+
+    return reward, offsets, gains
+
+
+def _contextual_run(seed, iterations, check=None):
+    task_seed, context_seed, opt_seed = np.random.SeedSequence(0).spawn(5)[seed].spawn(3)
+    reward, offsets, gains = _two_contextual_modes(np.random.default_rng(task_seed))
+    contexts = np.random.default_rng(context_seed)
+    opt = VersatileHiREPS(10, init_cov=4.0, context_dim=1, budget=20_000, rng=np.random.default_rng(opt_seed))
+    for _ in range(iterations):
+        s = contexts.uniform(-1, 1, (200, 1))
+        a = opt.ask(contexts=s)
+        before = {o.id: o for o in opt._options if o.live}
+        widening = {i for i, o in before.items() if not o.narrowing()}
+        info = opt.tell(a, reward(a, s), contexts=s)
+        if check is not None:
+            check(info, widening)
+    return opt, offsets, gains
+
+
+def test_with_contexts_a_search_that_is_still_widening_is_never_deleted_as_a_duplicate():
+    # A seed's search starts with a small step and widens while it looks for its slope; meanwhile its linear
+    # mean is no point of its basin. Here (seed 0) the previous rule deleted the second mode's option at the
+    # 6th update, widening (largest std 2.0, its widest), as "in the same basin" as the first mode's.
+    deleted = []
+
+    def check(info, widening):
+        for i, _ in info.deleted:
+            assert i not in widening
+            deleted.append(i)
+
+    opt, offsets, gains = _contextual_run(0, 30, check)
+    assert len(opt._options) == 2  # one option per mode, each near its mode's optimum at every context
+    for s in (-0.5, 0.5):
+        means = opt.solutions([[s]])[0][0]
+        optima = offsets + gains * s
+        assert np.min(np.linalg.norm(means[:, None] - optima[None], axis=2), axis=0).max() < 0.5

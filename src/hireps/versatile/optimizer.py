@@ -809,16 +809,16 @@ class VersatileHiREPS:
         """A new exploration once every option of the last one has finished or settled (noise, or contexts
         whose value an option's model cannot fit, can keep a search live that no longer improves) — with a
         budget, only if what is left pays for its draws, as many evaluations again for clustering them and
-        starting options, and three times the samples an option has needed so far (the median) to finish or
-        settle: options of a late restart that cannot converge would draw the last batches. (What a settled
-        option drew since it settled, e.g. one straddling two contextual modes, does not count.)"""
+        starting options, and the samples an option has needed so far (the median) to finish or settle:
+        options of a late restart that cannot converge would draw the last batches. (What a settled option
+        drew since it settled, e.g. one straddling two contextual modes, does not count.)"""
         if self._discovery.seeds or any(o.live and not o.settled() for o in self._options):
             return
         size = self._discovery.next_size()
         if self.budget is not None:
             needed = [o.settled_at if o.settled_at >= 0 else o.samples for o in self._options]
             finish = float(np.median(needed)) if needed else 0.0
-            if 2 * size + 3 * finish > self.budget - self.n_evaluations_:
+            if 2 * size + finish > self.budget - self.n_evaluations_:
                 return
         self._discovery.start(size)
 
@@ -926,6 +926,10 @@ class VersatileHiREPS:
             if not np.isfinite(dist[j]):
                 continue
             other = opts[j]
+            if self.context_dim and any(x.live and not x.narrowing() for x in (o, other)):
+                # With contexts a widening search's linear mean may straddle the modes of its contexts
+                # (`Option.narrowing`): a test between its means would not be about its basin.
+                continue
             if (
                 o.live
                 and other.live

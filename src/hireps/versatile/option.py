@@ -65,6 +65,7 @@ class Option:
     status: str = "live"
     why: str = ""
     settled_at: int = -1  # `samples` when it first settled (-1: not yet)
+    widest: float = 0.0  # the largest standard deviation its search has had after a generation
 
     @classmethod
     def start(
@@ -119,6 +120,12 @@ class Option:
         a twentieth of its reward spread per generation (a converging search rises by about its spread or more
         per generation; noise or a value model that cannot fit keeps the spread and stops the rise)."""
         return len(self.trace) > TRACE and self.improvement() <= 0.05 * self.spread
+
+    def narrowing(self) -> bool:
+        """Whether its search has narrowed since its widest (after at least one generation): a seed's search
+        starts with a small step and widens while it looks for its slope; until it narrows, its mean is no
+        point of its basin yet."""
+        return self.cma.max_std() < self.widest
 
     def strayed(self) -> bool:
         """Whether its best row lies far outside its search distribution (more than 10 standard deviations):
@@ -175,6 +182,7 @@ class Option:
             generation(self.cma, x, f, params(n), max_std, min_std)
             self.value, self.spread = float(f.mean()), float(f.std())
         self.since_best += 1
+        self.widest = max(self.widest, self.cma.max_std())
         self.trace = [*self.trace, self.value][-(TRACE + 1) :]
         if self.settled_at < 0 and self.settled():
             self.settled_at = self.samples
@@ -202,6 +210,7 @@ class Option:
             "status": self.status,
             "why": self.why,
             "settled_at": self.settled_at,
+            "widest": self.widest,
             "sigma": self.cma.sigma,
             "generations": self.cma.generations,
         }
@@ -283,6 +292,7 @@ class Option:
             status,
             str(meta["why"]),
             int(meta.get("settled_at", -1)),
+            float(meta.get("widest", np.inf)),  # files before it: every search counts as narrowing
         )
 
 
