@@ -751,3 +751,16 @@ def test_with_contexts_a_search_that_is_still_widening_is_never_deleted_as_a_dup
         means = opt.solutions([[s]])[0][0]
         optima = offsets + gains * s
         assert np.min(np.linalg.norm(means[:, None] - optima[None], axis=2), axis=0).max() < 0.5
+
+
+def test_with_a_budget_a_restart_starts_when_what_is_left_pays_once_for_an_option():
+    # Seed 4's first exploration seeds both options in one mode; the one kept settles after 8,892 samples,
+    # at the 51st of 100 updates. What is left (~9,800) pays once for that, not three times (the previous
+    # rule): the restart finds the other mode, and the greedy policy is the per-context optimum on both sides.
+    opt, offsets, gains = _contextual_run(4, 100)
+    assert opt.history_[-1].restarts >= 2
+    assert opt.n_evaluations_ == 20_000
+    for s in (-0.6, 0.6):
+        greedy = opt.solutions([[s]])[0][0, 0]
+        best = offsets[0 if s < 0.2 else 1] + gains[0 if s < 0.2 else 1] * s
+        assert np.linalg.norm(greedy - best) < 0.05
