@@ -764,3 +764,25 @@ def test_with_a_budget_a_restart_starts_when_what_is_left_pays_once_for_an_optio
         greedy = opt.solutions([[s]])[0][0, 0]
         best = offsets[0 if s < 0.2 else 1] + gains[0 if s < 0.2 else 1] * s
         assert np.linalg.norm(greedy - best) < 0.05
+
+
+def test_the_best_row_of_a_stalled_search_gets_a_search_of_its_own():
+    # Vincent (CEC 2013 F7): 36 optima whose basins narrow towards the lower bound. A search that keeps its
+    # breadth without beating a lucky best row is archived as stalled; before, that row stayed its solution,
+    # 1e-4 to 5e-3 below the optimum (2 of 36 optima missed at 1e-4 in each of two tuning runs).
+    from hireps.tasks.multimodal import get_function
+
+    fn = get_function("F7")
+    opt = VersatileHiREPS(2, bounds=(fn.lower, fn.upper), budget=fn.budget, rng=0)
+    refined = 0
+    while opt.n_evaluations_ < 12_000:
+        before = {o.id: (o.best_x.copy(), o.best_f, o.last_f, o.seed_value) for o in opt._options if o.live}
+        a = opt.ask()
+        info = opt.tell(a, fn.raw(a))
+        for i, why in info.archived:
+            x, best, last, start = before[i]
+            if why == "stalled" and best > last and best > start + 1e-6:
+                new = [o for o in opt._options if o.id != i and np.array_equal(o.seed_point, x)]
+                assert len(new) == 1 and new[0].live and new[0].best_f == best
+                refined += 1
+    assert refined >= 1

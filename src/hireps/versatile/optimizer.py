@@ -767,11 +767,28 @@ class VersatileHiREPS:
 
     def _archive(self, o: Option, why: str) -> None:
         """Archive an option. If its best row strayed from where it converged, that row may lie in another
-        basin: it waits as a seed of its own, and the option keeps the best row of its last generation."""
+        basin: it waits as a seed of its own, and the option keeps the best row of its last generation. If it
+        stalled above the row it started from, its best row is refined likewise, by a search of its own."""
         if not self.context_dim and o.strayed() and o.best_f > o.last_f:
             z = self._whiten(np.array([o.best_x, o.cma.mean]))
             gap = float(np.linalg.norm(z[0] - z[1]))
             step = min(self.seed_step, 0.5 * gap / np.sqrt(self.action_dim))
+            self._discovery.seeds.insert(0, Seed(o.best_x.copy(), o.best_f, step))
+            o.best_x, o.best_f = o.last_x.copy(), o.last_f
+        elif (
+            not self.context_dim
+            and why == "stalled"
+            and o.best_f > o.last_f
+            and o.best_f > o.seed_value + _TOL_F * self._reward_scale()
+        ):
+            # A stalled search kept its breadth without beating its best row: that row, once a lucky draw,
+            # is refined by a search of its own, with a step no larger than the stalled search's when it
+            # found it nor than half the way to the nearest other solution (per coordinate). It starts at
+            # once (it takes the place this option frees); one that never beats its start is not re-seeded.
+            others = [self._point(x) for x in self._options if x is not o]
+            z = self._whiten(np.array([o.best_x, *others]))
+            nearest = float(np.min(np.linalg.norm(z[1:] - z[0], axis=1))) if others else np.inf
+            step = min(self.seed_step, o.std_at_best / self._sigma0, 0.5 * nearest / np.sqrt(self.action_dim))
             self._discovery.seeds.insert(0, Seed(o.best_x.copy(), o.best_f, step))
             o.best_x, o.best_f = o.last_x.copy(), o.last_f
         o.status, o.why = "archived", why
