@@ -121,6 +121,7 @@ def upgrade(
             value_range=(float(ranges[i, 0]), float(ranges[i, 1])),
             seed_point=seeds[i].copy(),
             seed_value=float(seed_values[i]),
+            widest=np.inf,  # as for every file before the widest std was kept: every search is narrowing
         )
         m, a = o.to_state(f"options/{i}/")
         option_meta.append(m)
