@@ -738,12 +738,9 @@ def test_with_contexts_a_search_that_is_still_widening_is_never_deleted_as_a_dup
     # A seed's search starts with a small step and widens while it looks for its slope; meanwhile its linear
     # mean is no point of its basin. Here (seed 0) the previous rule deleted the second mode's option at the
     # 6th update, widening (largest std 2.0, its widest), as "in the same basin" as the first mode's.
-    deleted = []
-
     def check(info, widening):
         for i, _ in info.deleted:
             assert i not in widening
-            deleted.append(i)
 
     opt, offsets, gains = _contextual_run(0, 30, check)
     assert len(opt._options) == 2  # one option per mode, each near its mode's optimum at every context

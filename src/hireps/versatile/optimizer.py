@@ -490,7 +490,8 @@ class VersatileHiREPS:
         """Shares of the live options per context, (n, k_live)."""
         values = self._values_at(live, s) if self.context_dim else np.array([[o.value for o in live]])
         spreads = np.array([o.spread for o in live])
-        gains = np.array([self._horizon() * o.improvement() for o in live])
+        horizon = self._horizon()
+        gains = np.array([horizon * o.improvement() for o in live])
         gains = np.where(np.isnan(gains), np.inf, gains)  # horizon 0 times an unknown (inf) rate
         return allocation.shares(values, spreads, gains, self._optimism, self.low_share)
 
@@ -769,26 +770,25 @@ class VersatileHiREPS:
         """Archive an option. If its best row strayed from where it converged, that row may lie in another
         basin: it waits as a seed of its own, and the option keeps the best row of its last generation. If it
         stalled above the row it started from, its best row is refined likewise, by a search of its own."""
-        if not self.context_dim and o.strayed() and o.best_f > o.last_f:
-            z = self._whiten(np.array([o.best_x, o.cma.mean]))
-            gap = float(np.linalg.norm(z[0] - z[1]))
-            step = min(self.seed_step, 0.5 * gap / np.sqrt(self.action_dim))
-            self._discovery.seeds.insert(0, Seed(o.best_x.copy(), o.best_f, step))
-            o.best_x, o.best_f = o.last_x.copy(), o.last_f
-        elif (
-            not self.context_dim
-            and why == "stalled"
-            and o.best_f > o.last_f
-            and o.best_f > o.seed_value + _TOL_F * self._reward_scale()
-        ):
-            # A stalled search kept its breadth without beating its best row: that row, once a lucky draw,
-            # is refined by a search of its own, with a step no larger than the stalled search's when it
-            # found it nor than half the way to the nearest other solution (per coordinate). It starts at
-            # once (it takes the place this option frees); one that never beats its start is not re-seeded.
-            others = [self._point(x) for x in self._options if x is not o]
-            z = self._whiten(np.array([o.best_x, *others]))
-            nearest = float(np.min(np.linalg.norm(z[1:] - z[0], axis=1))) if others else np.inf
-            step = min(self.seed_step, o.std_at_best / self._sigma0, 0.5 * nearest / np.sqrt(self.action_dim))
+        step = None
+        if not self.context_dim and o.best_f > o.last_f:
+            if o.strayed():
+                z = self._whiten(np.array([o.best_x, o.cma.mean]))
+                gap = float(np.linalg.norm(z[0] - z[1]))
+                step = min(self.seed_step, 0.5 * gap / np.sqrt(self.action_dim))
+            elif why == "stalled" and o.best_f > o.seed_value + _TOL_F * self._reward_scale():
+                # A stalled search kept its breadth without beating its best row: that row, once a lucky
+                # draw, is refined by a search of its own, with a step no larger than the stalled search's
+                # when it found it nor than half the way to the nearest other solution (per coordinate). It
+                # starts at once (in the place this option frees); one that never beats its start is not
+                # re-seeded.
+                others = [self._point(x) for x in self._options if x is not o]
+                z = self._whiten(np.array([o.best_x, *others]))
+                nearest = float(np.min(np.linalg.norm(z[1:] - z[0], axis=1))) if others else np.inf
+                step = min(
+                    self.seed_step, o.std_at_best / self._sigma0, 0.5 * nearest / np.sqrt(self.action_dim)
+                )
+        if step is not None:
             self._discovery.seeds.insert(0, Seed(o.best_x.copy(), o.best_f, step))
             o.best_x, o.best_f = o.last_x.copy(), o.last_f
         o.status, o.why = "archived", why
