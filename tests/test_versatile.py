@@ -763,6 +763,22 @@ def test_with_a_budget_a_restart_starts_when_what_is_left_pays_once_for_an_optio
         assert np.linalg.norm(greedy - best) < 0.05
 
 
+def test_with_a_budget_a_late_restart_starts_only_the_options_that_what_is_left_pays_for():
+    # Himmelblau (CEC 2013 F4), the competition's 50,000 evaluations: the four optima are held long before
+    # the end, and the last restart's clustering seeds a dozen basins with ~1,600 evaluations left. Before,
+    # all twelve started and shared them: the run ended with 16 solutions, 12 of them unconverged searches.
+    from hireps.tasks.multimodal import get_function
+
+    fn = get_function("F4")
+    opt = VersatileHiREPS(2, bounds=(fn.lower, fn.upper), budget=fn.budget, rng=0)
+    while opt.n_evaluations_ < fn.budget:
+        a = opt.ask()
+        opt.tell(a, fn.raw(a))
+    assert opt.history_[-1].restarts >= 5
+    assert opt.solution_status_ == ("converged",) * 4
+    assert np.all(opt.solution_values_ > fn.optimum_value - 1e-8)
+
+
 def test_the_best_row_of_a_stalled_search_gets_a_search_of_its_own():
     # Vincent (CEC 2013 F7): 36 optima whose basins narrow towards the lower bound. A search that keeps its
     # breadth without beating a lucky best row is archived as stalled; before, that row stayed its solution,

@@ -798,12 +798,31 @@ class VersatileHiREPS:
         if self._score(o) >= best - _TOL_F * self._reward_scale() * 1e4:
             self._discovery.found += 1
 
+    def _finish_samples(self) -> float | None:
+        """The samples an option has needed to finish or settle (the median over the options that have;
+        what a settled option drew since it settled does not count), None before any has."""
+        needed = [
+            o.settled_at if o.settled_at >= 0 else o.samples
+            for o in self._options
+            if not o.live or o.settled()
+        ]
+        return float(np.median(needed)) if needed else None
+
     def _start_seeds(self) -> int:
-        """Start options on waiting basins while fewer than ``n_options`` are live."""
+        """Start options on waiting basins while fewer than ``n_options`` are live — with a budget, only while
+        what is left pays for every unsettled live option and the new one to need as many samples as an
+        option has needed to finish (`_finish_samples`): a late restart's seeds beyond that wait, and its
+        options converge instead of sharing the last batches unconverged."""
         started = 0
         live = sum(o.live for o in self._options)
+        most = self.n_options
+        finish = None if self.budget is None else self._finish_samples()
+        if finish is not None:
+            unsettled = sum(o.live and not o.settled() for o in self._options)
+            affordable = int((self.budget - self.n_evaluations_) // max(finish, 1.0)) - unsettled
+            most = min(most, live + max(0, affordable))
         shape = self.init_cov / self._sigma0**2
-        while self._discovery.seeds and live < self.n_options:
+        while self._discovery.seeds and live < most:
             seed = self._discovery.seeds.pop(0)
             o = Option.start(
                 self._next_id,
@@ -833,8 +852,7 @@ class VersatileHiREPS:
             return
         size = self._discovery.next_size()
         if self.budget is not None:
-            needed = [o.settled_at if o.settled_at >= 0 else o.samples for o in self._options]
-            finish = float(np.median(needed)) if needed else 0.0
+            finish = self._finish_samples() or 0.0  # every live option has settled: all count
             if 2 * size + finish > self.budget - self.n_evaluations_:
                 return
         self._discovery.start(size)
