@@ -59,10 +59,15 @@ def _viapoint_trial(job: tuple[str, np.random.SeedSequence]) -> dict[int, tuple[
     method, seed = job
     task = ViaPoint()
     out: dict[int, tuple[float, dict[str, float]]] = {}
-    if method == "versatile":  # one call per budget: the optimiser is told the budget it will get
+    if method in ("versatile", "versatile, reuse"):  # one call per budget: it is told the budget it gets
         for b in BUDGETS:
             opt = VersatileHiREPS(
-                10, task.init_mean, task.init_cov, budget=b, rng=np.random.default_rng(seed)
+                10,
+                task.init_mean,
+                task.init_cov,
+                budget=b,
+                reuse=method == "versatile, reuse",
+                rng=np.random.default_rng(seed),
             )
             for _ in range(b // N):
                 a = opt.ask(N)
@@ -106,7 +111,15 @@ def _viapoint_trial(job: tuple[str, np.random.SeedSequence]) -> dict[int, tuple[
     return out
 
 
-VIAPOINT_METHODS = ("versatile", "versatile, no budget", "hireps", "reps", "cmaes", "2 x cmaes/2")
+VIAPOINT_METHODS = (
+    "versatile",
+    "versatile, reuse",
+    "versatile, no budget",
+    "hireps",
+    "reps",
+    "cmaes",
+    "2 x cmaes/2",
+)
 
 
 def viapoint_table(trials: int, seed: int, workers: int, methods: tuple[str, ...] = VIAPOINT_METHODS) -> None:

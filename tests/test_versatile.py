@@ -443,11 +443,12 @@ def test_get_params_are_the_constructor_arguments_and_rebuild_the_optimiser():
 
 @pytest.mark.parametrize("stop", [1, 2, 3, 8, 25, 60])  # explore, clustering, search, merges, restarts
 @pytest.mark.parametrize("pending", [False, True])
-def test_save_load_continues_bit_identically(tmp_path, stop, pending):
+@pytest.mark.parametrize("reuse", [False, True])
+def test_save_load_continues_bit_identically(tmp_path, stop, pending, reuse):
     f = peaks(SQUARE)
     rng = np.random.default_rng(2)
-    ref = VersatileHiREPS(2, init_cov=2.0, rng=4)
-    cut = VersatileHiREPS(2, init_cov=2.0, rng=4)
+    ref = VersatileHiREPS(2, init_cov=2.0, reuse=reuse, rng=4)
+    cut = VersatileHiREPS(2, init_cov=2.0, reuse=reuse, rng=4)
     noise = [1e-3 * rng.standard_normal(50) for _ in range(80)]
     for i in range(80):
         if i == stop:
@@ -482,6 +483,8 @@ def test_bad_input_is_refused():
         VersatileHiREPS(2, init_cov=-np.eye(2))
     with pytest.raises(ValueError, match="budget"):
         VersatileHiREPS(2, budget=0)
+    with pytest.raises(ValueError, match="reuse"):
+        VersatileHiREPS(2, reuse=1)
     with pytest.raises(ValueError, match="bounds"):
         VersatileHiREPS(2, bounds=([0.0, 0.0], [1.0, 0.0]))
     with pytest.raises(ValueError, match="bounds"):
@@ -777,6 +780,47 @@ def test_with_a_budget_a_late_restart_starts_only_the_options_that_what_is_left_
     assert opt.history_[-1].restarts >= 5
     assert opt.solution_status_ == ("converged",) * 4
     assert np.all(opt.solution_values_ > fn.optimum_value - 1e-8)
+
+
+def test_with_reuse_an_option_converges_on_fewer_new_evaluations():
+    # A 5-D quadratic: without reuse the option converges after 1,152 evaluations (48 generations of 24),
+    # with reuse after about 700 (each generation carries about half of the last one's samples over).
+    c = np.array([1.0, -2.0, 0.5, 3.0, -1.0])
+
+    def f(x):
+        return -np.sum((x - c) ** 2, axis=1)
+
+    cost = {}
+    for reuse in (False, True):
+        opt = VersatileHiREPS(5, init_cov=16.0, budget=6000, reuse=reuse, rng=0)
+        while not opt._options or opt._options[0].live:
+            a = opt.ask()
+            opt.tell(a, f(a))
+        o = opt._options[0]
+        assert o.why == "converged" and o.best_f > -1e-8
+        cost[reuse] = (o.samples, o.samples / o.cma.generations)
+    assert cost[False][1] >= 24
+    assert cost[True][1] < 0.6 * 24 and cost[True][0] < 0.75 * cost[False][0]
+
+
+def test_a_generation_steps_by_its_fresh_samples_when_others_were_carried_over():
+    # Half of a generation's samples carried over from the last one, at the mean and best: ranked again they
+    # keep the mean where it is and shorten the step-size path (σ shrinks); fed by the fresh samples alone,
+    # which lie one unit away, the path is long (σ grows). The mean and covariance follow every sample.
+    d, lam = 4, 24
+    p = CMAParams.default(d, lam, 8.0, max_rate=0.4)
+    rng = np.random.default_rng(0)
+    x = np.vstack([np.zeros((lam // 2, d)), 0.3 * rng.standard_normal((lam // 2, d)) + 1.0])
+    f = np.concatenate([np.zeros(lam // 2), -np.sum(x[lam // 2 :] ** 2, axis=1)])
+    fresh = np.arange(lam) >= lam // 2
+    states = {}
+    for mask in (None, fresh, np.ones(lam, dtype=bool)):
+        state = CMAState.start(np.zeros(d), 0.3)
+        generation(state, x, f, p, np.inf, 0.0, mask)
+        states["none" if mask is None else int(mask.sum())] = state
+    assert states["none"].sigma == states[lam].sigma  # all fresh: the plain generation
+    np.testing.assert_array_equal(states["none"].mean, states[lam // 2].mean)  # the mean follows every sample
+    assert states[lam // 2].sigma > 0.3 > states["none"].sigma
 
 
 def test_the_best_row_of_a_stalled_search_gets_a_search_of_its_own():

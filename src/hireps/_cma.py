@@ -119,12 +119,21 @@ class CMAState:
 
 
 def generation(
-    state: CMAState, x: Array, rewards: Array, p: CMAParams, max_std: float, min_std: float = 0.0
+    state: CMAState,
+    x: Array,
+    rewards: Array,
+    p: CMAParams,
+    max_std: float,
+    min_std: float = 0.0,
+    fresh: NDArray[np.bool_] | None = None,
 ) -> None:
     """One active CMA-ES generation on the λ = ``p.lam`` samples ``x`` (λ, d) with ``rewards`` (λ,), in place.
 
     ``max_std`` caps :math:`\\sigma\\sqrt{\\lambda_{max}(C)}` (an option never grows broader than that);
     ``min_std`` is its floor (σ would otherwise shrink to underflow on a kink, e.g. an optimum on a bound).
+    ``fresh`` (with samples reused from the last generation: True for the samples drawn for this one): the
+    step-size path is fed by the fresh samples alone, ranked among themselves — a reused sample that was
+    selected last time lies near the new mean, and ranked again it shortens the path, shrinking σ early.
     """
     if x.shape != (p.lam, p.d) or rewards.shape != (p.lam,):
         raise ValueError(f"a generation needs {p.lam} samples of dimension {p.d}, got {x.shape}")
@@ -135,15 +144,24 @@ def generation(
     y = (x[order] - state.mean) / state.sigma  # (λ, d)
     w = p.weights
     y_w = w[: p.mu] @ y[: p.mu]
+    old_mean = state.mean
     state.mean = state.mean + state.sigma * y_w  # Eq. (41), c_m = 1
 
     # Step-size path and cumulative step-size adaptation, Eqs. (43) and (44).
-    state.p_sigma = (1 - p.c_sigma) * state.p_sigma + np.sqrt(p.c_sigma * (2 - p.c_sigma) * p.mu_eff) * (
-        c_inv_sqrt @ y_w
-    )
+    step, mu_eff = y_w, p.mu_eff
+    if fresh is not None and 2 <= int(np.sum(fresh)) < len(fresh):
+        f_order = np.argsort(-rewards[fresh], kind="stable")
+        raw = np.log((len(f_order) + 1) / 2) - np.log(np.arange(1, len(f_order) + 1))
+        w_fresh = raw[raw > 0] / raw[raw > 0].sum()
+        step = w_fresh @ ((x[fresh][f_order[: len(w_fresh)]] - old_mean) / state.sigma)
+        mu_eff = 1.0 / float(np.sum(w_fresh**2))
+    kept = (1 - p.c_sigma) * state.p_sigma
+    path = kept + np.sqrt(p.c_sigma * (2 - p.c_sigma) * p.mu_eff) * (c_inv_sqrt @ y_w)
+    state.p_sigma = path if step is y_w else kept + np.sqrt(p.c_sigma * (2 - p.c_sigma) * mu_eff) * (c_inv_sqrt @ step)
     g = state.generations + 1
     norm_ps = float(np.linalg.norm(state.p_sigma))
-    h_sigma = norm_ps / np.sqrt(1 - (1 - p.c_sigma) ** (2 * g)) < (1.4 + 2 / (p.d + 1)) * p.chi_n
+    # the stall indicator of the rank-one update follows the path of every sample
+    h_sigma = float(np.linalg.norm(path)) / np.sqrt(1 - (1 - p.c_sigma) ** (2 * g)) < (1.4 + 2 / (p.d + 1)) * p.chi_n
 
     # Rank-one path and the active covariance update, Eqs. (45)–(47).
     state.p_c = (1 - p.c_c) * state.p_c + h_sigma * np.sqrt(p.c_c * (2 - p.c_c) * p.mu_eff) * y_w

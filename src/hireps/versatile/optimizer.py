@@ -45,6 +45,7 @@ _FLOOR = 1e-14  # smallest standard deviation of an option, as a fraction of the
 _TOL_BEST = 1e-3  # an option this close to the best score (a fraction of the reward scale) is in contention
 _CLUSTER_SHARE = 2  # a clustering's tests take at most 1/this of the evaluations a budget has left
 _PATIENCE = 5  # generations an option may stay out of contention before it is archived as it is
+_REFRESH = 0.2  # with reuse: the least fraction of a generation's samples that are new draws
 
 
 @dataclass(frozen=True)
@@ -136,6 +137,7 @@ _PARAMETERS: dict[str, tuple[Callable[[Any], bool], str]] = {
     "epsilon_gating": (_number(0.0), "a finite number > 0"),
     "context_dim": (_integer(0), "an integer >= 0"),
     "budget": (_integer(1, optional=True), "None or an integer >= 1"),
+    "reuse": (lambda v: isinstance(v, bool), "True or False"),
 }
 
 
@@ -205,6 +207,11 @@ class VersatileHiREPS:
     budget : int or None
         Evaluations the caller will spend, when known: no restart starts that could not use at least as many
         evaluations again for its options. None: anytime (restarts go on while the options converge).
+    reuse : bool
+        Carry samples over from one generation of an option to the next by importance mixing (without
+        contexts; `Option.run_generations`): a generation then costs fewer new evaluations. Off by default
+        (measured in ``docs/algorithm.md``: it holds the via-point task's optimal modes at 6,180 samples far
+        more often, and is mixed on the CEC suite).
     rng : int, SeedSequence or Generator
         Source of all randomness.
     """
@@ -228,6 +235,7 @@ class VersatileHiREPS:
         context_dim: int = 0,
         bounds: ArrayLike | None = None,
         budget: int | None = None,
+        reuse: bool = False,
         rng: int | np.random.Generator | np.random.SeedSequence | None = 0,
     ) -> None:
         if not _integer(1)(action_dim):
@@ -273,6 +281,7 @@ class VersatileHiREPS:
         self.horizon = float(horizon)
         self.epsilon_gating = float(epsilon_gating)
         self.budget = None if budget is None else int(budget)
+        self.reuse = reuse
 
         self._lam = self.popsize or max(24 + 8 * c, 2 * n_features)
         self._optimism = self.optimism if self.optimism is not None else 2 + np.sqrt(d / 2)
@@ -555,7 +564,7 @@ class VersatileHiREPS:
             for j, o in enumerate(drawing):
                 mine = rows[choice == j]
                 if len(mine):
-                    actions[mine] = self._inside(o.sample(s[mine], self._contexts, self.rng_))
+                    actions[mine] = self._inside(o.sample(s[mine], self._contexts, self.rng_, self._refresh))
                     owner[mine] = o.id
         elif len(rows):  # no option yet and the exploration is complete: draws for the next exploration
             z = self.rng_.standard_normal((len(rows), d))
@@ -717,7 +726,9 @@ class VersatileHiREPS:
         for o in self._options:
             if not o.live:
                 continue
-            if not o.run_generations(self._cma_params, self._max_std, self._min_std, tol, self._contexts):
+            if not o.run_generations(
+                self._cma_params, self._max_std, self._min_std, tol, self._contexts, self._refresh, self.rng_
+            ):
                 continue
             o.behind = o.behind + 1 if self._behind(o) else 0
             why = self._done(o, tol)
@@ -734,9 +745,17 @@ class VersatileHiREPS:
         left (an option cannot gain what the budget will not pay for)."""
         if self.budget is None:
             return self.horizon
-        live = max(1, sum(o.live for o in self._options))
-        left = max(0, self.budget - self.n_evaluations_) / (self._lam * live)
+        live = [o for o in self._options if o.live]
+        cost = float(self._lam)  # new samples per generation: λ, fewer with reuse
+        if self._refresh is not None and live:
+            cost = float(np.clip(np.mean([o.samples / max(o.cma.generations, 1) for o in live]), 1, cost))
+        left = max(0, self.budget - self.n_evaluations_) / (cost * max(1, len(live)))
         return min(self.horizon, left)
+
+    @property
+    def _refresh(self) -> float | None:
+        """Reuse's least fraction of new draws per generation (None: no reuse; with contexts never)."""
+        return _REFRESH if self.reuse and not self.context_dim else None
 
     def _behind(self, o: Option) -> bool:
         """Whether the option cannot become the best: its score, plus what it may still gain (its recent
@@ -817,7 +836,7 @@ class VersatileHiREPS:
         live = sum(o.live for o in self._options)
         most = self.n_options
         finish = None if self.budget is None else self._finish_samples()
-        if finish is not None:
+        if self.budget is not None and finish is not None:
             unsettled = sum(o.live and not o.settled() for o in self._options)
             affordable = int((self.budget - self.n_evaluations_) // max(finish, 1.0)) - unsettled
             most = min(most, live + max(0, affordable))
@@ -1171,7 +1190,7 @@ class VersatileHiREPS:
             meta, arrays = upgrade(meta, arrays, STATE_VERSION)
         if meta["state_version"] != STATE_VERSION:
             raise ValueError(f"unknown VersatileHiREPS state version {meta['state_version']!r}")
-        params = dict(meta["params"])
+        params = {"reuse": False, **meta["params"]}  # files before reuse: none
         expected = [p for p in inspect.signature(cls).parameters if p != "rng"]
         if sorted(params) != sorted(expected):
             raise ValueError(f"parameters {sorted(params)} do not match VersatileHiREPS")

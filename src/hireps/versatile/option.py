@@ -30,6 +30,14 @@ GAIN_RIDGE = 0.1
 """Ridge of the contextual gain regression, relative to the variance of the contexts."""
 
 
+def log_density(x: Array, mean: Array, cov: Array) -> Array:
+    """log N(x | mean, cov) of the rows of ``x``, up to the constant (−d/2) log 2π."""
+    values, vectors = np.linalg.eigh(cov)
+    values = np.maximum(values, 1e-300)
+    z = (x - mean) @ vectors / np.sqrt(values)
+    return np.asarray(-0.5 * np.sum(z * z, axis=1) - 0.5 * float(np.sum(np.log(values))))
+
+
 @dataclass
 class Option:
     """The state of one option (mutable; the optimiser owns the list of options).
@@ -66,6 +74,11 @@ class Option:
     why: str = ""
     settled_at: int = -1  # `samples` when it first settled (-1: not yet)
     widest: float = 0.0  # the largest standard deviation its search has had after a generation
+    # Reuse (`VersatileHiREPS(reuse=True)`): the first `reused` pending rows were carried over from the last
+    # generation, whose search distribution N(prev_mean, prev_cov) new draws are thinned against.
+    reused: int = 0
+    prev_mean: Array = field(default_factory=lambda: np.zeros(0))
+    prev_cov: Array = field(default_factory=lambda: np.zeros((0, 0)))
 
     @classmethod
     def start(
@@ -103,10 +116,27 @@ class Option:
             return np.tile(self.cma.mean, (len(s), 1))
         return np.asarray(self.cma.mean + (s - contexts.center) @ self.gains.T)
 
-    def sample(self, s: Array, contexts: Contexts, rng: np.random.Generator) -> Array:
-        """One draw per row of ``s`` (n, context_dim)."""
-        x = self.cma.sample(len(s), rng)
-        return x + (s - contexts.center) @ self.gains.T if contexts.dim else x
+    def sample(
+        self, s: Array, contexts: Contexts, rng: np.random.Generator, refresh: float | None = None
+    ) -> Array:
+        """One draw per row of ``s`` (n, context_dim). With ``refresh`` (reuse, no contexts) after a
+        generation that carried samples over, a draw is kept with probability max(refresh, 1 − p_prev/p) —
+        importance mixing (Sun et al., GECCO 2009): with the carried-over samples, the generation is a sample
+        of the current distribution, at fewer evaluations."""
+        if refresh is None or contexts.dim or not len(self.prev_mean):
+            x = self.cma.sample(len(s), rng)
+            return x + (s - contexts.center) @ self.gains.T if contexts.dim else x
+        kept: list[Array] = []
+        cov = self.cma.search_cov()
+        while len(kept) < len(s):
+            x = self.cma.sample(len(s), rng)
+            ratio = np.exp(
+                np.minimum(
+                    0.0, log_density(x, self.prev_mean, self.prev_cov) - log_density(x, self.cma.mean, cov)
+                )
+            )
+            kept.extend(x[rng.random(len(s)) < np.maximum(refresh, 1 - ratio)])
+        return np.array(kept[: len(s)])
 
     def add(self, x: Array, f: float, s: Array) -> None:
         """Keep a told row for the next generation."""
@@ -153,6 +183,8 @@ class Option:
         min_std: float,
         tol: float,
         contexts: Contexts,
+        refresh: float | None = None,
+        rng: np.random.Generator | None = None,
     ) -> int:
         """One generation on every pending sample once there are at least λ of them (returns 1; else 0).
 
@@ -162,6 +194,10 @@ class Option:
         drawn from a distribution that is no longer the option's.
 
         ``tol``: an improvement of the best reward by at most this much does not reset `since_best`.
+
+        ``refresh`` (reuse, no contexts; ``rng`` then draws): each sample of the generation is carried over
+        to the next with probability (1 − refresh) min(1, p_new/p_old), at most λ − 1 of them; the new draws
+        complete it (`sample`). The step size follows the fresh samples only (`hireps._cma.generation`).
         """
         n = len(self.pending_f)
         if n < self.lam:
@@ -179,8 +215,21 @@ class Option:
             if f[k] > self.best_f:
                 self.best_x, self.best_f = x[k].copy(), float(f[k])
             self.last_x, self.last_f = x[k].copy(), float(f[k])
-            generation(self.cma, x, f, params(n), max_std, min_std)
+            reuse = refresh is not None and rng is not None
+            old_mean, old_cov = self.cma.mean.copy(), self.cma.search_cov()
+            fresh = np.arange(n) >= self.reused if reuse else None
+            generation(self.cma, x, f, params(n), max_std, min_std, fresh)
             self.value, self.spread = float(f.mean()), float(f.std())
+            if reuse:
+                assert refresh is not None and rng is not None
+                new = log_density(x, self.cma.mean, self.cma.search_cov())
+                ratio = np.exp(np.minimum(0.0, new - log_density(x, old_mean, old_cov)))
+                carry = rng.random(n) < (1 - refresh) * ratio
+                carry &= np.cumsum(carry) <= self.lam - 1
+                self.pending_x = [row.copy() for row in x[carry]]
+                self.pending_f = [float(v) for v in f[carry]]
+                self.pending_s = [np.zeros(0) for _ in range(int(carry.sum()))]
+                self.reused, self.prev_mean, self.prev_cov = int(carry.sum()), old_mean, old_cov
         self.since_best += 1
         self.widest = max(self.widest, self.cma.max_std())
         self.trace = [*self.trace, self.value][-(TRACE + 1) :]
@@ -211,6 +260,7 @@ class Option:
             "why": self.why,
             "settled_at": self.settled_at,
             "widest": self.widest,
+            "reused": self.reused,
             "sigma": self.cma.sigma,
             "generations": self.cma.generations,
         }
@@ -229,6 +279,8 @@ class Option:
             "pending_x": np.array(self.pending_x, dtype=float).reshape(len(self.pending_x), d),
             "pending_f": np.array(self.pending_f, dtype=float),
             "pending_s": np.array(self.pending_s, dtype=float).reshape(len(self.pending_s), c),
+            "prev_mean": self.prev_mean,
+            "prev_cov": self.prev_cov,
         }
         return meta, {prefix + k: v for k, v in arrays.items()}
 
@@ -245,6 +297,7 @@ class Option:
             return a
 
         n_pending = len(np.asarray(arrays[prefix + "pending_f"]))
+        previous = np.size(arrays.get(prefix + "prev_mean", ())) > 0  # reuse's last distribution, if any
         status = str(meta["status"])
         if status not in ("live", "archived"):
             raise ValueError(f"unknown option status {status!r}")
@@ -293,6 +346,12 @@ class Option:
             str(meta["why"]),
             int(meta.get("settled_at", -1)),
             float(meta.get("widest", np.inf)),  # files before it: every search counts as narrowing
+            int(meta.get("reused", 0)),  # files before reuse: nothing carried over
+            *(
+                (arr("prev_mean", (d,)), arr("prev_cov", (d, d)))
+                if previous
+                else (np.zeros(0), np.zeros((0, 0)))
+            ),
         )
 
 
