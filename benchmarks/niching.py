@@ -41,8 +41,10 @@ import argparse
 import json
 import random
 import time
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -50,7 +52,9 @@ import numpy as np
 ACCURACIES = (1e-1, 1e-2, 1e-3, 1e-4, 1e-5)
 BUDGETS = {**dict.fromkeys((1, 2, 3, 4, 5), 50_000), **dict.fromkeys((6, 7, 10, 11, 12, 13), 200_000)}
 BUDGETS.update(dict.fromkeys((8, 9, 14, 15, 16, 17, 18, 19, 20), 400_000))
-METHODS = ("versatile", "ipop", "restarts", "nmmso")
+METHODS = ("versatile", "reuse", "ipop", "restarts", "nmmso")
+"""Every method the script knows; ``reuse``: the versatile optimiser with ``reuse=True`` (opt-in)."""
+DEFAULT_METHODS = ("versatile", "ipop", "restarts", "nmmso")
 BASELINES = ("ipop", "restarts", "nmmso")
 REPORT_TOL = 1e-7
 
@@ -74,12 +78,15 @@ def reward_scale(f: int) -> float:
 # ------------------------------------------------------------------------------------------------------
 
 
-def run_versatile(f: int, seed: np.random.SeedSequence, budget: int) -> tuple[np.ndarray, int]:
+def run_versatile(
+    f: int, seed: np.random.SeedSequence, budget: int, reuse: bool = False
+) -> tuple[np.ndarray, int]:
     from hireps import VersatileHiREPS
 
     p = problem(f)
     lb, ub = np.asarray(p.bounds.lb, dtype=float), np.asarray(p.bounds.ub, dtype=float)
-    opt = VersatileHiREPS(len(lb), bounds=(lb, ub), budget=budget, rng=np.random.default_rng(seed))
+    rng = np.random.default_rng(seed)
+    opt = VersatileHiREPS(len(lb), bounds=(lb, ub), budget=budget, reuse=reuse, rng=rng)
     while opt.n_evaluations_ < budget:
         a = opt.ask()
         opt.tell(a, p(a))
@@ -166,7 +173,13 @@ class _RandomShim:
         return _nmmso_sample if name == "sample" else getattr(random, name)
 
 
-RUNNERS = {"versatile": run_versatile, "ipop": run_ipop, "restarts": run_restarts, "nmmso": run_nmmso}
+RUNNERS: dict[str, Callable[[int, np.random.SeedSequence, int], tuple[np.ndarray, int]]] = {
+    "versatile": run_versatile,
+    "reuse": partial(run_versatile, reuse=True),
+    "ipop": run_ipop,
+    "restarts": run_restarts,
+    "nmmso": run_nmmso,
+}
 
 
 # ------------------------------------------------------------------------------------------------------
@@ -324,7 +337,7 @@ def main() -> None:
     )
     parser.add_argument("--functions", type=_functions, default=list(range(1, 21)), help="e.g. 1-5,11")
     parser.add_argument("--runs", type=int, default=10)
-    parser.add_argument("--methods", default=",".join(METHODS))
+    parser.add_argument("--methods", default=",".join(DEFAULT_METHODS), help="among: " + ", ".join(METHODS))
     parser.add_argument(
         "--budget-scale", type=float, default=1.0, help="fraction of the competition's budgets"
     )
@@ -356,7 +369,10 @@ def main() -> None:
         for m in methods
     ]
     jobs.sort(
-        key=lambda j: -BUDGETS[j[1]] * (problem(j[1]).meta_data.n_variables if j[0] != "versatile" else 1)
+        key=lambda j: (
+            -BUDGETS[j[1]]
+            * (problem(j[1]).meta_data.n_variables if j[0] not in ("versatile", "reuse") else 1)
+        )
     )
     start = time.perf_counter()
     runs: list[Run] = []
