@@ -148,20 +148,23 @@ def generation(
     state.mean = state.mean + state.sigma * y_w  # Eq. (41), c_m = 1
 
     # Step-size path and cumulative step-size adaptation, Eqs. (43) and (44).
-    step, mu_eff = y_w, p.mu_eff
-    if fresh is not None and 2 <= int(np.sum(fresh)) < len(fresh):
-        f_order = np.argsort(-rewards[fresh], kind="stable")
-        raw = np.log((len(f_order) + 1) / 2) - np.log(np.arange(1, len(f_order) + 1))
-        w_fresh = raw[raw > 0] / raw[raw > 0].sum()
-        step = w_fresh @ ((x[fresh][f_order[: len(w_fresh)]] - old_mean) / state.sigma)
-        mu_eff = 1.0 / float(np.sum(w_fresh**2))
     kept = (1 - p.c_sigma) * state.p_sigma
-    path = kept + np.sqrt(p.c_sigma * (2 - p.c_sigma) * p.mu_eff) * (c_inv_sqrt @ y_w)
-    state.p_sigma = path if step is y_w else kept + np.sqrt(p.c_sigma * (2 - p.c_sigma) * mu_eff) * (c_inv_sqrt @ step)
+    path = kept + np.sqrt(p.c_sigma * (2 - p.c_sigma) * p.mu_eff) * (c_inv_sqrt @ y_w)  # every sample's
+    state.p_sigma = path
+    if fresh is not None and 2 <= int(np.sum(fresh)) < len(fresh):
+        ranked = np.argsort(-rewards[fresh], kind="stable")
+        raw = np.log((len(ranked) + 1) / 2) - np.log(np.arange(1, len(ranked) + 1))
+        w_fresh = raw[raw > 0] / raw[raw > 0].sum()
+        step = w_fresh @ ((x[fresh][ranked[: len(w_fresh)]] - old_mean) / state.sigma)
+        mu_eff = 1.0 / float(np.sum(w_fresh**2))
+        state.p_sigma = kept + np.sqrt(p.c_sigma * (2 - p.c_sigma) * mu_eff) * (c_inv_sqrt @ step)
     g = state.generations + 1
     norm_ps = float(np.linalg.norm(state.p_sigma))
-    # the stall indicator of the rank-one update follows the path of every sample
-    h_sigma = float(np.linalg.norm(path)) / np.sqrt(1 - (1 - p.c_sigma) ** (2 * g)) < (1.4 + 2 / (p.d + 1)) * p.chi_n
+    # the stall indicator of the rank-one update follows every sample's path
+    h_sigma = (
+        float(np.linalg.norm(path)) / np.sqrt(1 - (1 - p.c_sigma) ** (2 * g))
+        < (1.4 + 2 / (p.d + 1)) * p.chi_n
+    )
 
     # Rank-one path and the active covariance update, Eqs. (45)–(47).
     state.p_c = (1 - p.c_c) * state.p_c + h_sigma * np.sqrt(p.c_c * (2 - p.c_c) * p.mu_eff) * y_w

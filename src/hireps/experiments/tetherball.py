@@ -35,6 +35,10 @@ CONFIGS = catalogue(
     ),
     MethodConfig("reps", "reps", (("epsilon", 1.0),), description="REPS, ε = 1"),
     MethodConfig("versatile", "versatile", description="VersatileHiREPS, its defaults"),
+    MethodConfig(
+        "versatile-reuse", "versatile", (("reuse", True),),
+        description="VersatileHiREPS(reuse=True): samples carried over between an option's generations",
+    ),
 )  # fmt: skip
 SPEED_TOLERANCE = 0.25
 """Relative difference of a winding speed at the reference step within which it counts as the same."""
