@@ -209,7 +209,9 @@ class VersatileHiREPS:
         evaluations again for its options. None: anytime (restarts go on while the options converge).
     reuse : bool
         Carry samples over from one generation of an option to the next by importance mixing (without
-        contexts; `Option.run_generations`): a generation then costs fewer new evaluations. Off by default
+        contexts; `Option.run_generations`): a generation then costs fewer new evaluations (with bounds a
+        reflected row counts at the Gaussian's density there, an approximation near the box's faces). Off by
+        default
         (measured in ``docs/algorithm.md``: it holds the via-point task's optimal modes at 6,180 samples far
         more often, and is mixed on the CEC suite).
     rng : int, SeedSequence or Generator
