@@ -211,9 +211,8 @@ class VersatileHiREPS:
         Carry samples over from one generation of an option to the next by importance mixing (without
         contexts; `Option.run_generations`): a generation then costs fewer new evaluations (with bounds a
         reflected row counts at the Gaussian's density there, an approximation near the box's faces). Off by
-        default
-        (measured in ``docs/algorithm.md``: it holds the via-point task's optimal modes at 6,180 samples far
-        more often, and is mixed on the CEC suite).
+        default (measured in ``docs/algorithm.md``: it holds the via-point task's optimal modes at 6,180
+        samples far more often, and is mixed on the CEC suite).
     rng : int, SeedSequence or Generator
         Source of all randomness.
     """
