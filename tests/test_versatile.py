@@ -782,6 +782,26 @@ def test_with_a_budget_a_late_restart_starts_only_the_options_that_what_is_left_
     assert np.all(opt.solution_values_ > fn.optimum_value - 1e-8)
 
 
+def test_the_budget_holds_back_a_late_restarts_seeds_but_never_an_archived_options_best_row():
+    # At the end of Himmelblau's budget nothing is affordable: a basin's seed waits, but the best row that an
+    # archived option handed to a search of its own (it is no longer that option's solution) starts.
+    from hireps.tasks.multimodal import get_function
+    from hireps.versatile.discovery import Seed
+
+    fn = get_function("F4")
+    opt = VersatileHiREPS(2, bounds=(fn.lower, fn.upper), budget=fn.budget, rng=0)
+    while opt.n_evaluations_ < fn.budget - 100:
+        a = opt.ask(min(50, fn.budget - 100 - opt.n_evaluations_))
+        opt.tell(a, fn.raw(a))
+    assert not any(o.live for o in opt._options) and opt._finish_samples() > 100
+    row = np.array([0.5, 0.5])
+    opt._discovery.seeds = [Seed(row, float(fn.raw(row[None])[0]), 0.01)]
+    assert opt._start_seeds() == 0 and len(opt._discovery.seeds) == 1
+    opt._discovery.seeds.insert(0, Seed(row, float(fn.raw(row[None])[0]), 0.01, refine=True))
+    assert opt._start_seeds() == 1 and opt._options[-1].live
+    assert np.array_equal(opt._options[-1].seed_point, row) and len(opt._discovery.seeds) == 1
+
+
 def test_with_reuse_an_option_converges_on_fewer_new_evaluations():
     # A 5-D quadratic: without reuse the option converges after 1,152 evaluations (48 generations of 24),
     # with reuse after about 700 (each generation carries about half of the last one's samples over).

@@ -41,11 +41,14 @@ NOISE_REPEATS = 5
 @dataclass(frozen=True)
 class Seed:
     """A basin found and not yet held: its best candidate, that candidate's reward, and the initial step
-    of its option (in units of the initial standard deviation)."""
+    of its option (in units of the initial standard deviation). ``refine``: the best row of an archived
+    option, handed to a search of its own (it starts at once, whatever a budget has left: the row is no
+    longer its option's solution)."""
 
     point: Array
     value: float
     step: float
+    refine: bool = False
 
 
 @dataclass
@@ -306,7 +309,7 @@ class Discovery:
             "target": self.target,
             "found": self.found,
             "spread": self.spread,
-            "seeds": [[s.value, s.step] for s in self.seeds],
+            "seeds": [[s.value, s.step, s.refine] for s in self.seeds],
         }
         seeds = np.array([s.point for s in self.seeds], dtype=float).reshape(len(self.seeds), self.x.shape[1])
         return meta, {prefix + "x": self.x, prefix + "f": self.f, prefix + "seeds": seeds}
@@ -320,7 +323,10 @@ class Discovery:
             raise ValueError(f"{prefix}: inconsistent exploration or seed arrays")
         if not (np.all(np.isfinite(x)) and np.all(np.isfinite(f)) and np.all(np.isfinite(points))):
             raise ValueError(f"{prefix}: exploration or seeds contain NaN or inf")
-        seeds = [Seed(p, float(v), float(s)) for p, (v, s) in zip(points, meta["seeds"], strict=True)]
+        seeds = [  # files before ``refine``: [value, step]
+            Seed(p, float(v[0]), float(v[1]), bool(v[2]) if len(v) > 2 else False)
+            for p, v in zip(points, meta["seeds"], strict=True)
+        ]
         return cls(
             int(meta["size"]),
             int(meta["restarts"]),

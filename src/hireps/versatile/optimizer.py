@@ -809,7 +809,7 @@ class VersatileHiREPS:
                     self.seed_step, o.std_at_best / self._sigma0, 0.5 * nearest / np.sqrt(self.action_dim)
                 )
         if step is not None:
-            self._discovery.seeds.insert(0, Seed(o.best_x.copy(), o.best_f, step))
+            self._discovery.seeds.insert(0, Seed(o.best_x.copy(), o.best_f, step, refine=True))
             o.best_x, o.best_f = o.last_x.copy(), o.last_f
         o.status, o.why = "archived", why
         o.pending_x, o.pending_f, o.pending_s = [], [], []
@@ -832,7 +832,8 @@ class VersatileHiREPS:
         """Start options on waiting basins while fewer than ``n_options`` are live — with a budget, only while
         what is left pays for every unsettled live option and the new one to need as many samples as an
         option has needed to finish (`_finish_samples`): a late restart's seeds beyond that wait, and its
-        options converge instead of sharing the last batches unconverged."""
+        options converge instead of sharing the last batches unconverged. An archived option's best row
+        (`Seed.refine`) is not held back: it is no longer that option's solution."""
         started = 0
         live = sum(o.live for o in self._options)
         most = self.n_options
@@ -842,7 +843,9 @@ class VersatileHiREPS:
             affordable = int((self.budget - self.n_evaluations_) // max(finish, 1.0)) - unsettled
             most = min(most, live + max(0, affordable))
         shape = self.init_cov / self._sigma0**2
-        while self._discovery.seeds and live < most:
+        while self._discovery.seeds and live < self.n_options:
+            if live >= most and not self._discovery.seeds[0].refine:
+                break
             seed = self._discovery.seeds.pop(0)
             o = Option.start(
                 self._next_id,
