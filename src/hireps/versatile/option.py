@@ -30,12 +30,17 @@ GAIN_RIDGE = 0.1
 """Ridge of the contextual gain regression, relative to the variance of the contexts."""
 
 
-def log_density(x: Array, mean: Array, cov: Array) -> Array:
-    """log N(x | mean, cov) of the rows of ``x``, up to the constant (−d/2) log 2π."""
+def log_density(mean: Array, cov: Array) -> Callable[[Array], Array]:
+    """x ↦ log N(x | mean, cov) of the rows of x, up to the constant (−d/2) log 2π (cov decomposed once)."""
     values, vectors = np.linalg.eigh(cov)
     values = np.maximum(values, 1e-300)
-    z = (x - mean) @ vectors / np.sqrt(values)
-    return np.asarray(-0.5 * np.sum(z * z, axis=1) - 0.5 * float(np.sum(np.log(values))))
+    root, offset = np.sqrt(values), 0.5 * float(np.sum(np.log(values)))
+
+    def density(x: Array) -> Array:
+        z = (x - mean) @ vectors / root
+        return np.asarray(-0.5 * np.sum(z * z, axis=1) - offset)
+
+    return density
 
 
 @dataclass
@@ -127,14 +132,13 @@ class Option:
             x = self.cma.sample(len(s), rng)
             return x + (s - contexts.center) @ self.gains.T if contexts.dim else x
         kept: list[Array] = []
-        cov = self.cma.search_cov()
+        previous, current = (
+            log_density(self.prev_mean, self.prev_cov),
+            log_density(self.cma.mean, self.cma.search_cov()),
+        )
         while len(kept) < len(s):
             x = self.cma.sample(len(s), rng)
-            ratio = np.exp(
-                np.minimum(
-                    0.0, log_density(x, self.prev_mean, self.prev_cov) - log_density(x, self.cma.mean, cov)
-                )
-            )
+            ratio = np.exp(np.minimum(0.0, previous(x) - current(x)))
             kept.extend(x[rng.random(len(s)) < np.maximum(refresh, 1 - ratio)])
         return np.array(kept[: len(s)])
 
@@ -215,21 +219,20 @@ class Option:
             if f[k] > self.best_f:
                 self.best_x, self.best_f = x[k].copy(), float(f[k])
             self.last_x, self.last_f = x[k].copy(), float(f[k])
-            reuse = refresh is not None and rng is not None
-            old_mean, old_cov = self.cma.mean.copy(), self.cma.search_cov()
-            fresh = np.arange(n) >= self.reused if reuse else None
-            generation(self.cma, x, f, params(n), max_std, min_std, fresh)
-            self.value, self.spread = float(f.mean()), float(f.std())
-            if reuse:
-                assert refresh is not None and rng is not None
-                new = log_density(x, self.cma.mean, self.cma.search_cov())
-                ratio = np.exp(np.minimum(0.0, new - log_density(x, old_mean, old_cov)))
+            if refresh is None or rng is None:
+                generation(self.cma, x, f, params(n), max_std, min_std)
+            else:
+                old_mean, old_cov = self.cma.mean.copy(), self.cma.search_cov()
+                generation(self.cma, x, f, params(n), max_std, min_std, np.arange(n) >= self.reused)
+                new = log_density(self.cma.mean, self.cma.search_cov())(x)
+                ratio = np.exp(np.minimum(0.0, new - log_density(old_mean, old_cov)(x)))
                 carry = rng.random(n) < (1 - refresh) * ratio
                 carry &= np.cumsum(carry) <= self.lam - 1
                 self.pending_x = [row.copy() for row in x[carry]]
                 self.pending_f = [float(v) for v in f[carry]]
                 self.pending_s = [np.zeros(0) for _ in range(int(carry.sum()))]
                 self.reused, self.prev_mean, self.prev_cov = int(carry.sum()), old_mean, old_cov
+            self.value, self.spread = float(f.mean()), float(f.std())
         self.since_best += 1
         self.widest = max(self.widest, self.cma.max_std())
         self.trace = [*self.trace, self.value][-(TRACE + 1) :]
